@@ -1,0 +1,1 @@
+"""mintime tools: the ``mintime`` command line, log analysis and benchmarks."""

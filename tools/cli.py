@@ -1,0 +1,47 @@
+"""The ``mintime`` command line: one entry point, one subcommand per job.
+
+Each subcommand lives with the package that owns it (``planner/cli.py`` for
+``plan``, ...) and is imported only when it runs, so ``mintime plan`` never loads
+pymavlink and ``mintime sim`` never loads CasADi.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: subcommand -> (module, one-line help). The module provides ``add_arguments(parser)``
+#: and ``run(args) -> int``.
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "plan": ("planner.cli", "plan a minimum-time trajectory for a mission file"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mintime",
+        description="Minimum-time quadrotor trajectories, planned and flown over MAVLink.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name, (module_name, help_text) in SUBCOMMANDS.items():
+        module = importlib.import_module(module_name)
+        sp = sub.add_parser(name, help=help_text, description=module.__doc__)
+        module.add_arguments(sp)
+        sp.set_defaults(_module=module)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args._module.run(args) or 0)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,100 @@
+"""The paper's saturated autopilot (Eq. 27-32) on the Eq. 2 rigid body.
+
+These tests close the loop on the true state to isolate the controller; the vehicle
+itself flies on the EKF (tests/test_simulation.py).
+"""
+
+import math
+
+import pytest
+
+from sim.airframe import airframe
+from sim.autopilot import (
+    PARAMS,
+    Autopilot,
+    AutopilotGains,
+    AutopilotInput,
+    closed_loop_poles,
+    sat,
+    wrap_pi,
+)
+from sim.dynamics import RigidBody, RigidBodyState
+from sim.motors import mix
+from sim.setpoint import Setpoint
+
+AF = airframe("iris")
+
+
+def test_linearised_closed_loop_poles_are_stable_and_real():
+    poles = closed_loop_poles(AutopilotGains())
+    for channel, ps in poles.items():
+        print(channel, [f"{complex(p).real:.2f}{complex(p).imag:+.2f}j" for p in ps])
+        assert all(complex(p).real < -1.0 for p in ps), channel
+        # Real poles: no overshoot in the linear range.
+        assert all(abs(complex(p).imag) < 1e-6 for p in ps), channel
+
+
+def _fly(sp: Setpoint, seconds: float, state: RigidBodyState):
+    body = RigidBody(AF, state)
+    ap = Autopilot(AF)
+    hover = AF.weight_n / 4
+    body.motors.f1 = body.motors.f2 = body.motors.f3 = body.motors.f4 = hover
+    cmd = (hover,) * 4
+    log = []
+    for k in range(round(seconds * 500)):
+        s = body.state
+        if k % 2 == 0:
+            out = ap.update(sp, AutopilotInput((s.n, s.e, s.d), (s.vn, s.ve, s.vd), s.psi,
+                                               s.theta, s.phi, s.psi_dot, s.theta_dot,
+                                               s.phi_dot))
+            cmd = mix(AF, out.thrust_n, out.tau_psi_nm, out.tau_theta_nm, out.tau_phi_nm)
+        body.step(cmd, 1 / 500)
+        log.append((s.n, s.e, s.d, s.psi))
+    return log
+
+
+@pytest.mark.parametrize("heading", [0.0, 1.0, -2.5, 7.0])
+def test_step_responses_settle_without_overshoot(heading):
+    """1 m steps north and east and 1 m up, at several headings: overshoot < 2 %."""
+    start = RigidBodyState(d=-5.0, psi=heading, on_ground=False)
+    log = _fly(Setpoint(pos_ned_m=(1.0, 1.0, -6.0), yaw_rad=heading), 8.0, start)
+    n = [r[0] for r in log]
+    e = [r[1] for r in log]
+    d = [r[2] for r in log]
+    assert max(n) < 1.02 and max(e) < 1.02 and min(d) > -6.02
+    assert abs(n[-1] - 1.0) < 0.01 and abs(e[-1] - 1.0) < 0.01 and abs(d[-1] + 6.0) < 0.01
+    assert abs(wrap_pi(log[-1][3] - heading)) < 1e-3
+
+
+def test_yaw_error_is_wrapped():
+    """A 1080° reference at heading 0 is no error at all (headings are not wrapped)."""
+    log = _fly(Setpoint(pos_ned_m=(0.0, 0.0, -5.0), yaw_rad=6 * math.pi), 2.0,
+               RigidBodyState(d=-5.0, on_ground=False))
+    assert max(abs(r[3]) for r in log) < 1e-6
+
+
+def test_large_step_is_bounded_by_the_saturations():
+    """20 m away: the saturations cap the tilt, the vehicle still arrives."""
+    body_log = _fly(Setpoint(pos_ned_m=(20.0, 0.0, -5.0), yaw_rad=0.0), 25.0,
+                    RigidBodyState(d=-5.0, on_ground=False))
+    assert abs(body_log[-1][0] - 20.0) < 0.05
+    assert max(r[0] for r in body_log) < 20.5
+
+
+def test_saturation_and_gain_ranges():
+    assert sat(5.0, 2.0) == 2.0 and sat(-5.0, 2.0) == -2.0 and sat(1.0, 2.0) == 1.0
+    gains = AutopilotGains()
+    gains.set("k_z1", 4.0)
+    assert gains.k_z1 == 4.0
+    with pytest.raises(ValueError, match="k_z1 must be in"):
+        gains.set("k_z1", float("nan"))
+    with pytest.raises(ValueError, match="unknown autopilot parameter"):
+        gains.set("nope", 1.0)
+    assert set(PARAMS) == set(gains.as_dict())
+
+
+def test_setpoint_validation():
+    assert Setpoint(pos_ned_m=(0.0, 0.0, -1.0)).validate() is None
+    assert "pos_ned_m" in Setpoint(pos_ned_m=(0.0, float("nan"), -1.0)).validate()
+    assert "yaw_rad" in Setpoint(vel_ned_m_s=(0.0, 0.0, 0.0), yaw_rad=float("inf")).validate()
+    assert "no field" in Setpoint().validate()

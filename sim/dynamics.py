@@ -71,6 +71,7 @@ class Wind:
 
 def _thrust_accel(af: Airframe, u: float, psi: float, theta: float,
                   phi: float) -> tuple[float, float, float]:
+    # (Cached across steps by RigidBody.step: a step starts where the last one ended.)
     """R·[0, 0, −u]/m + g e_z: the third column of R scaled by −u/m, plus gravity."""
     cps, sps = math.cos(psi), math.sin(psi)
     cth, sth = math.cos(theta), math.sin(theta)
@@ -88,33 +89,40 @@ class RigidBody:
         self.state = state or RigidBodyState()
         self.motors = MotorState()
         self.wind = Wind()
+        self._h_cached = -1.0
+        self._step_consts = (0.0,) * 5
+        self._a_end_key: tuple | None = None
+        self._a_end = (0.0, 0.0, 0.0)
 
     def step(self, cmd: tuple[float, float, float, float], h: float) -> None:
-        af, s, m = self.af, self.state, self.motors
-        tau_m = af.motor_time_constant_s
-        decay = math.exp(-h / tau_m) if tau_m > 0 else 0.0
-        half = math.exp(-0.5 * h / tau_m) if tau_m > 0 else 0.0
-        # Thrust and torques now, at h/2 and at h (exact under the first-order lag).
-        u0, tp0, tt0, tf0 = forces(af, m.f1, m.f2, m.f3, m.f4)
+        af, s, mo = self.af, self.state, self.motors
+        if h != self._h_cached:
+            self._cache_step(h)
+        decay, half, g1, q1, q_half = self._step_consts
+        # Thrust and torques now and commanded (exact under the first-order lag).
+        u0, tp0, tt0, tf0 = forces(af, mo.f1, mo.f2, mo.f3, mo.f4)
         uc, tpc, ttc, tfc = forces(af, *cmd)
         u_half = uc + (u0 - uc) * half
         u1 = uc + (u0 - uc) * decay
+        # Angular subsystem, exact: η̈(t) = (τc + (τ0 − τc) e^{−t/τm}) / I, so
+        # η(t) = η + η̇ t + (τc t²/2 + (τ0 − τc) q(t)) / I and η̇(t) = η̇ + (τc t + (τ0 − τc) g(t)) / I
+        # with g(t) = τm (1 − e^{−t/τm}) and q(t) = τm (t − g(t)), precomputed per h.
+        hh = 0.5 * h
+        izz, iyy, ixx = af.izz_kg_m2, af.iyy_kg_m2, af.ixx_kg_m2
+        dp, dt_, df = tp0 - tpc, tt0 - ttc, tf0 - tfc
+        psi_h = s.psi + s.psi_dot * hh + (0.5 * tpc * hh * hh + dp * q_half) / izz
+        th_h = s.theta + s.theta_dot * hh + (0.5 * ttc * hh * hh + dt_ * q_half) / iyy
+        ph_h = s.phi + s.phi_dot * hh + (0.5 * tfc * hh * hh + df * q_half) / ixx
+        psi1 = s.psi + s.psi_dot * h + (0.5 * tpc * h * h + dp * q1) / izz
+        th1 = s.theta + s.theta_dot * h + (0.5 * ttc * h * h + dt_ * q1) / iyy
+        ph1 = s.phi + s.phi_dot * h + (0.5 * tfc * h * h + df * q1) / ixx
+        s.psi_dot += (tpc * h + dp * g1) / izz
+        s.theta_dot += (ttc * h + dt_ * g1) / iyy
+        s.phi_dot += (tfc * h + df * g1) / ixx
 
-        # Angular subsystem, exact: η̈(t) = (τc + (τ0 − τc) e^{−t/τm}) / I.
-        def angle(eta: float, rate: float, t0: float, tc: float, inertia: float,
-                  t: float, k: float) -> tuple[float, float]:
-            lag = (t0 - tc) * tau_m
-            return (eta + rate * t + (0.5 * tc * t * t + lag * (t - tau_m * (1.0 - k))) / inertia,
-                    rate + (tc * t + lag * (1.0 - k)) / inertia)
-
-        psi_h, _ = angle(s.psi, s.psi_dot, tp0, tpc, af.izz_kg_m2, 0.5 * h, half)
-        th_h, _ = angle(s.theta, s.theta_dot, tt0, ttc, af.iyy_kg_m2, 0.5 * h, half)
-        ph_h, _ = angle(s.phi, s.phi_dot, tf0, tfc, af.ixx_kg_m2, 0.5 * h, half)
-        psi1, psi_dot1 = angle(s.psi, s.psi_dot, tp0, tpc, af.izz_kg_m2, h, decay)
-        th1, th_dot1 = angle(s.theta, s.theta_dot, tt0, ttc, af.iyy_kg_m2, h, decay)
-        ph1, ph_dot1 = angle(s.phi, s.phi_dot, tf0, tfc, af.ixx_kg_m2, h, decay)
-
-        a0 = _thrust_accel(af, u0, s.psi, s.theta, s.phi)
+        key = (u0, s.psi, s.theta, s.phi)
+        # The start of this step is the end of the last one unless something reset it.
+        a0 = self._a_end if key == self._a_end_key else _thrust_accel(af, *key)
         ah = _thrust_accel(af, u_half, psi_h, th_h, ph_h)
         a1 = _thrust_accel(af, u1, psi1, th1, ph1)
         kd = af.drag_n_per_m_s / af.mass_kg
@@ -125,22 +133,36 @@ class RigidBody:
         for i in range(3):  # RK4 on p' = v, v' = a(t) − kd (v − w)
             v = vel[i]
             k1v = a0[i] - kd * (v - w[i])
-            k2v = ah[i] - kd * (v + 0.5 * h * k1v - w[i])
-            k3v = ah[i] - kd * (v + 0.5 * h * k2v - w[i])
+            k2v = ah[i] - kd * (v + hh * k1v - w[i])
+            k3v = ah[i] - kd * (v + hh * k2v - w[i])
             k4v = a1[i] - kd * (v + h * k3v - w[i])
             new_v[i] = v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-            new_p[i] = pos[i] + h / 6.0 * (v + 2.0 * (v + 0.5 * h * k1v)
-                                           + 2.0 * (v + 0.5 * h * k2v) + (v + h * k3v))
+            new_p[i] = pos[i] + h * (v + h / 6.0 * (k1v + k2v + k3v))
             acc[i] = a1[i] - kd * (new_v[i] - w[i])
 
-        m.step(af, cmd, h)
+        mo.f1 = cmd[0] + (mo.f1 - cmd[0]) * decay
+        mo.f2 = cmd[1] + (mo.f2 - cmd[1]) * decay
+        mo.f3 = cmd[2] + (mo.f3 - cmd[2]) * decay
+        mo.f4 = cmd[3] + (mo.f4 - cmd[3]) * decay
         s.n, s.e, s.d = new_p
         s.vn, s.ve, s.vd = new_v
         s.an, s.ae, s.ad = acc
-        s.psi, s.psi_dot = psi1, psi_dot1
-        s.theta, s.theta_dot = th1, th_dot1
-        s.phi, s.phi_dot = ph1, ph_dot1
+        s.psi, s.theta, s.phi = psi1, th1, ph1
+        # Keyed on the integrated state: if ground contact changes it, the key misses.
+        self._a_end_key = (u1, psi1, th1, ph1)
+        self._a_end = a1
         self._ground_contact(u1)
+    def _cache_step(self, h: float) -> None:
+        """Per-step constants of the exact motor-lag / angular integration."""
+        tau_m = self.af.motor_time_constant_s
+        if tau_m > 0:
+            decay, half = math.exp(-h / tau_m), math.exp(-0.5 * h / tau_m)
+            g1, g_half = tau_m * (1.0 - decay), tau_m * (1.0 - half)
+            q1, q_half = tau_m * (h - g1), tau_m * (0.5 * h - g_half)
+        else:  # no lag: the commanded torque acts at once
+            decay = half = g1 = g_half = q1 = q_half = 0.0
+        self._step_consts = (decay, half, g1, q1, q_half)
+        self._h_cached = h
 
     def _ground_contact(self, thrust: float) -> None:
         s = self.state

@@ -14,12 +14,11 @@ to keep φ > 0 ⇒ ÿ > 0 as Eq. 2b requires. ``mix`` and ``forces`` agree on it
 
 ``mix`` inverts the map for commanded (u, τ_ψ, τ_θ, τ_φ) and saturates each motor to
 [0, f_max], giving up yaw torque first and then collective thrust, as multicopter
-mixers do; ``MotorState.step`` applies the lag exactly over a physics step.
+mixers do. The lag itself is integrated exactly in ``sim.dynamics``.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from sim.airframe import Airframe
@@ -61,17 +60,9 @@ def forces(af: Airframe, f1: float, f2: float, f3: float,
 
 @dataclass
 class MotorState:
-    """Actual thrusts (N) of the four motors, lagging their commands."""
+    """Actual thrusts (N) of the four motors; ``sim.dynamics`` advances their lag."""
 
     f1: float = 0.0
     f2: float = 0.0
     f3: float = 0.0
     f4: float = 0.0
-
-    def step(self, af: Airframe, cmd: tuple[float, float, float, float], dt: float) -> None:
-        """Advance the first-order lag exactly over ``dt`` with constant commands."""
-        k = math.exp(-dt / af.motor_time_constant_s) if af.motor_time_constant_s > 0 else 0.0
-        self.f1 = cmd[0] + (self.f1 - cmd[0]) * k
-        self.f2 = cmd[1] + (self.f2 - cmd[1]) * k
-        self.f3 = cmd[2] + (self.f3 - cmd[2]) * k
-        self.f4 = cmd[3] + (self.f4 - cmd[3]) * k

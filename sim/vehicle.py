@@ -83,6 +83,7 @@ class VehicleStatus:
     armed_at_s: float | None = None
     last_setpoint_s: float | None = None
     failsafe: bool = False
+    took_off: bool = False   # since arming
 
 
 @dataclass(frozen=True)
@@ -152,6 +153,7 @@ class Vehicle:
         st.armed = True
         st.armed_at_s = nav.t_s if nav else 0.0
         st.failsafe = False
+        st.took_off = False
         self._ground_d = nav.pos_ned_m[2] if nav else 0.0
         self._hold_target = None
         self._event("armed" + (" (forced)" if force else ""))
@@ -239,7 +241,7 @@ class Vehicle:
         if st.mode is FlightMode.OFFBOARD and not self._setpoint_fresh():
             st.failsafe = True
             self._set_mode(FlightMode.HOLD, "offboard setpoint lost: failsafe")
-        if st.landed and st.in_air_since_s is None and st.armed_at_s is not None \
+        if st.landed and not st.took_off and st.armed_at_s is not None \
                 and nav.t_s - st.armed_at_s > p.COM_DISARM_PRFLT \
                 and st.mode not in (FlightMode.TAKEOFF, FlightMode.OFFBOARD):
             self._disarm("auto-disarmed: no takeoff within COM_DISARM_PRFLT")
@@ -261,11 +263,14 @@ class Vehicle:
             if self._hold_target is None:
                 self._hold_target = Setpoint(pos_ned_m=(nav.pos_ned_m[0], nav.pos_ned_m[1],
                                                         target), yaw_rad=nav.yaw_rad)
+            h = self._hold_target
             if nav.pos_ned_m[2] - target < 0.1:
                 self._set_mode(FlightMode.HOLD, "takeoff altitude reached")
-                return self._mode_setpoint(nav)
+                # Hold at the takeoff point and altitude, not where the switch happened.
+                self._hold_target = Setpoint(pos_ned_m=h.pos_ned_m, vel_ned_m_s=(0.0, 0.0, 0.0),
+                                             yaw_rad=h.yaw_rad)
+                return self._hold_target
             # Climb at MPC_TKO_SPEED: a moving altitude reference ahead of the vehicle.
-            h = self._hold_target
             d_ref = max(target, nav.pos_ned_m[2] - p.MPC_TKO_SPEED * 0.5)
             return Setpoint(pos_ned_m=(h.pos_ned_m[0], h.pos_ned_m[1], d_ref),
                             vel_ned_m_s=(0.0, 0.0, -p.MPC_TKO_SPEED), yaw_rad=h.yaw_rad)
@@ -305,4 +310,5 @@ class Vehicle:
                 st.landed = False
                 st.landed_since_s = None
                 st.in_air_since_s = nav.t_s
+                st.took_off = True
                 self._event("takeoff detected")

@@ -1,0 +1,182 @@
+"""The whole vehicle headless: physics + sensors + EKF + autopilot + modes (issue #3).
+
+The autopilot flies on the EKF's estimate; the truth is read only to measure errors.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from planner import plan_mission
+from sim.modes import FlightMode
+from sim.setpoint import Setpoint
+from sim.simulation import SimConfig, Simulation
+
+
+def _ready(sim: Simulation, timeout_s: float = 30.0) -> None:
+    assert sim.run_until(lambda s: s.estimate().healthy, timeout_s), "EKF never converged"
+
+
+def _airborne(profile: str = "mocap", seed: int = 1, altitude_m: float = 2.5) -> Simulation:
+    sim = Simulation(SimConfig(sensor_profile=profile, seed=seed))
+    _ready(sim)
+    assert sim.vehicle.arm().accepted
+    assert sim.vehicle.takeoff(altitude_m).accepted
+    assert sim.run_until(lambda s: s.vehicle.status.mode is FlightMode.HOLD, 20.0)
+    sim.run_for(3.0)
+    return sim
+
+
+def test_takeoff_and_hover_holds_position_mocap():
+    sim = _airborne("mocap")
+    errors = []
+    for _ in range(10 * 50):  # 10 s, sampled at 50 Hz
+        sim.run_for(0.02)
+        tr = sim.truth()
+        errors.append((tr.pos_ned_m[0], tr.pos_ned_m[1], tr.pos_ned_m[2] + 2.5))
+    err = np.array(errors)
+    horiz = np.hypot(err[:, 0], err[:, 1])
+    print(f"hover mocap: horizontal max {horiz.max() * 100:.2f} cm, vertical max "
+          f"{np.abs(err[:, 2]).max() * 100:.2f} cm")
+    assert horiz.max() < 0.05 and np.abs(err[:, 2]).max() < 0.05
+
+
+def test_offboard_step_response_on_the_estimate():
+    """A 2 m step north in OFFBOARD: settles, overshoot below 5 % (stated bound)."""
+    sim = _airborne("mocap")
+    start = sim.truth().pos_ned_m
+    target = (start[0] + 2.0, start[1], -2.5)
+    sp = Setpoint(pos_ned_m=target, yaw_rad=0.0)
+    assert sim.vehicle.set_offboard_setpoint(sp, sim.t_s).accepted
+    assert sim.vehicle.set_mode(FlightMode.OFFBOARD).accepted
+    north = []
+    for _ in range(8 * 50):
+        sim.vehicle.set_offboard_setpoint(sp, sim.t_s)
+        sim.run_for(0.02)
+        north.append(sim.truth().pos_ned_m[0] - start[0])
+    overshoot = max(north) - 2.0
+    print(f"2 m step: overshoot {overshoot * 100:.1f} cm, final error "
+          f"{abs(north[-1] - 2.0) * 100:.1f} cm")
+    assert overshoot < 0.10 and abs(north[-1] - 2.0) < 0.05
+
+
+def _fly_plan(sim: Simulation, trajectory, rate_hz: float = 50.0):
+    """Stream position+velocity+acceleration+yaw+yaw-rate setpoints; return errors."""
+    def setpoint(t: float) -> Setpoint:
+        s = trajectory.sample(t)
+        return Setpoint(tuple(s.pos_ned_m), tuple(s.vel_ned_m_s), tuple(s.acc_ned_m_s2),
+                        float(s.yaw_rad), float(s.yaw_rate_rad_s))
+
+    # Go to the start pose first, then fly the plan on the simulation clock.
+    sp0 = setpoint(0.0)
+    sim.vehicle.set_offboard_setpoint(sp0, sim.t_s)
+    assert sim.vehicle.set_mode(FlightMode.OFFBOARD).accepted
+    for _ in range(int(10 * rate_hz)):
+        sim.vehicle.set_offboard_setpoint(sp0, sim.t_s)
+        sim.run_for(1.0 / rate_hz)
+    t0 = sim.t_s
+    horiz, vert = [], []
+    n_steps = int(math.ceil(trajectory.duration_s * rate_hz))
+    for k in range(n_steps + 1):
+        t = k / rate_hz
+        sim.vehicle.set_offboard_setpoint(setpoint(t), sim.t_s)
+        sim.run_for(1.0 / rate_hz)
+        ref = trajectory.sample(sim.t_s - t0).pos_ned_m
+        tr = sim.truth().pos_ned_m
+        horiz.append(math.hypot(tr[0] - ref[0], tr[1] - ref[1]))
+        vert.append(abs(tr[2] - ref[2]))
+    return np.array(horiz), np.array(vert)
+
+
+@pytest.fixture(scope="module")
+def paper_2d_trajectory():
+    from planner import load_mission
+
+    return plan_mission(load_mission("paper_2d")).trajectory
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("profile, rms_bound, max_bound", [("mocap", 0.05, 0.15),
+                                                           ("gnss", 0.5, None)])
+def test_paper_2d_mission_is_tracked(paper_2d_trajectory, profile, rms_bound, max_bound):
+    sim = _airborne(profile, seed=3)
+    horiz, vert = _fly_plan(sim, paper_2d_trajectory)
+    rms = float(np.sqrt(np.mean(horiz ** 2)))
+    print(f"paper_2d on {profile}: horizontal RMS {rms * 100:.2f} cm, max "
+          f"{horiz.max() * 100:.2f} cm, vertical RMS {np.sqrt(np.mean(vert ** 2)) * 100:.2f} cm"
+          f" over {paper_2d_trajectory.duration_s:.1f} s")
+    assert rms <= rms_bound
+    if max_bound is not None:
+        assert horiz.max() <= max_bound
+
+
+def test_same_seed_same_run_bit_for_bit():
+    def run(seed: int):
+        sim = Simulation(SimConfig(sensor_profile="gnss", seed=seed))
+        _ready(sim)
+        sim.vehicle.arm()
+        sim.vehicle.takeoff(2.0)
+        sim.run_for(5.0)
+        tr, est = sim.truth(), sim.estimate()
+        return tr.pos_ned_m + tr.vel_ned_m_s + est.pos_ned_m + est.vel_ned_m_s
+
+    a, b, c = run(11), run(11), run(12)
+    assert a == b
+    assert a != c
+
+
+def test_offboard_loss_fails_over_to_hold_in_time():
+    sim = _airborne("mocap")
+    params = sim.vehicle.params
+    here = sim.truth().pos_ned_m
+    sp = Setpoint(pos_ned_m=here, yaw_rad=0.0)
+    sim.vehicle.set_offboard_setpoint(sp, sim.t_s)
+    assert sim.vehicle.set_mode(FlightMode.OFFBOARD).accepted
+    for _ in range(100):
+        sim.vehicle.set_offboard_setpoint(sp, sim.t_s)
+        sim.run_for(0.02)
+    t_last = sim.vehicle.status.last_setpoint_s
+    control_period = 1.0 / sim.config.control_rate_hz
+    assert sim.run_until(lambda s: s.vehicle.status.mode is FlightMode.HOLD,
+                         params.COM_OF_LOSS_T + 1.0)
+    elapsed = sim.t_s - t_last
+    assert params.COM_OF_LOSS_T < elapsed <= params.COM_OF_LOSS_T + control_period + 1e-9
+    assert sim.vehicle.status.failsafe
+    assert any("failsafe" in e.text for e in sim.vehicle.events)
+    sim.run_for(3.0)
+    tr = sim.truth().pos_ned_m
+    assert math.dist(tr, here) < 0.2  # holding where it was
+
+
+def test_illegal_transitions_are_refused_with_a_reason():
+    sim = Simulation(SimConfig(seed=5))
+    v = sim.vehicle
+    res = v.arm()
+    assert not res.accepted and "estimator" in res.reason  # EKF not converged yet
+    _ready(sim)
+    assert "not armed" in v.takeoff().reason
+    assert "no setpoint" in v.set_mode(FlightMode.OFFBOARD).reason
+    assert v.land().accepted
+    assert "AUTO.LAND" in v.arm().reason            # PX4 refuses arming in LAND
+    assert v.set_mode(FlightMode.HOLD).accepted
+    assert v.arm().accepted and v.arm().accepted    # idempotent
+    assert v.takeoff(3.0).accepted
+    sim.run_for(3.0)
+    assert not v.status.landed
+    res = v.disarm()
+    assert not res.accepted and "in the air" in res.reason
+    assert v.status.armed
+    bad = Setpoint(pos_ned_m=(0.0, math.nan, -2.0))
+    assert "non-finite" in v.set_offboard_setpoint(bad, sim.t_s).reason
+    assert v.offboard_setpoint is None and v.rejected_setpoints == 1
+
+
+def test_land_detects_touchdown_and_disarms():
+    sim = _airborne("mocap")
+    assert sim.vehicle.land().accepted
+    assert sim.run_until(lambda s: not s.vehicle.status.armed, 30.0)
+    assert sim.vehicle.status.landed and sim.vehicle.status.mode is FlightMode.LAND
+    assert sim.truth().pos_ned_m[2] == 0.0
+    texts = [e.text for e in sim.vehicle.events]
+    assert "landing detected" in texts and "landed: auto-disarmed" in texts

@@ -20,7 +20,8 @@ Gains come from pole placement on the linearised loops (``closed_loop_poles``): 
 lateral channel is the chain y⁗ + K3 y‴ + K4 ÿ + g K1 ẏ + g K2 y = 0. The defaults
 place the lateral poles at −1.6, −2.2, −9, −11 rad/s, altitude and yaw critically
 damped at 2.5 and 4 rad/s: stable and without overshoot in the linear range. The
-saturation bounds cap the tilt the position and velocity terms alone may ask for.
+saturation bounds cap the tilt the position and velocity terms may ask for well below
+what the angle and rate terms can oppose, so large errors cannot tip the vehicle over.
 """
 
 from __future__ import annotations
@@ -54,7 +55,17 @@ def _lateral_gains(poles: tuple[float, float, float, float]) -> tuple[float, ...
 
 
 _K1, _K2, _K3, _K4 = _lateral_gains((-1.6, -2.2, -9.0, -11.0))
-_TILT_CAP_RAD = math.radians(25.0)
+# Saturation bounds, as the tilt (rad) each term alone may ask for (bound = K4 · tilt).
+# A sum of saturations behaves only if each inner term dominates the ones outside it
+# (Teel's nested-saturation condition): the position term may ask for 0.20 rad, the
+# velocity term 0.30 rad (so it can always brake what the position term started), and
+# the angle term can push back with up to 0.7 rad (40°), beyond what both together ask.
+# A large position error is then flown at a bounded speed (σ_2 / K1 ≈ 0.78 m/s) instead
+# of tipping the vehicle over.
+_VEL_TILT_RAD = 0.30
+_POS_TILT_RAD = 0.20
+_ANGLE_BOUND_RAD = 0.7
+_RATE_BOUND = 150.0
 
 
 @dataclass(frozen=True)
@@ -84,18 +95,18 @@ class AutopilotGains:
     k_phi2: float = _K2
     k_phi3: float = _K3
     k_phi4: float = _K4
-    m_phi1: float = _K4 * _TILT_CAP_RAD
-    m_phi2: float = _K4 * _TILT_CAP_RAD
-    m_phi3: float = 40.0
-    m_phi4: float = 40.0
+    m_phi1: float = _K4 * _VEL_TILT_RAD
+    m_phi2: float = _K4 * _POS_TILT_RAD
+    m_phi3: float = _RATE_BOUND
+    m_phi4: float = _K4 * _ANGLE_BOUND_RAD
     k_theta1: float = _K1
     k_theta2: float = _K2
     k_theta3: float = _K3
     k_theta4: float = _K4
-    m_theta1: float = _K4 * _TILT_CAP_RAD
-    m_theta2: float = _K4 * _TILT_CAP_RAD
-    m_theta3: float = 40.0
-    m_theta4: float = 40.0
+    m_theta1: float = _K4 * _VEL_TILT_RAD
+    m_theta2: float = _K4 * _POS_TILT_RAD
+    m_theta3: float = _RATE_BOUND
+    m_theta4: float = _K4 * _ANGLE_BOUND_RAD
     tilt_max_rad: float = math.radians(35.0)
 
     def set(self, name: str, value: float) -> None:

@@ -74,11 +74,33 @@ def test_yaw_error_is_wrapped():
 
 
 def test_large_step_is_bounded_by_the_saturations():
-    """20 m away: the saturations cap the tilt, the vehicle still arrives."""
-    body_log = _fly(Setpoint(pos_ned_m=(20.0, 0.0, -5.0), yaw_rad=0.0), 25.0,
-                    RigidBodyState(d=-5.0, on_ground=False))
-    assert abs(body_log[-1][0] - 20.0) < 0.05
-    assert max(r[0] for r in body_log) < 20.5
+    """20 m away with a 90° turn: the saturations cap tilt and speed; no overshoot, no flip.
+
+    (Before the bounds obeyed the nested-saturation condition, a 10 m step flipped it.)
+    """
+    body = RigidBody(AF, RigidBodyState(d=-5.0, on_ground=False))
+    ap = Autopilot(AF)
+    hover = AF.weight_n / 4
+    body.motors.f1 = body.motors.f2 = body.motors.f3 = body.motors.f4 = hover
+    sp = Setpoint(pos_ned_m=(20.0, 0.0, -5.0), yaw_rad=math.pi / 2)
+    cmd = (hover,) * 4
+    north, tilt, speed = [], [], []
+    for k in range(40 * 500):
+        s = body.state
+        if k % 2 == 0:
+            out = ap.update(sp, AutopilotInput((s.n, s.e, s.d), (s.vn, s.ve, s.vd), s.psi,
+                                               s.theta, s.phi, s.psi_dot, s.theta_dot,
+                                               s.phi_dot))
+            cmd = mix(AF, out.thrust_n, out.tau_psi_nm, out.tau_theta_nm, out.tau_phi_nm)
+        body.step(cmd, 1 / 500)
+        north.append(s.n)
+        tilt.append(max(abs(s.theta), abs(s.phi)))
+        speed.append(math.hypot(s.vn, s.ve))
+    assert abs(north[-1] - 20.0) < 0.05
+    assert max(north) < 20.2
+    assert max(tilt) < math.radians(40.0)
+    assert max(speed) < 1.2  # cruise near σ_2 / K1 ≈ 0.78 m/s (plus drag, coupling)
+    assert abs(body.state.d + 5.0) < 0.05
 
 
 def test_saturation_and_gain_ranges():

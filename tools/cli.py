@@ -15,6 +15,7 @@ import sys
 #: and ``run(args) -> int``.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("planner.cli", "plan a minimum-time trajectory for a mission file"),
+    "sim": ("sim.cli", "run the simulated vehicle as a MAVLink server on UDP loopback"),
 }
 
 

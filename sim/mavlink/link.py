@@ -1,0 +1,146 @@
+"""One UDP link: a loopback socket, a MAVLink 2 encoder and a per-datagram parser.
+
+PX4 SITL conventions (``mavlink-contract.md`` §1): the link binds 127.0.0.1:port and
+sends to a default remote until a valid frame arrives; from then on it answers the
+last sender, from the same socket, so both ``udpin`` and ``udpout`` clients work.
+
+Each datagram is parsed on its own with pymavlink's robust parser: garbage, bad CRCs,
+unknown incompat flags, bad signatures and frames cut short are dropped and counted by
+kind (``DropCounters``), and parsing resumes at the next frame. Loopback only.
+"""
+
+from __future__ import annotations
+
+import errno
+import socket
+import time
+from collections import Counter
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from sim.mavlink.signing import UNSIGNED_ALLOWED
+
+LOOPBACK = "127.0.0.1"
+MAX_DATAGRAMS_PER_POLL = 2000
+
+DROP_KINDS = ("garbage", "bad_crc", "bad_incompat_flags", "bad_signature", "malformed",
+              "truncated", "unknown_msgid", "wrong_target", "rejected_setpoint",
+              "rejected_command", "rejected_param", "send_error")
+
+
+def classify_bad_data(reason: str) -> str:
+    """The drop kind of a pymavlink MAVLink_bad_data reason."""
+    if "prefix" in reason:
+        return "garbage"
+    if "CRC" in reason:
+        return "bad_crc"
+    if "incompat_flags" in reason:
+        return "bad_incompat_flags"
+    if "signature" in reason:
+        return "bad_signature"
+    return "malformed"
+
+
+class DropCounters(Counter):
+    """Counts of dropped input by kind; ``first(kind)`` is true once per kind."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._reported: set[str] = set()
+
+    def add(self, kind: str, n: int = 1) -> bool:
+        """Count ``n`` drops of ``kind``; True if this is the first of its kind."""
+        self[kind] += n
+        if kind in self._reported:
+            return False
+        self._reported.add(kind)
+        return True
+
+
+class UdpLink:
+    """A MAVLink link on a loopback UDP socket."""
+
+    def __init__(self, name: str, bind_port: int, default_remote_port: int,
+                 system_id: int = 1, component_id: int = 1,
+                 signing_key: bytes | None = None) -> None:
+        self.name = name
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((LOOPBACK, bind_port))
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+        self.remote: tuple[str, int] = (LOOPBACK, default_remote_port)
+        self.peer_known = False
+        self.encoder = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.parser = mavlink2.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.drops = DropCounters()
+        self.sent = 0
+        self.received = 0
+        if signing_key is not None:
+            self._setup_signing(signing_key)
+
+    def _setup_signing(self, key: bytes) -> None:
+        for mav in (self.encoder, self.parser):
+            mav.signing.secret_key = key
+            mav.signing.allow_unsigned_callback = lambda _mav, msg_id: msg_id in UNSIGNED_ALLOWED
+        self.encoder.signing.sign_outgoing = True
+        self.encoder.signing.link_id = 0
+        # 10 µs units since 2015-01-01, as the signing specification asks.
+        self.encoder.signing.timestamp = int((time.time() - 1420070400) * 100_000)
+
+    def send(self, msg) -> None:
+        """Encode and send one message to the current remote."""
+        buf = msg.pack(self.encoder)
+        self.encoder.seq = (self.encoder.seq + 1) % 256
+        try:
+            self.sock.sendto(buf, self.remote)
+            self.sent += 1
+        except OSError:
+            # Nobody listening (ECONNREFUSED on loopback) or a full buffer: count, go on.
+            self.drops.add("send_error")
+
+    def receive(self) -> list[tuple[object, tuple[str, int]]]:
+        """Every valid message waiting on the socket, with its sender (bounded per call)."""
+        out = []
+        for _ in range(MAX_DATAGRAMS_PER_POLL):
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except BlockingIOError:
+                break
+            except OSError as exc:
+                if exc.errno in (errno.ECONNREFUSED, errno.ECONNRESET):
+                    continue  # an ICMP error from an earlier send; not input
+                raise
+            msgs = self._parse_datagram(data)
+            if msgs:
+                self.remote = addr
+                self.peer_known = True
+            out.extend((m, addr) for m in msgs)
+        return out
+
+    def _parse_datagram(self, data: bytes) -> list:
+        p = self.parser
+        p.buf = bytearray()
+        p.buf_index = 0
+        p.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        p.have_prefix_error = False
+        good = []
+        try:
+            msgs = p.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - pymavlink raises bare errors on odd input
+            self.drops.add("malformed")
+            return good
+        for m in msgs:
+            if isinstance(m, mavlink2.MAVLink_bad_data):
+                self.drops.add(classify_bad_data(str(getattr(m, "reason", ""))))
+            elif isinstance(m, mavlink2.MAVLink_unknown):
+                self.drops.add("unknown_msgid")
+            else:
+                good.append(m)
+        if p.buf_len() > 0:
+            self.drops.add("truncated")
+        self.received += len(good)
+        return good
+
+    def close(self) -> None:
+        self.sock.close()

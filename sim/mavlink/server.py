@@ -1,0 +1,439 @@
+"""The MAVLink vehicle: a ``Simulation`` served over UDP with PX4 SITL conventions.
+
+One thread, one loop: step the simulation to where the wall clock × ``speedup`` says
+it should be, send the telemetry that fell due on the simulation clock, read and
+handle whatever arrived, sleep in ``select`` until the next tick. Clients can neither
+block nor slow it: sockets are non-blocking, input per poll is bounded, and a handler
+that fails on a strange message drops that message, never the loop.
+
+Ports for instance N (``mavlink-contract.md`` §1): the API/offboard link binds
+127.0.0.1:14580+N and first sends to 14540+N; the GCS link binds 18570+N and first
+sends to 14550. Each then answers whoever spoke last.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as m
+
+from sim.mavlink import telemetry
+from sim.mavlink.commands import Command, handle_command
+from sim.mavlink.geo import Home
+from sim.mavlink.link import DROP_KINDS, DropCounters, UdpLink
+from sim.mavlink.offboard import SetpointError, decode_global, decode_local
+from sim.mavlink.parameters import MAV_PARAM_TYPE_REAL32, ParamTable
+from sim.mavlink.vehicle_params import build_param_table
+from sim.simulation import Simulation
+
+SYSTEM_ID = 1
+COMPONENT_ID = 1  # MAV_COMP_ID_AUTOPILOT1: MAVSDK only accepts an autopilot on 1
+API_BIND, API_REMOTE, GCS_BIND, GCS_REMOTE = 14580, 14540, 18570, 14550
+MAX_BATCH_S = 0.05         # simulated seconds stepped between two input polls
+SEVERITY = {"critical": m.MAV_SEVERITY_CRITICAL, "warning": m.MAV_SEVERITY_WARNING,
+            "info": m.MAV_SEVERITY_INFO}
+FTP_NAK, FTP_ACK, FTP_FILE_NOT_FOUND = 129, 128, 10
+
+
+@dataclass(frozen=True)
+class ServerConfig:
+    """Addressing and pacing. Ports default to PX4 SITL's for ``instance``; 0 = any free."""
+
+    instance: int = 0
+    speedup: float = 1.0
+    home: Home = Home()
+    signing_key: bytes | None = None
+    api_port: int | None = None
+    api_remote_port: int | None = None
+    gcs_port: int | None = None
+    gcs_remote_port: int | None = None
+    gcs: bool = True
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.speedup) and 0.01 <= self.speedup <= 10_000):
+            raise ValueError(f"speedup must be in 0.01..10000, got {self.speedup}")
+        if not 0 <= self.instance <= 99:
+            raise ValueError(f"instance must be in 0..99, got {self.instance}")
+
+
+class _Stream:
+    __slots__ = ("builder", "interval_us", "default_us", "next_us")
+
+    def __init__(self, builder, hz: float) -> None:
+        self.builder = builder
+        self.default_us = int(1e6 / hz) if hz > 0 else -1
+        self.interval_us = self.default_us
+        self.next_us = 0
+
+
+class VehicleServer:
+    """A simulated PX4-flavoured vehicle on UDP loopback."""
+
+    def __init__(self, sim: Simulation, config: ServerConfig | None = None) -> None:
+        self.sim = sim
+        self.config = cfg = config or ServerConfig()
+        self.home = cfg.home
+        n = cfg.instance
+        self.api = UdpLink("api", API_BIND + n if cfg.api_port is None else cfg.api_port,
+                           API_REMOTE + n if cfg.api_remote_port is None else cfg.api_remote_port,
+                           SYSTEM_ID, COMPONENT_ID, cfg.signing_key)
+        self.links = [self.api]
+        if cfg.gcs:
+            self.gcs = UdpLink("gcs", GCS_BIND + n if cfg.gcs_port is None else cfg.gcs_port,
+                               GCS_REMOTE if cfg.gcs_remote_port is None else cfg.gcs_remote_port,
+                               SYSTEM_ID, COMPONENT_ID, cfg.signing_key)
+            self.links.append(self.gcs)
+        self.streams = {link.name: {mid: _Stream(b, api_hz if link.name == "api" else gcs_hz)
+                                    for mid, (b, api_hz, gcs_hz) in telemetry.STREAMS.items()}
+                        for link in self.links}
+        self.params: ParamTable = build_param_table(self)
+        self.unix_epoch_us = int(time.time() * 1e6)
+        self.load = 0.0
+        self.lag_s = 0.0
+        self.running = False
+        self._events_sent = 0
+        self._next_due_us = 0
+        self._pending_replies: list = []
+        self.telemetry_errors = DropCounters()
+
+    # -- clocks -------------------------------------------------------------------------
+
+    @property
+    def time_usec(self) -> int:
+        return self.sim.time_us
+
+    @property
+    def time_boot_ms(self) -> int:
+        return self.sim.time_us // 1000
+
+    @property
+    def unix_time_usec(self) -> int:
+        return self.unix_epoch_us + self.sim.time_us
+
+    # -- state the telemetry reports ----------------------------------------------------
+
+    def prearm_ok(self) -> bool:
+        st = self.sim.vehicle.status
+        return self.sim.ekf.estimate().healthy and (st.armed or st.landed)
+
+    def battery_remaining_pct(self) -> int:
+        return max(0, 100 - int(self.sim.t_s / 12.0))  # a 20-minute battery
+
+    def test_ratios(self) -> dict[str, float]:
+        """Largest innovation test ratio of each kind's latest fusion (ESTIMATOR_STATUS)."""
+        out = {}
+        ekf = self.sim.ekf
+        fix, baro, mag = (ekf.innovation(k) for k in ("position", "baro", "mag"))
+        if fix is not None:
+            r = fix.test_ratio
+            out["pos_horiz"] = max(r[0], r[1])
+            out["pos_vert"] = r[2]
+            if len(r) >= 6:
+                out["vel"] = max(r[3:6])
+        if baro is not None:
+            out["pos_vert"] = max(out.get("pos_vert", 0.0), *baro.test_ratio)
+        if mag is not None:
+            out["mag"] = max(mag.test_ratio)
+        return out
+
+    def drop_summary(self) -> dict[str, int]:
+        out = dict.fromkeys(DROP_KINDS, 0)
+        for link in self.links:
+            for kind, count in link.drops.items():
+                out[kind] = out.get(kind, 0) + count
+        return out
+
+    def total_drops(self) -> int:
+        return sum(v for k, v in self.drop_summary().items() if k != "send_error")
+
+    # -- sending ------------------------------------------------------------------------
+
+    def _send_all(self, msg) -> None:
+        for link in self.links:
+            link.send(msg)
+
+    def statustext(self, text: str, severity: int = m.MAV_SEVERITY_INFO) -> None:
+        self._send_all(m.MAVLink_statustext_message(severity, text[:50].encode("ascii",
+                                                                              "replace")))
+
+    def _drop(self, link: UdpLink, kind: str, detail: str = "") -> None:
+        if link.drops.add(kind):
+            self.statustext(f"dropped {kind}" + (f": {detail}" if detail else ""),
+                            m.MAV_SEVERITY_WARNING)
+
+    def _telemetry_due(self) -> None:
+        now = self.sim.time_us
+        if now < self._next_due_us:
+            return
+        nxt = now + 1_000_000
+        for link in self.links:
+            for stream in self.streams[link.name].values():
+                if stream.interval_us <= 0:
+                    continue
+                if now >= stream.next_us:
+                    self._send_built(link, stream.builder)
+                    # Keep the phase, but never send a burst to catch up.
+                    stream.next_us = max(stream.next_us + stream.interval_us, now + 1)
+                nxt = min(nxt, stream.next_us)
+        self._next_due_us = nxt
+
+    def _send_built(self, link: UdpLink, builder) -> None:
+        """Build one telemetry message and send it; a failing builder is reported once."""
+        try:
+            msg = builder(self)
+        except Exception as exc:  # noqa: BLE001 - telemetry never stops the vehicle
+            name = getattr(builder, "__name__", "?")
+            if self.telemetry_errors.add(name):
+                print(f"mintime sim: telemetry {name} failed: {exc!r}", file=sys.stderr)
+            return
+        if msg is not None:
+            link.send(msg)
+
+    def _flush_events(self) -> None:
+        events = self.sim.vehicle.events
+        while self._events_sent < len(events):
+            ev = events[self._events_sent]
+            self.statustext(ev.text, SEVERITY.get(ev.severity, m.MAV_SEVERITY_INFO))
+            self._events_sent += 1
+
+    # -- commands the command layer calls back ------------------------------------------
+
+    def set_message_interval(self, link: UdpLink, msg_id: float, interval_us: float):
+        if not (math.isfinite(msg_id) and math.isfinite(interval_us)):
+            return m.MAV_RESULT_DENIED, "SET_MESSAGE_INTERVAL: parameters not finite"
+        stream = self.streams[link.name].get(int(msg_id))
+        if stream is None:
+            return m.MAV_RESULT_DENIED, f"SET_MESSAGE_INTERVAL: message {int(msg_id)} unknown"
+        if interval_us == 0:
+            stream.interval_us = stream.default_us
+        elif interval_us < 0:
+            stream.interval_us = -1
+        else:
+            stream.interval_us = max(1000, int(interval_us))  # at most 1 kHz
+        stream.next_us = self.sim.time_us
+        self._next_due_us = 0
+        return m.MAV_RESULT_ACCEPTED, ""
+
+    def request_message(self, link: UdpLink, msg_id: float):
+        if not math.isfinite(msg_id):
+            return m.MAV_RESULT_DENIED, "REQUEST_MESSAGE: message id not finite"
+        mid = int(msg_id)
+        builder = telemetry.ON_REQUEST.get(mid)
+        if builder is None and mid in telemetry.STREAMS:
+            builder = telemetry.STREAMS[mid][0]
+        if builder is None:
+            return m.MAV_RESULT_DENIED, f"REQUEST_MESSAGE: message {mid} unknown"
+        self._pending_replies.append((link, builder))
+        return m.MAV_RESULT_ACCEPTED, ""
+
+    # -- receiving ----------------------------------------------------------------------
+
+    def _poll(self) -> None:
+        for link in self.links:
+            for msg, _addr in link.receive():
+                self._pending_replies = []
+                try:
+                    self._handle(link, msg)
+                except Exception as exc:  # noqa: BLE001 - one bad message never stops us
+                    self._drop(link, "malformed", f"{msg.get_type()}: {exc}"[:40])
+                for rlink, builder in self._pending_replies:
+                    self._send_built(rlink, builder)
+
+    def _for_us(self, msg) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        return ts in (0, SYSTEM_ID) and tc in (0, COMPONENT_ID)
+
+    def _handle(self, link: UdpLink, msg) -> None:
+        mid = msg.get_msgId()
+        if mid in (m.MAVLINK_MSG_ID_HEARTBEAT, m.MAVLINK_MSG_ID_REQUEST_DATA_STREAM,
+                   m.MAVLINK_MSG_ID_RADIO_STATUS, m.MAVLINK_MSG_ID_SYSTEM_TIME):
+            return
+        if not self._for_us(msg):
+            link.drops.add("wrong_target")  # silently: another vehicle's traffic
+            return
+        handler = self._HANDLERS.get(mid)
+        if handler is not None:
+            handler(self, link, msg)
+
+    def _on_command(self, link: UdpLink, msg) -> None:
+        cmd = Command.from_long(msg) if msg.get_msgId() == m.MAVLINK_MSG_ID_COMMAND_LONG \
+            else Command.from_int(msg)
+        result, reason = handle_command(self, link, cmd)
+        if reason and result != m.MAV_RESULT_ACCEPTED:
+            link.drops.add("rejected_command")
+        link.send(m.MAVLink_command_ack_message(cmd.command, result, 0, 0, cmd.source_system,
+                                                cmd.source_component))
+        self._flush_events()
+
+    def _on_setpoint(self, link: UdpLink, msg) -> None:
+        est = self.sim.ekf.estimate()
+        try:
+            if msg.get_msgId() == m.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+                sp = decode_local(msg, est.pos_ned_m, est.psi_rad)
+            else:
+                sp = decode_global(msg, self.home)
+        except SetpointError as exc:
+            self._drop(link, "rejected_setpoint", str(exc)[:35])
+            return
+        res = self.sim.vehicle.set_offboard_setpoint(sp, self.sim.t_s)
+        if not res.accepted:
+            self._drop(link, "rejected_setpoint", res.reason[:35])
+
+    def _send_param(self, link: UdpLink, i: int) -> None:
+        link.send(m.MAVLink_param_value_message(*self.params.wire_value(i)))
+
+    def _on_param_request_read(self, link: UdpLink, msg) -> None:
+        if msg.param_index >= 0:
+            i = msg.param_index if msg.param_index < len(self.params) else None
+        else:
+            name = msg.param_id.decode("ascii", "replace") if isinstance(msg.param_id, bytes) \
+                else str(msg.param_id)
+            i = self.params.index_of(name.rstrip("\x00"))
+        if i is not None:
+            self._send_param(link, i)  # unknown: no answer, as PX4
+
+    def _on_param_request_list(self, link: UdpLink, _msg) -> None:
+        for i in range(len(self.params)):
+            self._send_param(link, i)
+
+    def _on_param_set(self, link: UdpLink, msg) -> None:
+        name = msg.param_id.decode("ascii", "replace") if isinstance(msg.param_id, bytes) \
+            else str(msg.param_id)
+        name = name.rstrip("\x00")
+        reason = self.params.set_from_wire(name, msg.param_value, msg.param_type
+                                           or MAV_PARAM_TYPE_REAL32)
+        if reason:
+            self._drop(link, "rejected_param")
+            self.statustext(f"param set refused: {reason}"[:50], m.MAV_SEVERITY_WARNING)
+        i = self.params.index_of(name)
+        if i is not None:
+            self._send_param(link, i)  # echo the value in force
+
+    def _on_ftp(self, link: UdpLink, msg) -> None:
+        payload = bytes(msg.payload)
+        seq = payload[0] | payload[1] << 8
+        session, opcode = payload[2], payload[3]
+        reply = bytearray(251)
+        reply[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
+        reply[2] = session
+        if opcode in (1, 2):  # TerminateSession, ResetSessions: nothing to do, ACK
+            reply[3], reply[4], reply[5] = FTP_ACK, 0, opcode
+        else:                 # no file system: NAK so clients fall back at once
+            reply[3], reply[4], reply[5] = FTP_NAK, 1, opcode
+            reply[12] = FTP_FILE_NOT_FOUND
+        link.send(m.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(),
+                                                           msg.get_srcComponent(), list(reply)))
+
+    def _on_mission_request_list(self, link: UdpLink, msg) -> None:
+        link.send(m.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                  0, getattr(msg, "mission_type", 0)))
+
+    def _on_mission_count(self, link: UdpLink, msg) -> None:
+        result = m.MAV_MISSION_ACCEPTED if msg.count == 0 else m.MAV_MISSION_UNSUPPORTED
+        link.send(m.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                result, getattr(msg, "mission_type", 0)))
+
+    def _on_mission_clear_all(self, link: UdpLink, msg) -> None:
+        link.send(m.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                m.MAV_MISSION_ACCEPTED,
+                                                getattr(msg, "mission_type", 0)))
+
+    def _on_timesync(self, link: UdpLink, msg) -> None:
+        if msg.tc1 == 0:
+            link.send(m.MAVLink_timesync_message(self.sim.time_us * 1000, msg.ts1))
+
+    def _on_ping(self, link: UdpLink, msg) -> None:
+        if msg.target_system == 0:
+            link.send(m.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(),
+                                             msg.get_srcComponent()))
+
+    _HANDLERS: dict[int, Callable] = {
+        m.MAVLINK_MSG_ID_COMMAND_LONG: _on_command,
+        m.MAVLINK_MSG_ID_COMMAND_INT: _on_command,
+        m.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: _on_setpoint,
+        m.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT: _on_setpoint,
+        m.MAVLINK_MSG_ID_PARAM_REQUEST_READ: _on_param_request_read,
+        m.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: _on_param_request_list,
+        m.MAVLINK_MSG_ID_PARAM_SET: _on_param_set,
+        m.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: _on_ftp,
+        m.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: _on_mission_request_list,
+        m.MAVLINK_MSG_ID_MISSION_COUNT: _on_mission_count,
+        m.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: _on_mission_clear_all,
+        m.MAVLINK_MSG_ID_TIMESYNC: _on_timesync,
+        m.MAVLINK_MSG_ID_PING: _on_ping,
+    }
+
+    # -- the loop -----------------------------------------------------------------------
+
+    def step(self) -> None:
+        """One physics tick plus the telemetry and events it makes due."""
+        self.sim.step()
+        self._telemetry_due()
+        if self._events_sent < len(self.sim.vehicle.events):
+            self._flush_events()
+
+    def poll(self) -> None:
+        """Read and handle every waiting message (bounded)."""
+        self._poll()
+
+    def run(self, should_stop: Callable[[], bool] = lambda: False,
+            duration_s: float | None = None,
+            on_status: Callable[[VehicleServer], None] | None = None,
+            status_every_s: float = 1.0) -> None:
+        """Serve until ``should_stop()`` (checked every poll) or ``duration_s`` of sim time."""
+        rate = self.sim.config.physics_rate_hz
+        speed = self.config.speedup
+        wall0 = time.monotonic()
+        tick0 = self.sim.tick
+        end_tick = None if duration_s is None else tick0 + round(duration_s * rate)
+        max_batch = max(1, round(MAX_BATCH_S * rate))
+        next_status = time.monotonic() + status_every_s
+        busy = 0.0
+        window0 = time.monotonic()
+        self.running = True
+        try:
+            while not should_stop():
+                now = time.monotonic()
+                target = tick0 + int((now - wall0) * speed * rate)
+                if end_tick is not None:
+                    target = min(target, end_tick)
+                behind = (target - self.sim.tick) / rate
+                if behind > 1.0:   # cannot keep up: slip the clock rather than burst
+                    self.lag_s += behind - 1.0
+                    wall0 += (behind - 1.0) / (speed)
+                    target = self.sim.tick + rate
+                t_busy = time.monotonic()
+                for _ in range(min(max_batch, max(0, target - self.sim.tick))):
+                    self.step()
+                self._poll()
+                busy += time.monotonic() - t_busy
+                if end_tick is not None and self.sim.tick >= end_tick:
+                    break
+                if on_status and time.monotonic() >= next_status:
+                    self.load = busy / max(1e-9, time.monotonic() - window0)
+                    busy, window0 = 0.0, time.monotonic()
+                    on_status(self)
+                    next_status += status_every_s
+                # Sleep until the next tick is due, waking at once on input.
+                due = wall0 + (self.sim.tick + 1 - tick0) / (speed * rate)
+                wait = due - time.monotonic()
+                if wait > 0 and self.sim.tick >= target:
+                    select.select([lk.sock for lk in self.links], [], [], min(wait, 0.05))
+        finally:
+            self.running = False
+
+    def close(self) -> None:
+        for link in self.links:
+            link.close()
+
+    def __enter__(self) -> VehicleServer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,60 @@
+"""The vehicle's parameter table: what ``PARAM_REQUEST_LIST`` lists and PARAM_SET sets.
+
+PX4 names where PX4 has the same parameter (``COM_OF_LOSS_T``, ``MIS_TAKEOFF_ALT``,
+``MPC_LAND_SPEED``, ...; PX4 units), read-only identity parameters PX4 clients look at
+(``MAV_SYS_ID``, ``SYS_AUTOSTART`` 10015 = Iris SITL), the autopilot's Eq. 27-32 gains
+and saturation bounds as ``MT_<GAIN>`` (``MT_K_PHI1``, ``MT_M_THETA2``; ranges from
+``sim.autopilot.PARAMS``), and the sensor profile's figures as read-only ``SIM_*``
+values (``SensorProfile.parameters``; they describe the running simulation: change them
+with ``--profile``).
+"""
+
+from __future__ import annotations
+
+from sim.autopilot import PARAMS as GAIN_PARAMS
+from sim.mavlink.parameters import (
+    MAV_PARAM_TYPE_INT32,
+    MAV_PARAM_TYPE_REAL32,
+    ParamSpec,
+    ParamTable,
+)
+
+_VEHICLE = {
+    "COM_OF_LOSS_T": (0.1, 60.0, "offboard setpoint timeout before failsafe (s)"),
+    "MIS_TAKEOFF_ALT": (0.5, 100.0, "takeoff altitude above home (m)"),
+    "MPC_TKO_SPEED": (0.1, 5.0, "takeoff climb speed (m/s)"),
+    "MPC_LAND_SPEED": (0.1, 3.0, "landing descent speed (m/s)"),
+    "COM_DISARM_LAND": (-1.0, 20.0, "auto-disarm delay after landing (s)"),
+    "COM_DISARM_PRFLT": (-1.0, 60.0, "auto-disarm if no takeoff after arming (s)"),
+    "LNDMC_Z_VEL_MAX": (0.05, 2.0, "land detector: max vertical speed (m/s)"),
+    "LNDMC_XY_VEL_MAX": (0.05, 3.0, "land detector: max horizontal speed (m/s)"),
+}
+
+
+def _attr_spec(name: str, obj, attr: str, lo: float, hi: float, doc: str) -> ParamSpec:
+    return ParamSpec(name, MAV_PARAM_TYPE_REAL32, lambda: getattr(obj, attr),
+                     lambda v: setattr(obj, attr, float(v)), lo, hi, doc)
+
+
+def _const(name: str, value: float, kind: int, doc: str) -> ParamSpec:
+    return ParamSpec(name, kind, lambda: value, None, doc=doc)
+
+
+def build_param_table(server) -> ParamTable:
+    sim = server.sim
+    specs = [
+        _const("MAV_SYS_ID", 1, MAV_PARAM_TYPE_INT32, "MAVLink system id"),
+        _const("MAV_TYPE", 2, MAV_PARAM_TYPE_INT32, "MAV_TYPE_QUADROTOR"),
+        _const("SYS_AUTOSTART", 10015, MAV_PARAM_TYPE_INT32, "airframe (PX4 Iris SITL)"),
+    ]
+    for name, (lo, hi, doc) in _VEHICLE.items():
+        specs.append(_attr_spec(name, sim.vehicle.params, name, lo, hi, doc))
+    gains = sim.autopilot.gains
+    for attr, spec in GAIN_PARAMS.items():
+        specs.append(ParamSpec(f"MT_{attr.upper()}", MAV_PARAM_TYPE_REAL32,
+                               lambda a=attr: getattr(gains, a),
+                               lambda v, a=attr: gains.set(a, v), spec.lo, spec.hi, spec.doc))
+    for key, value in sorted(sim.sensors.profile.parameters().items()):
+        specs.append(_const(key, float(value), MAV_PARAM_TYPE_REAL32,
+                            f"sensor profile {sim.sensors.profile.name}: {key}"))
+    return ParamTable(specs)

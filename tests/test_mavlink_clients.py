@@ -1,0 +1,168 @@
+"""Existing MAVLink clients fly `mintime sim` unchanged: MAVSDK-Python 4.x and MAVProxy.
+
+These are the integration tests of the wire seam, run as a user runs the clients, over
+real UDP on 127.0.0.1, each against its own vehicle process on free ports.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import os
+import select
+import subprocess
+import sys
+import time
+
+import pytest
+from sitl import start_vehicle
+
+mavsdk = pytest.importorskip("mavsdk")
+
+
+async def _within(awaitable, timeout_s: float, what: str):
+    try:
+        return await asyncio.wait_for(awaitable, timeout_s)
+    except TimeoutError:
+        raise AssertionError(f"timed out after {timeout_s} s waiting for {what}") from None
+
+
+async def _first(agen, cond, timeout_s: float, what: str):
+    async def scan():
+        async for value in agen:
+            if cond(value):
+                return value
+        return None
+    return await _within(scan(), timeout_s, what)
+
+
+async def _mavsdk_flight(port: int) -> dict:
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.offboard import OffboardAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+    from mavsdk.plugins.offboard import PositionNedYaw
+    from mavsdk.plugins.telemetry import FlightMode, LandedState
+
+    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    seen = {}
+    async with Mavsdk(cfg) as sdk:
+        await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        system = await sdk.first_autopilot(timeout_s=20.0)
+        assert system is not None, "MAVSDK found no autopilot"
+        tel, act, off = TelemetryAsync(system), ActionAsync(system), OffboardAsync(system)
+        health = await _first(tel.subscribe_health(),
+                              lambda h: h.is_armable and h.is_local_position_ok
+                              and h.is_global_position_ok and h.is_home_position_ok,
+                              60, "health ok")
+        seen["health"] = health
+        home = await _first(tel.subscribe_home(), lambda h: math.isfinite(h.latitude_deg),
+                            20, "home")
+        seen["home"] = (home.latitude_deg, home.longitude_deg)
+        pos = await _first(tel.subscribe_position(), lambda p: math.isfinite(p.latitude_deg),
+                           10, "position")
+        seen["position"] = pos
+        pv = await tel.position_velocity_ned()
+        att = await tel.attitude_euler()
+        assert math.isfinite(pv.position.north_m) and math.isfinite(att.yaw_deg)
+        assert await tel.landed_state() == LandedState.ON_GROUND
+        assert await tel.health_all_ok()
+
+        await _within(act.arm(), 10, "arm")
+        await _first(tel.subscribe_armed(), bool, 10, "armed")
+        await _within(act.takeoff(), 10, "takeoff")
+        await _first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.TAKEOFF, 10,
+                     "TAKEOFF mode")
+        await _first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 60,
+                     "HOLD after takeoff")
+        assert await tel.in_air()
+
+        await off.set_position_ned(PositionNedYaw(0.0, 0.0, -2.5, 0.0))
+        await _within(off.start(), 10, "offboard start")
+        await _first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD, 10,
+                     "OFFBOARD mode")
+        reached = []
+        for target in ((3.0, 2.0, -3.0, 45.0), (-2.0, 4.0, -2.0, -30.0)):
+            await off.set_position_ned(PositionNedYaw(*target))
+            p = await _first(tel.subscribe_position_velocity_ned(),
+                             lambda pv, t=target: math.dist(
+                                 (pv.position.north_m, pv.position.east_m, pv.position.down_m),
+                                 t[:3]) < 0.2, 60, f"reach {target}")
+            a = await tel.attitude_euler()
+            reached.append(((p.position.north_m, p.position.east_m, p.position.down_m),
+                            a.yaw_deg))
+        seen["reached"] = reached
+        await _within(off.stop(), 10, "offboard stop")
+        await _first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 10,
+                     "HOLD after offboard stop")
+        await _within(act.land(), 10, "land")
+        await _first(tel.subscribe_landed_state(), lambda s: s == LandedState.ON_GROUND, 90,
+                     "on ground")
+        await _first(tel.subscribe_armed(), lambda a: not a, 30, "auto-disarm")
+        await _within(act.disarm(), 10, "disarm when already disarmed")
+    return seen
+
+
+@pytest.mark.slow
+def test_mavsdk_flies_the_vehicle():
+    v = start_vehicle(speedup=4.0, gcs=False)
+    try:
+        seen = asyncio.run(asyncio.wait_for(_mavsdk_flight(v.api_client_port), 300))
+    finally:
+        v.stop()
+    assert seen["home"] == pytest.approx((47.397742, 8.545594), abs=1e-6)
+    (p1, yaw1), (p2, yaw2) = seen["reached"]
+    assert abs(yaw1 - 45.0) < 5.0 and abs(yaw2 + 30.0) < 5.0
+
+
+def _read_until(proc, needle: str, timeout_s: float, buf: list[str]) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([proc.stdout], [], [], max(0.0, deadline - time.monotonic()))
+        if not ready:
+            break
+        line = proc.stdout.readline()
+        if not line:
+            break
+        buf.append(line)
+        if needle in line:
+            return True
+    return False
+
+
+@pytest.mark.slow
+def test_mavproxy_lists_parameters_and_arms():
+    pytest.importorskip("MAVProxy")
+    v = start_vehicle(speedup=2.0)
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "MAVProxy.mavproxy", f"--master=udpin:127.0.0.1:{v.gcs_client_port}",
+         "--no-state", "--nowait"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        env=env)
+    out: list[str] = []
+    try:
+        assert _read_until(proc, "Received", 60, out), "".join(out[-20:])  # parameters
+        proc.stdin.write("param show MIS_TAKEOFF_ALT\n")
+        proc.stdin.flush()
+        assert _read_until(proc, "MIS_TAKEOFF_ALT", 20, out), "".join(out[-20:])
+        proc.stdin.write("param show SYS_AUTOSTART\n")
+        proc.stdin.flush()
+        assert _read_until(proc, "10015", 20, out), "".join(out[-20:])
+        # Wait until the EKF is ready, then arm.
+        deadline = time.monotonic() + 60
+        armed = False
+        while time.monotonic() < deadline and not armed:
+            proc.stdin.write("arm throttle\n")
+            proc.stdin.flush()
+            armed = _read_until(proc, "ARMED", 5, out)
+        assert armed, "".join(out[-30:])
+    finally:
+        if proc.poll() is None:
+            proc.stdin.close()
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=10)
+        v.stop()

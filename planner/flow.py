@@ -17,6 +17,9 @@ All arrays are in the 3D layout: state [x y z θ ψ V], control [θ̇ ψ̇ V̇].
 
 from __future__ import annotations
 
+import cmath
+import math
+
 import numpy as np
 
 _SERIES_RADIUS = 0.1
@@ -123,3 +126,47 @@ def replay(x0: np.ndarray, controls: np.ndarray, h: float) -> np.ndarray:
     for k, u in enumerate(controls):
         out[k + 1] = propagate(out[k], u, h)
     return out
+
+
+# -- one state at a time, in plain floats (the bridge samples at 50 Hz × speed-up) -------
+
+def _phi12_scalar(z: complex) -> tuple[complex, complex]:
+    if abs(z) >= _SERIES_RADIUS:
+        ez = cmath.exp(z)
+        return (ez - 1.0) / z, (ez - 1.0 - z) / (z * z)
+    p1 = p2 = 0j
+    term = 1.0 + 0j
+    for k in range(_SERIES_TERMS):
+        p1 += term / (k + 1)
+        p2 += term / ((k + 1) * (k + 2))
+        term = term * z / (k + 1)
+    return p1, p2
+
+
+def _integral_scalar(v0: float, accel: float, phase0: float, rate: float,
+                     tau: float) -> complex:
+    phi1, phi2 = _phi12_scalar(1j * rate * tau)
+    return cmath.exp(1j * phase0) * tau * (v0 * phi1 + accel * tau * (phi1 - phi2))
+
+
+def propagate_one(state, control, tau: float) -> tuple[float, ...]:
+    """``propagate`` for one state (6 floats) and one control (3 floats), no numpy."""
+    x0, y0, z0, th0, ps0, v0 = state
+    dth, dps, acc = control
+    plus = _integral_scalar(v0, acc, ps0 + th0, dps + dth, tau)
+    minus = _integral_scalar(v0, acc, ps0 - th0, dps - dth, tau)
+    climb = _integral_scalar(v0, acc, th0, dth, tau)
+    return (x0 + 0.5 * (plus.real + minus.real), y0 + 0.5 * (plus.imag + minus.imag),
+            z0 + climb.imag, th0 + dth * tau, ps0 + dps * tau, v0 + acc * tau)
+
+
+def rates_one(state, control) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """``rates`` for one state and control, no numpy."""
+    th, ps, v = state[3], state[4], state[5]
+    dth, dps, acc = control
+    cth, sth, cps, sps = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+    vel = (v * cps * cth, v * sps * cth, v * sth)
+    accel = (acc * cps * cth - v * (sps * cth * dps + cps * sth * dth),
+             acc * sps * cth + v * (cps * cth * dps - sps * sth * dth),
+             acc * sth + v * cth * dth)
+    return vel, accel

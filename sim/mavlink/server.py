@@ -34,7 +34,7 @@ from sim.simulation import Simulation
 SYSTEM_ID = 1
 COMPONENT_ID = 1  # MAV_COMP_ID_AUTOPILOT1: MAVSDK only accepts an autopilot on 1
 API_BIND, API_REMOTE, GCS_BIND, GCS_REMOTE = 14580, 14540, 18570, 14550
-MAX_BATCH_S = 0.05         # simulated seconds stepped between two input polls
+MAX_BATCH_S = 0.01         # simulated seconds stepped between two input polls (setpoint latency)
 SEVERITY = {"critical": m.MAV_SEVERITY_CRITICAL, "warning": m.MAV_SEVERITY_WARNING,
             "info": m.MAV_SEVERITY_INFO}
 FTP_NAK, FTP_ACK, FTP_FILE_NOT_FOUND = 129, 128, 10

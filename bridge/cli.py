@@ -1,0 +1,114 @@
+"""Fly a mission (planned on the spot) or a stored trajectory on a MAVLink vehicle.
+
+Connects to the vehicle (default PX4's offboard API port, ``udpin:127.0.0.1:14540``),
+streams SET_POSITION_TARGET_LOCAL_NED setpoints on the vehicle's clock, and logs
+everything to an MCAP file. Exit status: 0 flown, 2 refused or bad input, 3 the vehicle
+left OFFBOARD, 4 the vehicle was lost or never found, 5/6 a command or wait timed out,
+130 interrupted (the vehicle is left in HOLD, or LAND with ``--on-interrupt land``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("plan", help="mission TOML / shipped mission name (planned now), "
+                                     "or a trajectory JSON from `mintime plan --out`")
+    parser.add_argument("--url", default="udpin:127.0.0.1:14540",
+                        help="pymavlink URL of the vehicle (default udpin:127.0.0.1:14540, "
+                             "PX4's offboard API port; udpout:127.0.0.1:14580 also works)")
+    parser.add_argument("--instance", type=int,
+                        help="PX4 SITL instance N: shorthand for udpin:127.0.0.1:14540+N")
+    parser.add_argument("--method", choices=("accurate", "paper"), default="accurate")
+    parser.add_argument("--rate", type=float, default=50.0,
+                        help="setpoint rate in vehicle-clock Hz (default 50)")
+    parser.add_argument("--log", type=Path, default=Path("flight.mcap"),
+                        help="MCAP log file (default flight.mcap)")
+    parser.add_argument("--signing-key", metavar="KEY",
+                        help="MAVLink 2 signing: 64 hex digits or a passphrase (SHA-256)")
+    parser.add_argument("--relative", action="store_true",
+                        help="shift the plan horizontally to start where the vehicle is")
+    parser.add_argument("--no-land", action="store_true", help="end in HOLD, do not land")
+    parser.add_argument("--on-interrupt", choices=("hold", "land"), default="hold")
+    parser.add_argument("--connect-timeout", type=float, default=20.0, metavar="S",
+                        help="give up if no vehicle heartbeat within S wall seconds")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--quiet", "-q", action="store_true", help="no progress lines")
+
+
+def load_plan(spec: str, method: str, progress):
+    """(trajectory, mission name, source path, mission text) for a mission or a JSON file."""
+    from planner import PlannerError, Trajectory, load_mission, plan_mission
+
+    path = Path(spec)
+    if path.suffix == ".json":
+        traj = Trajectory.load(path)
+        return traj, str(traj.metadata.get("mission", path.stem)), str(path), ""
+    mission = load_mission(spec)
+    plan = plan_mission(mission, method, progress=progress)
+    failed = [f"{s.start}->{s.end}" for s in plan.segments if not s.success]
+    if failed:
+        raise PlannerError(f"the planner did not converge on {', '.join(failed)}")
+    return plan.trajectory, mission.name, mission.source, mission.source_text
+
+
+def parse_key(text: str | None) -> bytes | None:
+    if not text:
+        return None
+    import hashlib
+    import re
+
+    text = text.strip()
+    if re.fullmatch(r"[0-9a-fA-F]{64}", text):
+        return bytes.fromhex(text)
+    return hashlib.sha256(text.encode("utf-8")).digest()
+
+
+def print_summary(result, as_json: bool) -> None:
+    summary = {"exit_code": result.code, "message": result.message,
+               "log": str(result.log_path), **result.stats.summary()}
+    if as_json:
+        print(json.dumps(summary, indent=2, allow_nan=True))
+        return
+    s = summary
+    print(f"{result.message}; log: {result.log_path}")
+    print(f"  planned {s['planned_time_s']:.1f} s, flown {s['flown_time_s']:.1f} s; "
+          f"{s['setpoints_sent']} setpoints at {s['setpoint_rate_hz']:.1f} Hz (vehicle clock)")
+    if s["tracking_rms_m"] == s["tracking_rms_m"]:  # not NaN: the vehicle reports its truth
+        print(f"  tracking (truth vs reference, horizontal): RMS {100 * s['tracking_rms_m']:.2f} "
+              f"cm, max {100 * s['tracking_max_m']:.2f} cm; vertical RMS "
+              f"{100 * s['vertical_rms_m']:.2f} cm")
+        print(f"  estimation (EKF vs truth): RMS {100 * s['estimation_rms_m']:.2f} cm")
+
+
+def run(args: argparse.Namespace) -> int:
+    from bridge.flight import FlyConfig
+    from bridge.session import fly_session
+    from planner import PlannerError
+
+    def progress(msg: str) -> None:
+        if not args.quiet:
+            print(f"[fly] {msg}", file=sys.stderr, flush=True)
+
+    if not (0.5 <= args.rate <= 1000.0):
+        print("mintime fly: error: --rate must be in 0.5..1000 Hz", file=sys.stderr)
+        return 2
+    url = f"udpin:127.0.0.1:{14540 + args.instance}" if args.instance is not None else args.url
+    try:
+        traj, name, source, text = load_plan(args.plan, args.method, progress)
+    except (PlannerError, OSError) as exc:
+        print(f"mintime fly: error: {exc}", file=sys.stderr)
+        return 2
+    config = FlyConfig(rate_hz=args.rate, relative=args.relative, land=not args.no_land,
+                       on_interrupt=args.on_interrupt, progress=progress,
+                       connect_timeout_wall_s=args.connect_timeout)
+    result = fly_session(traj, url, args.log, config, name, source, text,
+                         parse_key(args.signing_key))
+    if result.code not in (0, 130):
+        print(f"mintime fly: error: {result.message}", file=sys.stderr)
+    print_summary(result, args.json)
+    return result.code

@@ -1,0 +1,373 @@
+"""Fly a planned trajectory on a MAVLink vehicle, as a companion computer does with PX4.
+
+Sequence (``fly``): wait for the vehicle → pre-flight checks (ready to arm, position
+valid, the plan starts where the vehicle is, the plan within the vehicle's limits) →
+stream setpoints at the start pose for at least 1 s → arm → OFFBOARD → climb to and
+settle at the start pose (a 2D plan is flown at its altitude) → fly the plan on the
+vehicle's clock → HOLD → LAND → disarmed.
+
+Setpoints go out at ``rate_hz`` of *vehicle* time, each indexed by the vehicle's
+clock (``bridge.vehicle_clock``), so the flight is right at any simulator speed-up.
+Watching: leaving OFFBOARD (a failsafe, a GCS taking over) stops the stream; a lost
+heartbeat ends the flight; both are reported and raise FlightError with an exit code.
+Ctrl-C sends HOLD (or LAND) and re-raises.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import common as m
+
+from bridge.setpoints import setpoint_message
+from bridge.vehicle_link import (
+    HOLD_MODE,
+    OFFBOARD_MODE,
+    RESULT_NAMES,
+    LinkError,
+    VehicleLink,
+)
+
+
+class FlightError(Exception):
+    """The flight could not go on; ``code`` is the process exit status to use."""
+
+    def __init__(self, message: str, code: int = 1) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+@dataclass
+class FlyConfig:
+    """How to fly. Times are vehicle seconds unless they say wall."""
+
+    rate_hz: float = 50.0
+    pre_stream_s: float = 1.0
+    start_tolerance_m: float = 0.25
+    settle_s: float = 2.0
+    climb_timeout_s: float = 120.0
+    hold_s: float = 2.0
+    land: bool = True
+    land_timeout_s: float = 120.0
+    heartbeat_timeout_wall_s: float = 3.0
+    connect_timeout_wall_s: float = 20.0
+    ready_timeout_wall_s: float = 60.0
+    max_start_offset_m: float = 1.0
+    relative: bool = False
+    on_interrupt: str = "hold"
+    progress: Callable[[str], None] | None = None
+    #: set (by a SIGINT handler) to stop the flight at the next loop turn, cleanly
+    interrupt: threading.Event | None = None
+
+
+@dataclass
+class FlightStats:
+    """Live figures of a flight, from the vehicle's own telemetry (m, s)."""
+
+    planned_s: float = 0.0
+    flown_s: float = 0.0
+    setpoints: int = 0
+    setpoint_times_s: list[float] = field(default_factory=list)
+    track_errors_m: list[float] = field(default_factory=list)     # truth vs reference
+    vertical_errors_m: list[float] = field(default_factory=list)
+    estimate_errors_m: list[float] = field(default_factory=list)  # estimate vs truth
+    reference_errors_m: list[float] = field(default_factory=list)  # estimate vs reference
+    truth_path: list[tuple[float, float, float, float]] = field(default_factory=list)
+
+    @staticmethod
+    def _rms(values: list[float]) -> float:
+        return math.sqrt(sum(v * v for v in values) / len(values)) if values else math.nan
+
+    def summary(self) -> dict:
+        gaps = [b - a for a, b in zip(self.setpoint_times_s, self.setpoint_times_s[1:],
+                                      strict=False)]
+        rate = (len(gaps) / (self.setpoint_times_s[-1] - self.setpoint_times_s[0])
+                if len(gaps) > 1 and self.setpoint_times_s[-1] > self.setpoint_times_s[0]
+                else math.nan)
+        return {
+            "planned_time_s": self.planned_s,
+            "flown_time_s": self.flown_s,
+            "setpoints_sent": self.setpoints,
+            "setpoint_rate_hz": rate,
+            "tracking_rms_m": self._rms(self.track_errors_m),
+            "tracking_max_m": max(self.track_errors_m, default=math.nan),
+            "vertical_rms_m": self._rms(self.vertical_errors_m),
+            "estimation_rms_m": self._rms(self.estimate_errors_m),
+            "estimate_vs_reference_rms_m": self._rms(self.reference_errors_m),
+        }
+
+
+class Flight:
+    """One flight of ``trajectory`` over ``link``."""
+
+    def __init__(self, link: VehicleLink, trajectory, config: FlyConfig | None = None) -> None:
+        self.link = link
+        self.traj = trajectory
+        self.cfg = config or FlyConfig()
+        self.stats = FlightStats(planned_s=trajectory.duration_s)
+        self.offset_ne = (0.0, 0.0)
+        self.phase = "connecting"
+        self._t0_vehicle: float | None = None
+        self._last_progress = 0.0
+
+    # -- reporting ----------------------------------------------------------------------
+
+    def event(self, text: str, level: str = "info") -> None:
+        link = self.link
+        if link.log is not None:
+            link.log.event(level, text, time.time_ns(), link.publish_ns())
+        if self.cfg.progress:
+            self.cfg.progress(("" if level == "info" else f"{level}: ") + text)
+
+    def _progress_line(self, t_plan: float, dist: float) -> None:
+        if self.cfg.progress is None or time.monotonic() - self._last_progress < 0.5:
+            return
+        self._last_progress = time.monotonic()
+        seg = int(self.traj.sample(min(t_plan, self.traj.duration_s)).segment)
+        s = self.traj.segments[seg]
+        link = self.link
+        loss = link.lost_frames / max(1, link.lost_frames + link.received)
+        self.cfg.progress(f"segment {seg + 1}/{len(self.traj.segments)} {s.start}->{s.end}  "
+                          f"t {t_plan:7.1f}/{self.traj.duration_s:.1f} s  "
+                          f"distance to reference {dist:5.2f} m  link: heartbeat "
+                          f"{link.heartbeat_age_s():.1f} s ago, loss {100 * loss:.1f} %")
+
+    # -- checks -------------------------------------------------------------------------
+
+    def _check_link(self) -> None:
+        if self.cfg.interrupt is not None and self.cfg.interrupt.is_set():
+            raise KeyboardInterrupt
+        if self.link.heartbeat_age_s() > self.cfg.heartbeat_timeout_wall_s:
+            raise FlightError(f"lost the vehicle: no heartbeat for "
+                              f"{self.link.heartbeat_age_s():.1f} s (during {self.phase})", 4)
+
+    def _check_offboard(self) -> None:
+        st = self.link.state
+        if st.custom_mode != OFFBOARD_MODE:
+            texts = "; ".join(t for _, _, t in list(st.statustexts)[-3:])
+            raise FlightError(f"the vehicle left OFFBOARD (now {st.mode_name}) during "
+                              f"{self.phase}; setpoint stream stopped"
+                              + (f" (vehicle says: {texts})" if texts else ""), 3)
+
+    def _command(self, what: str, command: int, *params: float) -> None:
+        try:
+            result, reason = self.link.command(command, *params)
+        except LinkError as exc:
+            raise FlightError(f"{what}: {exc}", 5) from None
+        if result != m.MAV_RESULT_ACCEPTED:
+            raise FlightError(f"{what} refused by the vehicle: {RESULT_NAMES.get(result, result)}"
+                              + (f" ({reason})" if reason else ""), 2)
+        self.event(f"{what}: accepted")
+
+    # -- the sequence -------------------------------------------------------------------
+
+    def _start_sample(self):
+        return self.traj.sample(0.0)
+
+    def _send(self, sample, t_vehicle: float) -> None:
+        self.link.send(setpoint_message(sample, int(t_vehicle * 1000), self.offset_ne,
+                                        self.link.target))
+        self.stats.setpoints += 1
+
+    def _stream_hold(self, sample, until: Callable[[], bool], timeout_s: float,
+                     what: str, watch_offboard: bool = True) -> None:
+        """Stream ``sample`` at the rate until ``until()`` (vehicle-time timeout)."""
+        link, period = self.link, 1.0 / self.cfg.rate_hz
+        t_end = link.clock.now() + timeout_s
+        next_t = link.clock.now()
+        while not until():
+            now = link.clock.now()
+            if now > t_end:
+                raise FlightError(f"timed out after {timeout_s:g} s (vehicle time) "
+                                  f"waiting for {what}", 6)
+            if now >= next_t:
+                self._send(sample, now)
+                next_t += period
+                if next_t < now:
+                    next_t = now + period
+            self._check_link()
+            if watch_offboard:
+                self._check_offboard()
+            link.poll(max(0.0, min(0.02, link.clock.wall_delay(next_t - link.clock.now()))))
+
+    def preflight(self) -> None:
+        link, cfg = self.link, self.cfg
+        self.phase = "connecting"
+        try:
+            link.wait_heartbeat(cfg.connect_timeout_wall_s)
+            self.event(f"vehicle found on {link.url}: mode {link.state.mode_name}")
+            self.phase = "pre-flight checks"
+            link.command(m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_HOME_POSITION)
+            link.wait_for(lambda: link.state.pos_ned_m is not None and link.clock.valid,
+                          cfg.ready_timeout_wall_s, "a local position from the vehicle")
+            link.wait_for(lambda: link.state.prearm_ok, cfg.ready_timeout_wall_s,
+                          "the vehicle to be ready to arm (SYS_STATUS pre-arm check)")
+        except LinkError as exc:
+            raise FlightError(str(exc), 4) from None
+        if link.state.armed:
+            raise FlightError("the vehicle is already armed: refusing to take it over", 2)
+        start = self._start_sample()
+        pos = link.state.pos_ned_m
+        off = (pos[0] - float(start.pos_ned_m[0]), pos[1] - float(start.pos_ned_m[1]))
+        if cfg.relative:
+            self.offset_ne = off
+            self.event(f"plan shifted by ({off[0]:.2f}, {off[1]:.2f}) m to start here")
+        elif math.hypot(*off) > cfg.max_start_offset_m:
+            raise FlightError(
+                f"the plan starts at N {float(start.pos_ned_m[0]):.2f} E "
+                f"{float(start.pos_ned_m[1]):.2f} m but the vehicle is at N {pos[0]:.2f} E "
+                f"{pos[1]:.2f} m ({math.hypot(*off):.2f} m away, more than "
+                f"{cfg.max_start_offset_m:g} m); move it or fly with --relative", 2)
+
+    def arm_and_offboard(self) -> None:
+        link, cfg = self.link, self.cfg
+        start = self._start_sample()
+        self.phase = "pre-stream"
+        t_stream = link.clock.now()
+        self._stream_hold(start, lambda: link.clock.now() - t_stream >= cfg.pre_stream_s,
+                          cfg.pre_stream_s + 5.0, "the pre-arm setpoint stream",
+                          watch_offboard=False)
+        self._command("arm", m.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        self._send(start, link.clock.now())
+        self._command("OFFBOARD", m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
+        self.phase = "switching to OFFBOARD"
+        self._stream_hold(start, lambda: link.state.custom_mode == OFFBOARD_MODE, 3.0,
+                          "the heartbeat to show OFFBOARD", watch_offboard=False)
+
+    def climb_to_start(self) -> None:
+        link, cfg = self.link, self.cfg
+        start = self._start_sample()
+        target = (float(start.pos_ned_m[0]) + self.offset_ne[0],
+                  float(start.pos_ned_m[1]) + self.offset_ne[1], float(start.pos_ned_m[2]))
+        self.phase = "climb to the start pose"
+        settled_since: list[float | None] = [None]
+
+        def settled() -> bool:
+            pos = link.state.pos_ned_m
+            near = pos is not None and math.dist(pos, target) < cfg.start_tolerance_m
+            now = link.clock.now()
+            if not near:
+                settled_since[0] = None
+                return False
+            if settled_since[0] is None:
+                settled_since[0] = now
+            return now - settled_since[0] >= cfg.settle_s
+
+        self._stream_hold(start, settled, cfg.climb_timeout_s, "the start pose")
+        self.event(f"at the start pose (N {target[0]:.2f} E {target[1]:.2f} "
+                   f"alt {-target[2]:.2f} m)")
+
+    def fly_plan(self) -> None:
+        link, cfg = self.link, self.cfg
+        self.phase = "the plan"
+        period = 1.0 / cfg.rate_hz
+        t0 = link.clock.now()
+        self._t0_vehicle = t0
+        k = 0
+        link.on_message = self._measure
+        self.event(f"flying the plan: {self.traj.duration_s:.1f} s, "
+                   f"{len(self.traj.segments)} segments")
+        try:
+            while True:
+                now = link.clock.now()
+                t_plan = now - t0
+                if t_plan > self.traj.duration_s:
+                    break
+                if t_plan >= k * period:
+                    sample = self.traj.sample(t_plan)
+                    self._send(sample, now)
+                    self.stats.setpoint_times_s.append(now)
+                    k = int(t_plan / period) + 1
+                    pos = link.state.pos_ned_m
+                    if pos is not None:
+                        ref = sample.pos_ned_m
+                        self._progress_line(t_plan, math.dist(
+                            pos, (float(ref[0]) + self.offset_ne[0],
+                                  float(ref[1]) + self.offset_ne[1], float(ref[2]))))
+                self._check_link()
+                self._check_offboard()
+                link.poll(max(0.0, min(0.02, link.clock.wall_delay(
+                    t0 + k * period - link.clock.now()))))
+        finally:
+            link.on_message = None
+        self.stats.flown_s = link.clock.now() - t0
+        self.event(f"plan flown in {self.stats.flown_s:.1f} s (planned "
+                   f"{self.traj.duration_s:.1f} s)")
+
+    def _measure(self, msg, _wall) -> None:
+        """Tracking and estimation errors from SIM_STATE (truth) and the estimate."""
+        if msg.get_type() != "SIM_STATE" or self._t0_vehicle is None:
+            return
+        st = self.link.state
+        truth, stamp = st.truth_ned_m, st.truth_stamp_s
+        if truth is None or stamp is None:
+            return
+        t_plan = stamp - self._t0_vehicle
+        if not 0.0 <= t_plan <= self.traj.duration_s:
+            return
+        ref = self.traj.sample(t_plan).pos_ned_m
+        rn, re_, rd = (float(ref[0]) + self.offset_ne[0], float(ref[1]) + self.offset_ne[1],
+                       float(ref[2]))
+        s = self.stats
+        s.truth_path.append((t_plan, *truth))
+        s.track_errors_m.append(math.hypot(truth[0] - rn, truth[1] - re_))
+        s.vertical_errors_m.append(abs(truth[2] - rd))
+        if st.pos_ned_m is not None and st.pos_stamp_s == stamp:
+            s.estimate_errors_m.append(math.dist(st.pos_ned_m, truth))
+            s.reference_errors_m.append(math.hypot(st.pos_ned_m[0] - rn, st.pos_ned_m[1] - re_))
+
+    def hold_and_land(self) -> None:
+        link, cfg = self.link, self.cfg
+        self.phase = "hold"
+        self._command("HOLD", m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3)
+        t_hold = link.clock.now()
+        try:
+            link.wait_for(lambda: link.clock.now() - t_hold >= cfg.hold_s and
+                          link.state.custom_mode == HOLD_MODE,
+                          cfg.hold_s / max(link.clock.rate, 1e-3) + 10.0, "HOLD")
+        except LinkError as exc:
+            raise FlightError(str(exc), 6) from None
+        if not cfg.land:
+            return
+        self.phase = "landing"
+        self._command("LAND", m.MAV_CMD_NAV_LAND)
+        try:
+            link.wait_for(lambda: not link.state.armed, cfg.land_timeout_s / max(
+                link.clock.rate, 1e-3) + 10.0, "touchdown and disarm")
+        except LinkError as exc:
+            raise FlightError(str(exc), 6) from None
+        self.event("landed and disarmed")
+
+    def run(self) -> FlightStats:
+        """The whole sequence; FlightError on anything that stops it."""
+        self.link.interrupt = self.cfg.interrupt
+        try:
+            self.preflight()
+            self.arm_and_offboard()
+            self.climb_to_start()
+            self.fly_plan()
+            self.hold_and_land()
+        except KeyboardInterrupt:
+            self._interrupted()
+            raise
+        except FlightError as exc:
+            self.event(str(exc), "error")
+            raise
+        return self.stats
+
+    def _interrupted(self) -> None:
+        """Ctrl-C: leave the vehicle in HOLD (or LAND), and say so."""
+        what = self.cfg.on_interrupt
+        self.event(f"interrupted during {self.phase}: sending {what.upper()}", "warning")
+        self.link.interrupt = None  # the HOLD/LAND command itself must be allowed to wait
+        try:
+            if what == "land":
+                self.link.command(m.MAV_CMD_NAV_LAND)
+            else:
+                self.link.command(m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3)
+        except LinkError as exc:
+            self.event(f"could not send {what.upper()}: {exc}", "error")

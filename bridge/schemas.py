@@ -1,0 +1,117 @@
+"""JSON schemas for the flight log: MAVLink messages from pymavlink's field definitions,
+and the Foxglove schemas a viewer understands (``foxglove.PoseInFrame``, ...).
+
+A MAVLink channel's schema is generated from the message class (field names, C types,
+array lengths, units), so every message type pymavlink knows gets a precise schema
+without a hand-written list. NaN and infinities, which JSON cannot carry, are written
+as ``null`` (the schema allows it for float fields).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+_INT_TYPES = {"int8_t", "uint8_t", "int16_t", "uint16_t", "int32_t", "uint32_t", "int64_t",
+              "uint64_t", "uint8_t_mavlink_version"}
+_FLOAT_TYPES = {"float", "double"}
+
+
+def _field_schema(ctype: str, length: int, unit: str | None) -> dict:
+    if ctype == "char":
+        schema: dict = {"type": "string"}
+    elif ctype in _FLOAT_TYPES:
+        schema = {"type": ["number", "null"]}
+    elif ctype in _INT_TYPES:
+        schema = {"type": "integer"}
+    else:
+        schema = {}
+    if length and ctype != "char":
+        schema = {"type": "array", "items": schema, "maxItems": length}
+    if unit:
+        schema["description"] = f"unit: {unit}"
+    return schema
+
+
+def mavlink_schema(msg_class) -> bytes:
+    """JSON schema (bytes) of a pymavlink message class."""
+    units = getattr(msg_class, "fieldunits_by_name", {}) or {}
+    props = {name: _field_schema(ctype, length, units.get(name))
+             for name, ctype, length in zip(msg_class.fieldnames, msg_class.fieldtypes,
+                                            msg_class.array_lengths, strict=True)}
+    props["_src"] = {"type": "array", "items": {"type": "integer"},
+                     "description": "source system and component"}
+    schema = {"title": f"mavlink.{msg_class.msgname}", "type": "object", "properties": props}
+    return json.dumps(schema).encode()
+
+
+def clean(value):
+    """JSON-safe copy: NaN/inf → None, bytes → str, recursively."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, (bytes, bytearray)):
+        return value.decode("utf-8", "replace").rstrip("\x00")
+    if isinstance(value, dict):
+        return {k: clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [clean(v) for v in value]
+    return value
+
+
+_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
+
+
+def mavlink_json(msg) -> bytes:
+    """A pymavlink message as the JSON its channel's schema describes (hot path: one
+    call per message logged, so non-finite floats and bytes are cleaned only when met)."""
+    d = {}
+    for name in msg.fieldnames:
+        v = getattr(msg, name)
+        if isinstance(v, float):
+            d[name] = v if v - v == 0.0 else None   # NaN and ±inf → null
+        elif isinstance(v, (int, str)):
+            d[name] = v
+        else:
+            d[name] = clean(v)
+    d["_src"] = [msg.get_srcSystem(), msg.get_srcComponent()]
+    return _ENCODER.encode(d).encode()
+
+
+_TIME = {"type": "object", "title": "time",
+         "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
+_VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
+_QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
+_POSE = {"type": "object", "properties": {"position": _VEC3, "orientation": _QUAT}}
+
+#: Foxglove schemas (https://docs.foxglove.dev/docs/visualization/message-schemas).
+FOXGLOVE = {
+    "foxglove.PoseInFrame": {
+        "title": "foxglove.PoseInFrame", "type": "object",
+        "properties": {"timestamp": _TIME, "frame_id": {"type": "string"}, "pose": _POSE}},
+    "foxglove.PosesInFrame": {
+        "title": "foxglove.PosesInFrame", "type": "object",
+        "properties": {"timestamp": _TIME, "frame_id": {"type": "string"},
+                       "poses": {"type": "array", "items": _POSE}}},
+    "foxglove.FrameTransform": {
+        "title": "foxglove.FrameTransform", "type": "object",
+        "properties": {"timestamp": _TIME, "parent_frame_id": {"type": "string"},
+                       "child_frame_id": {"type": "string"}, "translation": _VEC3,
+                       "rotation": _QUAT}},
+    "foxglove.Log": {
+        "title": "foxglove.Log", "type": "object",
+        "properties": {"timestamp": _TIME, "level": {"type": "integer",
+                                                     "description": "1 debug .. 5 fatal"},
+                       "message": {"type": "string"}, "name": {"type": "string"},
+                       "file": {"type": "string"}, "line": {"type": "integer"}}},
+}
+
+
+def foxglove_time(t_ns: int) -> dict:
+    return {"sec": int(t_ns // 1_000_000_000), "nsec": int(t_ns % 1_000_000_000)}
+
+
+def pose(n: float, e: float, d: float, q_wxyz=(1.0, 0.0, 0.0, 0.0)) -> dict:
+    """A Foxglove pose in frame ``ned`` (x north, y east, z down; quaternion body→NED)."""
+    w, x, y, z = q_wxyz
+    return {"position": {"x": n, "y": e, "z": d},
+            "orientation": {"x": x, "y": y, "z": z, "w": w}}

@@ -1,0 +1,131 @@
+"""One flight session: open the log, record the plan, connect, fly, close the log.
+
+Shared by ``mintime fly`` (any vehicle) and ``mintime demo`` (the simulator). The log
+is closed properly on every path out — success, refusal, link loss, Ctrl-C — so the
+file always has its summary; only a killed process leaves a file without one (and even
+then every flushed chunk is recoverable).
+"""
+
+from __future__ import annotations
+
+import platform
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from bridge.flight import Flight, FlightError, FlightStats, FlyConfig
+from bridge.flight_log import FlightLog
+from bridge.schemas import foxglove_time, pose
+from bridge.vehicle_link import LinkError, VehicleLink
+
+_TRAJ_SCHEMA = {"title": "mintime.trajectory", "type": "object",
+                "description": "planner.Trajectory.to_dict(): segments of node states "
+                               "[x y z theta psi V] (planner frame: x north, y east, z up) "
+                               "and piecewise-constant controls"}
+_MISSION_SCHEMA = {"title": "mintime.mission", "type": "object",
+                   "properties": {"name": {"type": "string"}, "source": {"type": "string"},
+                                  "toml": {"type": "string"}}}
+
+
+@dataclass
+class SessionResult:
+    code: int
+    message: str
+    stats: FlightStats
+    log_path: Path
+
+
+def _versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version()}
+    for pkg in ("mintime", "pymavlink", "mcap", "numpy", "casadi"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            out[pkg] = "unknown"
+    return out
+
+
+def redacted_argv(argv: list[str]) -> str:
+    """The command line with any signing key replaced (keys never reach the log)."""
+    out, hide = [], False
+    for arg in argv:
+        if hide:
+            out.append("<redacted>")
+            hide = False
+        elif arg == "--signing-key":
+            out.append(arg)
+            hide = True
+        elif arg.startswith("--signing-key="):
+            out.append("--signing-key=<redacted>")
+        else:
+            out.append(arg)
+    return " ".join(out)
+
+
+def log_plan(log: FlightLog, trajectory, mission_name: str, mission_source: str,
+             mission_text: str) -> None:
+    now = time.time_ns()
+    log.document("/plan/trajectory", "mintime.trajectory", _TRAJ_SCHEMA, trajectory.to_dict(),
+                 now)
+    log.document("/plan/mission", "mintime.mission", _MISSION_SCHEMA,
+                 {"name": mission_name, "source": mission_source, "toml": mission_text}, now)
+    t = np.linspace(0.0, trajectory.duration_s, max(2, int(trajectory.duration_s) + 1))
+    s = trajectory.sample(t)
+    poses = []
+    for k in range(len(t)):
+        yaw = float(s.yaw_rad[k])
+        poses.append(pose(*map(float, s.pos_ned_m[k]), (np.cos(yaw / 2), 0.0, 0.0,
+                                                        np.sin(yaw / 2))))
+    log.foxglove("/plan/path", "foxglove.PosesInFrame",
+                 {"timestamp": foxglove_time(0), "frame_id": "ned", "poses": poses}, now, 0)
+    log.flush()
+
+
+def fly_session(trajectory, url: str, log_path: str | Path, config: FlyConfig,
+                mission_name: str = "", mission_source: str = "", mission_text: str = "",
+                signing_key: bytes | None = None, extra_metadata: dict | None = None,
+                argv: list[str] | None = None) -> SessionResult:
+    """Fly ``trajectory`` on the vehicle at ``url``; the log is complete on return."""
+    meta = {**_versions(), "command_line": redacted_argv(argv or sys.argv), "url": url,
+            "setpoint_rate_hz": config.rate_hz, "mission": mission_name,
+            "planned_time_s": f"{trajectory.duration_s:.3f}",
+            "signing": "on" if signing_key else "off", **(extra_metadata or {})}
+    log = FlightLog(log_path, meta)
+    stats = FlightStats(planned_s=trajectory.duration_s)
+    # Ctrl-C becomes a flag the flight loop checks, so it never lands mid-write.
+    if config.interrupt is None:
+        config.interrupt = threading.Event()
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGINT, lambda *_: config.interrupt.set())
+    try:
+        log_plan(log, trajectory, mission_name, mission_source, mission_text)
+        try:
+            link = VehicleLink(url, log=log, signing_key=signing_key)
+        except LinkError as exc:
+            return SessionResult(2, str(exc), stats, Path(log_path))
+        try:
+            flight = Flight(link, trajectory, config)
+            stats = flight.stats
+            try:
+                flight.run()
+            except FlightError as exc:
+                return SessionResult(exc.code, str(exc), stats, Path(log_path))
+            except KeyboardInterrupt:
+                return SessionResult(130, f"interrupted: vehicle sent to "
+                                          f"{config.on_interrupt.upper()}", stats,
+                                     Path(log_path))
+            return SessionResult(0, "flight complete", stats, Path(log_path))
+        finally:
+            link.close()
+    finally:
+        log.close()
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)

@@ -1,0 +1,92 @@
+"""Start and stop a ``mintime sim`` vehicle in its own process, as a real SITL runs.
+
+The vehicle binds an ephemeral loopback port and first sends to a port the caller
+owns, so nothing here ever talks to the PX4 default ports a person's own vehicle or
+ground station may be using. Every wait has a timeout; ``stop`` always reaps the child.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import select
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+
+BANNER = re.compile(r"API 127\.0\.0\.1:(\d+) -> (\d+)(?:, GCS 127\.0\.0\.1:(\d+) -> (\d+))?")
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@dataclass
+class SitlProcess:
+    """A running vehicle: its process, its API port, and the port it first sends to."""
+
+    proc: subprocess.Popen
+    api_port: int
+    api_client_port: int
+    gcs_port: int | None
+    gcs_client_port: int | None
+    banner: str
+
+    @property
+    def url(self) -> str:
+        """The pymavlink URL a companion uses to reach this vehicle."""
+        return f"udpin:127.0.0.1:{self.api_client_port}"
+
+    def stop(self, timeout_s: float = 10.0) -> str:
+        """SIGTERM, then SIGKILL after ``timeout_s``; returns what it printed at the end."""
+        if self.proc.poll() is None:
+            self.proc.terminate()
+        try:
+            out, _ = self.proc.communicate(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, _ = self.proc.communicate(timeout=timeout_s)
+        return out or ""
+
+
+def start_sitl(*extra: str, speedup: float = 1.0, gcs: bool = False,
+               timeout_s: float = 60.0) -> SitlProcess:
+    """Start ``mintime sim`` with ``extra`` arguments and wait (bounded) for its banner."""
+    api_client = free_udp_port()
+    # -P: never import from the caller's working directory (a local "sim" folder).
+    args = [sys.executable, "-P", "-m", "tools.cli", "sim", "--quiet", "--speedup", str(speedup),
+            "--api-port", "0", "--api-remote-port", str(api_client)]
+    gcs_client = None
+    if gcs:
+        gcs_client = free_udp_port()
+        args += ["--gcs-port", "0", "--gcs-remote-port", str(gcs_client)]
+    else:
+        args += ["--no-gcs"]
+    args += list(extra)
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=env)
+    deadline = time.monotonic() + timeout_s
+    line = ""
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([proc.stdout], [], [], max(0.0, deadline - time.monotonic()))
+        if not ready:
+            break
+        line = proc.stdout.readline()
+        if not line and proc.poll() is not None:
+            break
+        match = BANNER.search(line)
+        if match:
+            return SitlProcess(proc, int(match.group(1)), api_client,
+                               int(match.group(3)) if match.group(3) else None, gcs_client,
+                               line.strip())
+    with contextlib.suppress(Exception):
+        proc.kill()
+        proc.communicate(timeout=5)
+    raise RuntimeError(f"the simulated vehicle did not start: {line.strip()!r}")

@@ -1,0 +1,285 @@
+"""The companion's MAVLink link to the vehicle (pymavlink), and what it knows of it.
+
+``VehicleLink`` connects to a URL (``udpin:127.0.0.1:14540`` — PX4's offboard API port —
+``udpout:127.0.0.1:14580``, ...), sends heartbeats as an onboard computer
+(MAV_TYPE_ONBOARD_CONTROLLER, component MAV_COMP_ID_ONBOARD_COMPUTER) at 1 Hz, reads
+everything the vehicle sends, logs every message in and out (``bridge.flight_log``),
+tracks the vehicle's state (mode, armed, landed, position, its clock) and sends
+commands with retries until acknowledged.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import select
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+os.environ.setdefault("MAVLINK20", "1")  # before pymavlink picks its wire protocol
+
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import common as m  # noqa: E402
+
+from bridge.flight_log import FlightLog  # noqa: E402
+from bridge.geo import global_to_ned  # noqa: E402
+from bridge.vehicle_clock import VehicleClock  # noqa: E402
+
+AUTOPILOT_COMPONENT = 1
+OFFBOARD_MODE = 6 << 16
+HOLD_MODE = (4 << 16) | (3 << 24)
+LAND_MODE = (4 << 16) | (6 << 24)
+MODE_NAMES = {393216: "OFFBOARD", 50593792: "HOLD", 100925440: "LAND", 33816576: "TAKEOFF",
+              196608: "POSCTL", 65536: "MANUAL", 131072: "ALTCTL", 67371008: "MISSION",
+              84148224: "RTL", 17039360: "READY"}
+RESULT_NAMES = {m.MAV_RESULT_ACCEPTED: "ACCEPTED",
+                m.MAV_RESULT_TEMPORARILY_REJECTED: "TEMPORARILY_REJECTED",
+                m.MAV_RESULT_DENIED: "DENIED", m.MAV_RESULT_UNSUPPORTED: "UNSUPPORTED",
+                m.MAV_RESULT_FAILED: "FAILED", m.MAV_RESULT_IN_PROGRESS: "IN_PROGRESS"}
+
+
+class LinkError(Exception):
+    """The link cannot do what was asked (no vehicle, a command timed out, ...)."""
+
+
+@dataclass
+class VehicleState:
+    """What the companion knows of the vehicle (NED, SI units)."""
+
+    heartbeat_wall_s: float | None = None
+    custom_mode: int = 0
+    armed: bool = False
+    system_status: int = 0
+    landed_state: int = 0
+    prearm_ok: bool = False
+    pos_ned_m: tuple[float, float, float] | None = None
+    vel_ned_m_s: tuple[float, float, float] | None = None
+    pos_stamp_s: float | None = None
+    q_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    home: tuple[float, float, float] | None = None     # lat deg, lon deg, alt m AMSL
+    truth_ned_m: tuple[float, float, float] | None = None
+    truth_stamp_s: float | None = None
+    statustexts: deque = field(default_factory=lambda: deque(maxlen=50))
+
+    @property
+    def mode_name(self) -> str:
+        return MODE_NAMES.get(self.custom_mode, f"custom_mode {self.custom_mode}")
+
+
+class VehicleLink:
+    """A pymavlink connection to one vehicle (system ``target_system``, component 1)."""
+
+    def __init__(self, url: str, log: FlightLog | None = None, signing_key: bytes | None = None,
+                 system_id: int = 1, component_id: int = m.MAV_COMP_ID_ONBOARD_COMPUTER,
+                 target_system: int = 1) -> None:
+        try:
+            self.conn = mavutil.mavlink_connection(url, source_system=system_id,
+                                                   source_component=component_id,
+                                                   dialect="common", autoreconnect=False)
+        except Exception as exc:  # noqa: BLE001 - pymavlink raises many kinds here
+            raise LinkError(f"cannot open {url}: {exc}") from None
+        if signing_key is not None:
+            self.conn.setup_signing(signing_key, sign_outgoing=True,
+                                    allow_unsigned_callback=lambda _m, msg_id: msg_id == 0)
+        self.url = url
+        self.log = log
+        self.target = target_system
+        self.clock = VehicleClock()
+        self.state = VehicleState()
+        self.received = 0
+        self.sent = 0
+        self.lost_frames = 0
+        self._last_seq: int | None = None
+        self._acks: deque = deque(maxlen=50)
+        self._last_heartbeat_sent = -math.inf
+        self.on_message = None  # optional callback(msg, wall_s)
+        self.interrupt = None   # optional threading.Event: waits end with KeyboardInterrupt
+
+    # -- time ---------------------------------------------------------------------------
+
+    def publish_ns(self, msg=None) -> int:
+        """Vehicle-clock time (ns) of ``msg`` (its own stamp) or of the latest stamp."""
+        if msg is not None:
+            stamp = _stamp_s(msg)
+            if stamp is not None:
+                return int(stamp * 1e9)
+        last = self.clock.last_stamp_s
+        return int(last * 1e9) if last is not None else 0
+
+    # -- sending ------------------------------------------------------------------------
+
+    def send(self, msg) -> None:
+        self.conn.mav.send(msg)
+        self.sent += 1
+        if self.log is not None:
+            self.log.mavlink(msg, "out", time.time_ns(), self.publish_ns())
+
+    def heartbeat_if_due(self, period_s: float = 1.0) -> None:
+        now = time.monotonic()
+        if now - self._last_heartbeat_sent >= period_s:
+            self._last_heartbeat_sent = now
+            self.send(m.MAVLink_heartbeat_message(m.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                  m.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                  m.MAV_STATE_ACTIVE, 3))
+
+    # -- receiving ----------------------------------------------------------------------
+
+    def poll(self, timeout_s: float = 0.0, max_messages: int = 10) -> int:
+        """Read up to ``max_messages`` waiting messages, waiting up to ``timeout_s`` for
+        the first. Bounded so that a telemetry flood (a simulator at 20x sends ~5000
+        messages a wall second) never holds up the setpoint stream between two reads."""
+        self.heartbeat_if_due()
+        if timeout_s > 0:
+            try:
+                select.select([self.conn.fd], [], [], timeout_s)
+            except (OSError, ValueError):
+                time.sleep(min(timeout_s, 0.01))  # no pollable descriptor on this kind
+        n = 0
+        while n < max_messages:
+            try:
+                msg = self.conn.recv_match(blocking=False)
+            except (OSError, ConnectionError):
+                break  # e.g. ICMP "refused" on udpout before the vehicle is up
+            if msg is None:
+                break
+            self._handle(msg)
+            n += 1
+        return n
+
+    def _handle(self, msg) -> None:
+        if msg.get_type() == "BAD_DATA":
+            return
+        wall = time.monotonic()
+        self.received += 1
+        from_vehicle = (msg.get_srcSystem() == self.target
+                        and msg.get_srcComponent() == AUTOPILOT_COMPONENT)
+        if from_vehicle:
+            self._track_loss(msg.get_seq())
+            stamp = _stamp_s(msg)
+            if stamp is not None:
+                self.clock.observe(stamp, wall)
+            self._update_state(msg, wall)
+        if self.log is not None:
+            self.log.mavlink(msg, "in", time.time_ns(), self.publish_ns(msg))
+            if from_vehicle:
+                self._log_derived(msg)
+        if self.on_message is not None:
+            self.on_message(msg, wall)
+
+    def _track_loss(self, seq: int) -> None:
+        if self._last_seq is not None:
+            gap = (seq - self._last_seq - 1) % 256
+            if gap < 128:  # larger gaps are reorderings, not losses
+                self.lost_frames += gap
+        self._last_seq = seq
+
+    def _update_state(self, msg, wall: float) -> None:
+        st, kind = self.state, msg.get_type()
+        if kind == "HEARTBEAT":
+            st.heartbeat_wall_s = wall
+            st.custom_mode = msg.custom_mode
+            st.armed = bool(msg.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED)
+            st.system_status = msg.system_status
+        elif kind == "LOCAL_POSITION_NED":
+            st.pos_ned_m = (msg.x, msg.y, msg.z)
+            st.vel_ned_m_s = (msg.vx, msg.vy, msg.vz)
+            st.pos_stamp_s = msg.time_boot_ms / 1000.0
+        elif kind == "ATTITUDE_QUATERNION":
+            st.q_wxyz = (msg.q1, msg.q2, msg.q3, msg.q4)
+        elif kind == "EXTENDED_SYS_STATE":
+            st.landed_state = msg.landed_state
+        elif kind == "SYS_STATUS":
+            st.prearm_ok = bool(msg.onboard_control_sensors_health
+                                & m.MAV_SYS_STATUS_PREARM_CHECK)
+        elif kind == "HOME_POSITION":
+            st.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+        elif kind == "SIM_STATE" and st.home is not None:
+            lat = msg.lat_int * 1e-7 if msg.lat_int else msg.lat
+            lon = msg.lon_int * 1e-7 if msg.lon_int else msg.lon
+            st.truth_ned_m = global_to_ned(lat, lon, msg.alt, *st.home)
+            st.truth_stamp_s = self.clock.last_stamp_s  # sent in the same tick as its stamps
+        elif kind == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else msg.text.decode("ascii", "replace")
+            st.statustexts.append((wall, msg.severity, text))
+        elif kind == "COMMAND_ACK":
+            self._acks.append((wall, msg))
+
+    def _log_derived(self, msg) -> None:
+        kind = msg.get_type()
+        st = self.state
+        if kind == "LOCAL_POSITION_NED":
+            self.log.pose("/vehicle/pose", msg.x, msg.y, msg.z, st.q_wxyz, time.time_ns(),
+                          self.publish_ns(msg))
+        elif kind == "SIM_STATE" and st.truth_ned_m is not None:
+            self.log.pose("/vehicle/truth_pose", *st.truth_ned_m,
+                          (msg.q1, msg.q2, msg.q3, msg.q4), time.time_ns(), self.publish_ns())
+
+    # -- conveniences -------------------------------------------------------------------
+
+    def heartbeat_age_s(self) -> float:
+        hb = self.state.heartbeat_wall_s
+        return math.inf if hb is None else time.monotonic() - hb
+
+    def wait_for(self, predicate, timeout_s: float, what: str) -> None:
+        """Poll until ``predicate()``; LinkError naming ``what`` after ``timeout_s`` (wall)."""
+        deadline = time.monotonic() + timeout_s
+        while not predicate():
+            if self.interrupt is not None and self.interrupt.is_set():
+                raise KeyboardInterrupt
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise LinkError(f"timed out after {timeout_s:g} s waiting for {what}")
+            self.poll(min(remaining, 0.05))
+
+    def wait_heartbeat(self, timeout_s: float) -> None:
+        try:
+            self.wait_for(lambda: self.state.heartbeat_wall_s is not None, timeout_s,
+                          f"a heartbeat from vehicle {self.target}/1 on {self.url}")
+        except LinkError:
+            raise LinkError(f"no vehicle on {self.url}: no heartbeat from system "
+                            f"{self.target}, component 1 within {timeout_s:g} s") from None
+
+    def command(self, command: int, *params: float, timeout_s: float = 0.5,
+                attempts: int = 5) -> tuple[int, str]:
+        """COMMAND_LONG, resent until acknowledged: (MAV_RESULT, the vehicle's reason).
+
+        Raises LinkError when no ACK arrives after ``attempts`` sends.
+        """
+        p = list(params) + [math.nan] * (7 - len(params))
+        for attempt in range(attempts):
+            sent_at = time.monotonic()
+            self.send(m.MAVLink_command_long_message(self.target, AUTOPILOT_COMPONENT,
+                                                     command, attempt, *p))
+            deadline = sent_at + timeout_s
+            while time.monotonic() < deadline:
+                self.poll(max(0.0, min(0.02, deadline - time.monotonic())))
+                for wall, ack in list(self._acks):
+                    if ack.command == command and wall >= sent_at:
+                        self._acks.clear()
+                        if ack.result == m.MAV_RESULT_IN_PROGRESS:
+                            deadline = time.monotonic() + timeout_s
+                            continue
+                        return ack.result, self._reason_since(sent_at)
+        raise LinkError(f"command {command} not acknowledged after {attempts} tries")
+
+    def _reason_since(self, since_wall: float) -> str:
+        # The vehicle's STATUSTEXT explaining a refusal arrives with the ACK.
+        self.poll(0.0)
+        texts = [t for wall, sev, t in self.state.statustexts if wall >= since_wall - 0.05
+                 and sev <= m.MAV_SEVERITY_WARNING]
+        return "; ".join(texts)
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+def _stamp_s(msg) -> float | None:
+    """The message's own vehicle-clock stamp (s), if it has one."""
+    t = getattr(msg, "time_boot_ms", None)
+    if t is not None:
+        return t / 1000.0
+    t = getattr(msg, "time_usec", None)
+    if t is not None and msg.get_type() not in ("SYSTEM_TIME", "PING"):
+        return t / 1e6
+    return None

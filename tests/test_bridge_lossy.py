@@ -1,0 +1,72 @@
+"""The mission completes over a lossy link (20 % loss, up to 50 ms delay) and tracks
+within twice the clean figure (issue #5)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from lossy_relay import LossyRelay
+
+from bridge.sitl_process import free_udp_port, start_sitl
+
+pytestmark = pytest.mark.slow
+
+SHORT_MISSION = """
+[mission]
+name = "table_ii_first_segment"
+model = "2d"
+altitude_m = 2.5
+nodes_per_segment = 84
+[[configurations]]
+name = "q0"
+x_m = 0.0
+y_m = 0.0
+heading_deg = 0.0
+speed_m_s = 0.01
+[[configurations]]
+name = "q1"
+x_m = 10.0
+y_m = 5.0
+heading_deg = 90.0
+speed_m_s = 0.1
+"""
+
+
+def _fly(mission, log, lossy: bool, speedup: float = 2.0) -> tuple[dict, LossyRelay | None]:
+    companion = free_udp_port()
+    relay = None
+    if lossy:
+        relay = LossyRelay(companion)
+        relay.start()
+        vehicle = start_sitl("--api-remote-port", str(relay.vehicle_side_port),
+                             speedup=speedup)
+    else:
+        vehicle = start_sitl(speedup=speedup)
+        companion = vehicle.api_client_port
+    try:
+        proc = subprocess.run([sys.executable, "-m", "tools.cli", "fly", str(mission), "--url",
+                               f"udpin:127.0.0.1:{companion}", "--log", str(log), "--json",
+                               "--quiet"], capture_output=True, text=True, timeout=300)
+    finally:
+        vehicle.stop()
+        if relay is not None:
+            relay.stop()
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout), relay
+
+
+def test_lossy_link(tmp_path):
+    mission = tmp_path / "short.toml"
+    mission.write_text(SHORT_MISSION)
+    clean, _ = _fly(mission, tmp_path / "clean.mcap", lossy=False)
+    lossy, relay = _fly(mission, tmp_path / "lossy.mcap", lossy=True)
+    share = relay.dropped / max(1, relay.dropped + relay.forwarded)
+    print(f"clean: RMS {100 * clean['tracking_rms_m']:.2f} cm, max "
+          f"{100 * clean['tracking_max_m']:.2f} cm; lossy ({100 * share:.1f} % dropped): RMS "
+          f"{100 * lossy['tracking_rms_m']:.2f} cm, max {100 * lossy['tracking_max_m']:.2f} cm")
+    assert 0.17 < share < 0.23
+    assert abs(lossy["flown_time_s"] - lossy["planned_time_s"]) < 0.5
+    assert lossy["tracking_rms_m"] <= 2.0 * clean["tracking_rms_m"]

@@ -22,6 +22,7 @@ from sim.mavlink.signing import UNSIGNED_ALLOWED
 
 LOOPBACK = "127.0.0.1"
 MAX_DATAGRAMS_PER_POLL = 2000
+MAX_DATAGRAM = 1400  # bytes: under a 1500-byte MTU, as PX4's UDP links batch
 
 DROP_KINDS = ("garbage", "bad_crc", "bad_incompat_flags", "bad_signature", "malformed",
               "truncated", "unknown_msgid", "wrong_target", "rejected_setpoint",
@@ -76,6 +77,8 @@ class UdpLink:
         self.drops = DropCounters()
         self.sent = 0
         self.received = 0
+        self._pending: list[bytes] = []
+        self._pending_len = 0
         if signing_key is not None:
             self._setup_signing(signing_key)
 
@@ -89,12 +92,30 @@ class UdpLink:
         self.encoder.signing.timestamp = int((time.time() - 1420070400) * 100_000)
 
     def send(self, msg) -> None:
-        """Encode and send one message to the current remote."""
+        """Encode one message and queue it; ``flush`` puts the queue on the wire.
+
+        Messages made due by the same loop pass share datagrams of up to
+        ``MAX_DATAGRAM`` bytes, as PX4 does: every MAVLink parser (pymavlink, MAVSDK,
+        QGroundControl) reads several frames from one datagram, and a sendto costs more
+        than the frames in it.
+        """
         buf = msg.pack(self.encoder)
         self.encoder.seq = (self.encoder.seq + 1) % 256
+        if self._pending_len + len(buf) > MAX_DATAGRAM:
+            self.flush()
+        self._pending.append(buf)
+        self._pending_len += len(buf)
+        self.sent += 1
+
+    def flush(self) -> None:
+        """Send what ``send`` queued, in as few datagrams as fit."""
+        if not self._pending:
+            return
+        data = b"".join(self._pending)
+        self._pending.clear()
+        self._pending_len = 0
         try:
-            self.sock.sendto(buf, self.remote)
-            self.sent += 1
+            self.sock.sendto(data, self.remote)
         except OSError:
             # Nobody listening (ECONNREFUSED on loopback) or a full buffer: count, go on.
             self.drops.add("send_error")

@@ -372,15 +372,22 @@ class VehicleServer:
     # -- the loop -----------------------------------------------------------------------
 
     def step(self) -> None:
-        """One physics tick plus the telemetry and events it makes due."""
+        """One physics tick plus the telemetry and events it makes due (queued: see
+        ``flush``)."""
         self.sim.step()
         self._telemetry_due()
         if self._events_sent < len(self.sim.vehicle.events):
             self._flush_events()
 
+    def flush(self) -> None:
+        """Put every queued message on the wire."""
+        for link in self.links:
+            link.flush()
+
     def poll(self) -> None:
-        """Read and handle every waiting message (bounded)."""
+        """Read and handle every waiting message (bounded), and send the answers."""
         self._poll()
+        self.flush()
 
     def run(self, should_stop: Callable[[], bool] = lambda: False,
             duration_s: float | None = None,
@@ -411,7 +418,9 @@ class VehicleServer:
                 t_busy = time.monotonic()
                 for _ in range(min(max_batch, max(0, target - self.sim.tick))):
                     self.step()
+                self.flush()
                 self._poll()
+                self.flush()
                 busy += time.monotonic() - t_busy
                 if end_tick is not None and self.sim.tick >= end_tick:
                     break

@@ -131,10 +131,11 @@ class Flight:
         s = self.traj.segments[seg]
         link = self.link
         loss = link.lost_frames / max(1, link.lost_frames + link.received)
+        rtt = f", rtt {1000 * link.rtt_s:.0f} ms" if link.rtt_s is not None else ""
         self.cfg.progress(f"segment {seg + 1}/{len(self.traj.segments)} {s.start}->{s.end}  "
                           f"t {t_plan:7.1f}/{self.traj.duration_s:.1f} s  "
                           f"distance to reference {dist:5.2f} m  link: heartbeat "
-                          f"{link.heartbeat_age_s():.1f} s ago, loss {100 * loss:.1f} %")
+                          f"{link.heartbeat_age_s():.1f} s ago, loss {100 * loss:.1f} %{rtt}")
 
     # -- checks -------------------------------------------------------------------------
 
@@ -210,6 +211,7 @@ class Flight:
             raise FlightError(str(exc), 4) from None
         if link.state.armed:
             raise FlightError("the vehicle is already armed: refusing to take it over", 2)
+        self._check_limits()
         start = self._start_sample()
         pos = link.state.pos_ned_m
         off = (pos[0] - float(start.pos_ned_m[0]), pos[1] - float(start.pos_ned_m[1]))
@@ -222,6 +224,33 @@ class Flight:
                 f"{float(start.pos_ned_m[1]):.2f} m but the vehicle is at N {pos[0]:.2f} E "
                 f"{pos[1]:.2f} m ({math.hypot(*off):.2f} m away, more than "
                 f"{cfg.max_start_offset_m:g} m); move it or fly with --relative", 2)
+
+    def _check_limits(self) -> None:
+        """The plan's demands within what the vehicle says it can do (tilt, speed)."""
+        import numpy as np
+
+        t = np.linspace(0.0, self.traj.duration_s, max(2, int(self.traj.duration_s * 10)))
+        s = self.traj.sample(t)
+        acc_h = float(np.max(np.hypot(s.acc_ned_m_s2[:, 0], s.acc_ned_m_s2[:, 1])))
+        speed = float(np.max(np.linalg.norm(s.vel_ned_m_s, axis=1)))
+        tilt_needed = math.atan2(acc_h, 9.80665)
+        tilt = self.link.read_param("MT_TILT_MAX_RAD")
+        if tilt is None:
+            deg = self.link.read_param("MPC_TILTMAX_AIR")  # PX4, degrees
+            tilt = None if deg is None else math.radians(deg)
+        vmax = self.link.read_param("MPC_XY_VEL_MAX")
+        if tilt is None and vmax is None:
+            self.event("the vehicle reports no tilt or speed limit: not checked", "warning")
+            return
+        if tilt is not None and tilt_needed > tilt:
+            raise FlightError(f"the plan needs {math.degrees(tilt_needed):.1f} deg of tilt; "
+                              f"the vehicle allows {math.degrees(tilt):.1f} deg", 2)
+        if vmax is not None and speed > vmax:
+            raise FlightError(f"the plan flies at up to {speed:.2f} m/s; the vehicle allows "
+                              f"{vmax:.2f} m/s (MPC_XY_VEL_MAX)", 2)
+        self.event(f"limits ok: the plan needs {math.degrees(tilt_needed):.2f} deg of tilt"
+                   + (f" (vehicle {math.degrees(tilt):.0f} deg)" if tilt is not None else "")
+                   + f", {speed:.2f} m/s")
 
     def arm_and_offboard(self) -> None:
         link, cfg = self.link, self.cfg

@@ -94,6 +94,10 @@ class VehicleLink:
         self._acks: deque = deque(maxlen=50)
         self._last_heartbeat_sent = -math.inf
         self.on_message = None  # optional callback(msg, wall_s)
+        self.params: dict[str, tuple[float, int]] = {}
+        self.rtt_s: float | None = None
+        self._timesync_sent_ns = 0
+        self._last_timesync = -math.inf
         self.interrupt = None   # optional threading.Event: waits end with KeyboardInterrupt
 
     # -- time ---------------------------------------------------------------------------
@@ -116,7 +120,12 @@ class VehicleLink:
             self.log.mavlink(msg, "out", time.time_ns(), self.publish_ns())
 
     def heartbeat_if_due(self, period_s: float = 1.0) -> None:
+        """Our heartbeat, and a TIMESYNC request (round-trip time), once a wall second."""
         now = time.monotonic()
+        if now - self._last_timesync >= period_s:
+            self._last_timesync = now
+            self._timesync_sent_ns = time.monotonic_ns()
+            self.send(m.MAVLink_timesync_message(0, self._timesync_sent_ns))
         if now - self._last_heartbeat_sent >= period_s:
             self._last_heartbeat_sent = now
             self.send(m.MAVLink_heartbeat_message(m.MAV_TYPE_ONBOARD_CONTROLLER,
@@ -204,6 +213,12 @@ class VehicleLink:
             st.statustexts.append((wall, msg.severity, text))
         elif kind == "COMMAND_ACK":
             self._acks.append((wall, msg))
+        elif kind == "PARAM_VALUE":
+            name = msg.param_id if isinstance(msg.param_id, str) else \
+                msg.param_id.decode("ascii", "replace")
+            self.params[name.rstrip("\x00")] = (msg.param_value, msg.param_type)
+        elif kind == "TIMESYNC" and msg.tc1 != 0 and msg.ts1 == self._timesync_sent_ns:
+            self.rtt_s = (time.monotonic_ns() - msg.ts1) / 1e9
 
     def _log_derived(self, msg) -> None:
         kind = msg.get_type()
@@ -239,6 +254,24 @@ class VehicleLink:
         except LinkError:
             raise LinkError(f"no vehicle on {self.url}: no heartbeat from system "
                             f"{self.target}, component 1 within {timeout_s:g} s") from None
+
+    def read_param(self, name: str, timeout_s: float = 1.0) -> float | None:
+        """A parameter's value (REAL32 as is, INT32 decoded bytewise), or None."""
+        self.params.pop(name, None)
+        for _ in range(3):
+            self.send(m.MAVLink_param_request_read_message(self.target, AUTOPILOT_COMPONENT,
+                                                           name.encode("ascii"), -1))
+            try:
+                self.wait_for(lambda: name in self.params, timeout_s / 3, f"parameter {name}")
+            except LinkError:
+                continue
+            value, kind = self.params[name]
+            if kind == m.MAV_PARAM_TYPE_INT32:
+                import struct
+
+                return float(struct.unpack("<i", struct.pack("<f", value))[0])
+            return float(value)
+        return None
 
     def command(self, command: int, *params: float, timeout_s: float = 0.5,
                 attempts: int = 5) -> tuple[int, str]:

@@ -21,7 +21,8 @@ OFFBOARD = 6 << 16
 class FakeVehicle(threading.Thread):
     def __init__(self, client_port: int, refuse_arm: bool = False,
                  refuse_offboard: bool = False, drop_offboard_after_s: float | None = None,
-                 silent_after_arm: bool = False) -> None:
+                 silent_after_arm: bool = False,
+                 params: dict[str, float] | None = None) -> None:
         super().__init__(daemon=True)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
@@ -33,6 +34,7 @@ class FakeVehicle(threading.Thread):
         self.refuse_arm, self.refuse_offboard = refuse_arm, refuse_offboard
         self.drop_after = drop_offboard_after_s
         self.silent_after_arm = silent_after_arm
+        self.params = dict(params or {})
         self.mode, self.armed, self.silent = HOLD, False, False
         self.offboard_since: float | None = None
         self.setpoints = 0
@@ -96,6 +98,14 @@ class FakeVehicle(threading.Thread):
                     self._command(msg)
                 elif msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
                     self.setpoints += 1
+                elif msg.get_type() == "PARAM_REQUEST_READ":
+                    name = msg.param_id if isinstance(msg.param_id, str) else \
+                        msg.param_id.decode()
+                    if name in self.params:  # unknown names get no answer, as PX4
+                        names = sorted(self.params)
+                        self._send(m.MAVLink_param_value_message(
+                            name.encode(), self.params[name], m.MAV_PARAM_TYPE_REAL32,
+                            len(names), names.index(name)))
 
     def stop(self) -> None:
         self._halt.set()

@@ -59,6 +59,22 @@ def test_misbehaving_vehicle(tmp_path, traj_file, behaviour, code, words):
     assert topics["/bridge/events"] >= 1
 
 
+def test_plan_beyond_the_vehicles_limits_is_refused(tmp_path, traj_file):
+    """PX4 reports MPC_TILTMAX_AIR (deg) and MPC_XY_VEL_MAX (m/s): the plan must fit."""
+    for params, words in (({"MPC_TILTMAX_AIR": 0.05}, "deg of tilt; the vehicle allows 0.1"),
+                          ({"MPC_XY_VEL_MAX": 0.1}, "the vehicle allows 0.10 m/s")):
+        port = free_udp_port()
+        vehicle = FakeVehicle(port, params=params)
+        vehicle.start()
+        try:
+            proc = _fly(traj_file, port, tmp_path / "f.mcap")
+        finally:
+            vehicle.stop()
+        assert proc.returncode == 2, proc.stderr
+        assert words in proc.stderr, proc.stderr
+        assert vehicle.setpoints == 0 and not vehicle.armed  # refused before anything flew
+
+
 def test_silent_vehicle_is_reported_as_lost(tmp_path, traj_file):
     """A vehicle that stops talking mid-flight: link loss detected, no hang."""
     port = free_udp_port()

@@ -49,7 +49,7 @@ def _fly(sp: Setpoint, seconds: float, state: RigidBodyState):
                                                s.phi_dot))
             cmd = mix(AF, out.thrust_n, out.tau_psi_nm, out.tau_theta_nm, out.tau_phi_nm)
         body.step(cmd, 1 / 500)
-        log.append((s.n, s.e, s.d, s.psi))
+        log.append((s.n, s.e, s.d, s.psi, max(abs(s.theta), abs(s.phi)), math.hypot(s.vn, s.ve)))
     return log
 
 
@@ -78,29 +78,16 @@ def test_large_step_is_bounded_by_the_saturations():
 
     (Before the bounds obeyed the nested-saturation condition, a 10 m step flipped it.)
     """
-    body = RigidBody(AF, RigidBodyState(d=-5.0, on_ground=False))
-    ap = Autopilot(AF)
-    hover = AF.weight_n / 4
-    body.motors.f1 = body.motors.f2 = body.motors.f3 = body.motors.f4 = hover
-    sp = Setpoint(pos_ned_m=(20.0, 0.0, -5.0), yaw_rad=math.pi / 2)
-    cmd = (hover,) * 4
-    north, tilt, speed = [], [], []
-    for k in range(40 * 500):
-        s = body.state
-        if k % 2 == 0:
-            out = ap.update(sp, AutopilotInput((s.n, s.e, s.d), (s.vn, s.ve, s.vd), s.psi,
-                                               s.theta, s.phi, s.psi_dot, s.theta_dot,
-                                               s.phi_dot))
-            cmd = mix(AF, out.thrust_n, out.tau_psi_nm, out.tau_theta_nm, out.tau_phi_nm)
-        body.step(cmd, 1 / 500)
-        north.append(s.n)
-        tilt.append(max(abs(s.theta), abs(s.phi)))
-        speed.append(math.hypot(s.vn, s.ve))
+    log = _fly(Setpoint(pos_ned_m=(20.0, 0.0, -5.0), yaw_rad=math.pi / 2), 40.0,
+               RigidBodyState(d=-5.0, on_ground=False))
+    north = [r[0] for r in log]
+    tilt = [r[4] for r in log]
+    speed = [r[5] for r in log]
     assert abs(north[-1] - 20.0) < 0.05
     assert max(north) < 20.2
     assert max(tilt) < math.radians(40.0)
     assert max(speed) < 1.2  # cruise near σ_2 / K1 ≈ 0.78 m/s (plus drag, coupling)
-    assert abs(body.state.d + 5.0) < 0.05
+    assert abs(log[-1][2] + 5.0) < 0.05
 
 
 def test_saturation_and_gain_ranges():

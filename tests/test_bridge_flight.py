@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import select
 import signal
 import subprocess
 import sys
@@ -14,6 +13,7 @@ from collections import Counter
 import pytest
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
+from sitl import read_until
 from test_mavlink_pymavlink import HOLD, Client
 
 from bridge.sitl_process import start_sitl
@@ -99,17 +99,8 @@ def _fly_process(url: str, log, *extra: str) -> subprocess.Popen:
 
 
 def _wait_output(proc: subprocess.Popen, needle: str, timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        ready, _, _ = select.select([proc.stderr], [], [], max(0.0, deadline - time.monotonic()))
-        if not ready:
-            break
-        line = proc.stderr.readline()
-        if not line:
-            break
-        if needle in line:
-            return
-    raise AssertionError(f"{needle!r} not seen within {timeout_s} s")
+    if not read_until(proc.stderr, needle, timeout_s):
+        raise AssertionError(f"{needle!r} not seen within {timeout_s} s")
 
 
 def test_sigkill_mid_flight_leaves_a_recoverable_log(tmp_path):
@@ -119,7 +110,8 @@ def test_sigkill_mid_flight_leaves_a_recoverable_log(tmp_path):
     try:
         _wait_output(bridge, "flying the plan", 120)
         _wait_output(bridge, "segment 1/5", 30)
-        time.sleep(2.0)  # fly a little (wall time is what the kill is measured in)
+        for _ in range(4):  # a few more progress lines (0.5 s apart): well into the flight
+            _wait_output(bridge, "segment 1/5", 30)
         killed_at_ns = time.time_ns()
         bridge.kill()
         bridge.wait(timeout=10)

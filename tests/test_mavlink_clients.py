@@ -9,13 +9,12 @@ from __future__ import annotations
 import asyncio
 import math
 import os
-import select
 import subprocess
 import sys
 import time
 
 import pytest
-from sitl import start_vehicle
+from sitl import read_until, start_vehicle
 
 mavsdk = pytest.importorskip("mavsdk")
 
@@ -116,18 +115,7 @@ def test_mavsdk_flies_the_vehicle():
 
 
 def _read_until(proc, needle: str, timeout_s: float, buf: list[str]) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        ready, _, _ = select.select([proc.stdout], [], [], max(0.0, deadline - time.monotonic()))
-        if not ready:
-            break
-        line = proc.stdout.readline()
-        if not line:
-            break
-        buf.append(line)
-        if needle in line:
-            return True
-    return False
+    return read_until(proc.stdout, needle, timeout_s, buf)
 
 
 @pytest.mark.slow

@@ -202,7 +202,11 @@ class Flight:
             link.wait_heartbeat(cfg.connect_timeout_wall_s)
             self.event(f"vehicle found on {link.url}: mode {link.state.mode_name}")
             self.phase = "pre-flight checks"
-            link.command(m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_HOME_POSITION)
+            try:
+                link.command(m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_HOME_POSITION)
+            except LinkError as exc:
+                raise LinkError(f"the vehicle sends heartbeats but answers no command ({exc});"
+                                " if it signs its link, check --signing-key") from None
             link.wait_for(lambda: link.state.pos_ned_m is not None and link.clock.valid,
                           cfg.ready_timeout_wall_s, "a local position from the vehicle")
             link.wait_for(lambda: link.state.prearm_ok, cfg.ready_timeout_wall_s,

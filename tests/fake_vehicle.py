@@ -22,7 +22,8 @@ class FakeVehicle(threading.Thread):
     def __init__(self, client_port: int, refuse_arm: bool = False,
                  refuse_offboard: bool = False, drop_offboard_after_s: float | None = None,
                  silent_after_arm: bool = False,
-                 params: dict[str, float] | None = None) -> None:
+                 params: dict[str, float] | None = None,
+                 position_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
         super().__init__(daemon=True)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
@@ -35,6 +36,7 @@ class FakeVehicle(threading.Thread):
         self.drop_after = drop_offboard_after_s
         self.silent_after_arm = silent_after_arm
         self.params = dict(params or {})
+        self.position = position_ned_m
         self.mode, self.armed, self.silent = HOLD, False, False
         self.offboard_since: float | None = None
         self.setpoints = 0
@@ -82,7 +84,8 @@ class FakeVehicle(threading.Thread):
                 self._send(m.MAVLink_heartbeat_message(2, 12, base, self.mode, 3, 3))
                 self._send(m.MAVLink_sys_status_message(
                     0, 0, m.MAV_SYS_STATUS_PREARM_CHECK, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
-                self._send(m.MAVLink_local_position_ned_message(self._ms(), 0, 0, 0, 0, 0, 0))
+                self._send(m.MAVLink_local_position_ned_message(self._ms(), *self.position,
+                                                                0, 0, 0))
                 if (self.drop_after is not None and self.offboard_since is not None
                         and now - self.offboard_since > self.drop_after):
                     self.mode, self.offboard_since = HOLD, None

@@ -75,6 +75,36 @@ def test_plan_beyond_the_vehicles_limits_is_refused(tmp_path, traj_file):
         assert vehicle.setpoints == 0 and not vehicle.armed  # refused before anything flew
 
 
+def test_plan_far_from_the_vehicle_is_refused_unless_relative(tmp_path, traj_file):
+    port = free_udp_port()
+    vehicle = FakeVehicle(port, position_ned_m=(20.0, -3.0, 0.0), refuse_arm=True)
+    vehicle.start()
+    try:
+        far = _fly(traj_file, port, tmp_path / "a.mcap")
+        shifted = _fly(traj_file, port, tmp_path / "b.mcap", 60.0, "--relative")
+    finally:
+        vehicle.stop()
+    assert far.returncode == 2
+    assert "the plan starts at N 0.00 E 0.00 m but the vehicle is at N 20.00 E -3.00 m" \
+        in far.stderr
+    assert "plan shifted by (20.00, -3.00) m" in shifted.stderr
+    assert "arm refused" in shifted.stderr  # it went on to arming
+
+
+def test_udpout_reaches_a_vehicle_that_answers_its_sender(tmp_path, traj_file):
+    """``udpout:`` sends first; the vehicle answers the sender (PX4 behaviour)."""
+    vehicle = FakeVehicle(free_udp_port(), refuse_arm=True)  # its first remote: nobody
+    vehicle.start()
+    try:
+        proc = subprocess.run([sys.executable, "-m", "tools.cli", "fly", str(traj_file),
+                               "--url", f"udpout:127.0.0.1:{vehicle.port}", "--log",
+                               str(tmp_path / "f.mcap")], capture_output=True, text=True,
+                              timeout=60)
+    finally:
+        vehicle.stop()
+    assert proc.returncode == 2 and "battery too low" in proc.stderr, proc.stderr
+
+
 def test_silent_vehicle_is_reported_as_lost(tmp_path, traj_file):
     """A vehicle that stops talking mid-flight: link loss detected, no hang."""
     port = free_udp_port()

@@ -70,3 +70,31 @@ def test_lossy_link(tmp_path):
     assert 0.17 < share < 0.23
     assert abs(lossy["flown_time_s"] - lossy["planned_time_s"]) < 0.5
     assert lossy["tracking_rms_m"] <= 2.0 * clean["tracking_rms_m"]
+
+
+def test_signed_link_flies_and_keeps_the_key_out_of_the_log(tmp_path):
+    key = "correct horse battery staple"
+    mission = tmp_path / "short.toml"
+    mission.write_text(SHORT_MISSION)
+    vehicle = start_sitl("--signing-key", key, speedup=10.0)
+    try:
+        wrong = subprocess.run([sys.executable, "-m", "tools.cli", "fly", str(mission), "--url",
+                                vehicle.url, "--log", str(tmp_path / "wrong.mcap"),
+                                "--signing-key", "not the key", "--quiet"],
+                               capture_output=True, text=True, timeout=120)
+        right = subprocess.run([sys.executable, "-m", "tools.cli", "fly", str(mission), "--url",
+                                vehicle.url, "--log", str(tmp_path / "right.mcap"),
+                                "--signing-key", key, "--quiet", "--json"],
+                               capture_output=True, text=True, timeout=300)
+    finally:
+        vehicle.stop()
+    assert wrong.returncode == 4 and "check --signing-key" in wrong.stderr, wrong.stderr[-2000:]
+    assert right.returncode == 0, right.stderr[-2000:]
+    import hashlib
+
+    secret = hashlib.sha256(key.encode()).digest()
+    for log in ("wrong.mcap", "right.mcap"):
+        data = (tmp_path / log).read_bytes()
+        assert key.encode() not in data and secret not in data and secret.hex().encode() \
+            not in data
+        assert b"<redacted>" in data

@@ -113,6 +113,8 @@ class Flight:
         self.phase = "connecting"
         self._t0_vehicle: float | None = None
         self._last_progress = 0.0
+        self._holding = None          # the setpoint streamed while a command is waited on
+        self._keepalive_next = -math.inf
 
     # -- reporting ----------------------------------------------------------------------
 
@@ -154,9 +156,20 @@ class Flight:
                               f"{self.phase}; setpoint stream stopped"
                               + (f" (vehicle says: {texts})" if texts else ""), 3)
 
+    def _keepalive(self) -> None:
+        """Between the reads of a command's wait: the stream of ``self._holding`` goes on."""
+        sample = self._holding
+        if sample is None or not self.link.clock.valid:
+            return
+        now = self.link.clock.now()
+        if now >= self._keepalive_next:
+            self._send(sample, now)
+            self._keepalive_next = now + 1.0 / self.cfg.rate_hz
+
     def _command(self, what: str, command: int, *params: float) -> None:
         try:
-            result, reason = self.link.command(command, *params)
+            result, reason = self.link.command(command, *params,
+                                               while_waiting=self._keepalive)
         except LinkError as exc:
             raise FlightError(f"{what}: {exc}", 5) from None
         if result != m.MAV_RESULT_ACCEPTED:
@@ -264,6 +277,7 @@ class Flight:
         self._stream_hold(start, lambda: link.clock.now() - t_stream >= cfg.pre_stream_s,
                           cfg.pre_stream_s + 5.0, "the pre-arm setpoint stream",
                           watch_offboard=False)
+        self._holding = start  # PX4 needs a fresh setpoint when OFFBOARD is asked for
         self._command("arm", m.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         self._send(start, link.clock.now())
         self._command("OFFBOARD", m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
@@ -356,6 +370,7 @@ class Flight:
     def hold_and_land(self) -> None:
         link, cfg = self.link, self.cfg
         self.phase = "hold"
+        self._holding = None  # HOLD is the vehicle's own: the stream ends here
         self._command("HOLD", m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3)
         t_hold = link.clock.now()
         try:

@@ -274,10 +274,12 @@ class VehicleLink:
         return None
 
     def command(self, command: int, *params: float, timeout_s: float = 0.5,
-                attempts: int = 5) -> tuple[int, str]:
+                attempts: int = 5, while_waiting=None) -> tuple[int, str]:
         """COMMAND_LONG, resent until acknowledged: (MAV_RESULT, the vehicle's reason).
 
-        Raises LinkError when no ACK arrives after ``attempts`` sends.
+        ``while_waiting()`` is called between reads (the flight keeps its setpoint
+        stream alive through a slow or lossy ACK). Raises LinkError when no ACK arrives
+        after ``attempts`` sends.
         """
         p = list(params) + [math.nan] * (7 - len(params))
         for attempt in range(attempts):
@@ -286,7 +288,10 @@ class VehicleLink:
                                                      command, attempt, *p))
             deadline = sent_at + timeout_s
             while time.monotonic() < deadline:
-                self.poll(max(0.0, min(0.02, deadline - time.monotonic())))
+                self.poll(max(0.0, min(0.005 if while_waiting else 0.02,
+                                       deadline - time.monotonic())))
+                if while_waiting is not None:
+                    while_waiting()
                 for wall, ack in list(self._acks):
                     if ack.command == command and wall >= sent_at:
                         self._acks.clear()

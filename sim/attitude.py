@@ -19,9 +19,13 @@ Mat3 = tuple[float, float, float, float, float, float, float, float, float]
 
 def rotation_from_euler(psi: float, theta: float, phi: float) -> Mat3:
     """R = Rz(ψ)·Rx(φ)·Ry(θ), body → NED."""
-    cps, sps = math.cos(psi), math.sin(psi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cph, sph = math.cos(phi), math.sin(phi)
+    return rotation_from_trig(math.cos(psi), math.sin(psi), math.cos(theta), math.sin(theta),
+                              math.cos(phi), math.sin(phi))
+
+
+def rotation_from_trig(cps: float, sps: float, cth: float, sth: float, cph: float,
+                       sph: float) -> Mat3:
+    """``rotation_from_euler`` from the cosines and sines of ψ, θ, φ (the physics has them)."""
     # Rx(φ)·Ry(θ)
     a00, a01, a02 = cth, 0.0, sth
     a10, a11, a12 = sph * sth, cph, -sph * cth
@@ -33,7 +37,11 @@ def rotation_from_euler(psi: float, theta: float, phi: float) -> Mat3:
 
 def euler_from_rotation(r: Mat3) -> tuple[float, float, float]:
     """(ψ, θ, φ) of R = Rz(ψ)·Rx(φ)·Ry(θ); φ in [−π/2, π/2]."""
-    phi = math.asin(max(-1.0, min(1.0, r[7])))
+    # Clamped against rounding without min/max (a builtin call costs 4x the comparison;
+    # the EKF converts its attitude at every IMU sample).
+    s = r[7]
+    s = s if s < 1.0 else 1.0
+    phi = math.asin(s if s > -1.0 else -1.0)
     theta = math.atan2(-r[6], r[8])
     psi = math.atan2(-r[1], r[4])
     return psi, theta, phi
@@ -42,8 +50,13 @@ def euler_from_rotation(r: Mat3) -> tuple[float, float, float]:
 def body_rates_from_euler_rates(theta: float, phi: float, psi_dot: float, theta_dot: float,
                                 phi_dot: float) -> tuple[float, float, float]:
     """Body angular velocity (p, q, r) (rad/s) from the paper Euler rates."""
-    cth, sth = math.cos(theta), math.sin(theta)
-    cph, sph = math.cos(phi), math.sin(phi)
+    return body_rates_from_trig(math.cos(theta), math.sin(theta), math.cos(phi), math.sin(phi),
+                                psi_dot, theta_dot, phi_dot)
+
+
+def body_rates_from_trig(cth: float, sth: float, cph: float, sph: float, psi_dot: float,
+                         theta_dot: float, phi_dot: float) -> tuple[float, float, float]:
+    """``body_rates_from_euler_rates`` from the cosines and sines of θ and φ."""
     return (cth * phi_dot - sth * cph * psi_dot,
             theta_dot + sph * psi_dot,
             sth * phi_dot + cth * cph * psi_dot)

@@ -165,6 +165,15 @@ class AutopilotOutput:
     theta_ref: float
     phi_ref: float
 
+    def __init__(self, thrust_n: float, tau_psi_nm: float, tau_theta_nm: float,
+                 tau_phi_nm: float, theta_ref: float, phi_ref: float) -> None:
+        # The generated frozen __init__ sets each field through object.__setattr__; this
+        # one (every field, no defaults) fills the instance dict at once, in half the time.
+        # One is built at every control tick.
+        self.__dict__.update(thrust_n=thrust_n, tau_psi_nm=tau_psi_nm,
+                             tau_theta_nm=tau_theta_nm, tau_phi_nm=tau_phi_nm,
+                             theta_ref=theta_ref, phi_ref=phi_ref)
+
 
 class Autopilot:
     """Eq. 27-32 on an airframe; ``update(setpoint, estimate)`` → thrust and torques."""
@@ -174,45 +183,69 @@ class Autopilot:
         self.gains = gains or AutopilotGains()
 
     def update(self, sp: Setpoint, est: AutopilotInput) -> AutopilotOutput:
+        """Thrust and torques for the setpoint ``sp`` from the estimate ``est``."""
+        return self.update_values(sp, est.pos_ned_m, est.vel_ned_m_s, est.psi, est.theta,
+                                  est.phi, est.psi_dot, est.theta_dot, est.phi_dot)
+
+    def update_values(self, sp: Setpoint, pos_ned_m: tuple[float, float, float],
+                      vel_ned_m_s: tuple[float, float, float], psi: float, theta: float,
+                      phi: float, psi_dot: float, theta_dot: float,
+                      phi_dot: float) -> AutopilotOutput:
+        """:meth:`update` with the :class:`AutopilotInput` fields passed one by one.
+
+        The simulation loop calls this with the estimate's values at every control tick,
+        which spares it building an ``AutopilotInput`` each time.
+        """
+        # Each input and gain is read once (this runs at every control tick).
         g, af = self.gains, self.af
-        cps, sps = math.cos(est.psi), math.sin(est.psi)
+        m = af.mass_kg
+        cps, sps = math.cos(psi), math.sin(psi)
         # Errors in NED for the axes the setpoint uses (an unused field contributes 0).
-        ep = (0.0, 0.0, 0.0) if sp.pos_ned_m is None else (
-            est.pos_ned_m[0] - sp.pos_ned_m[0], est.pos_ned_m[1] - sp.pos_ned_m[1],
-            est.pos_ned_m[2] - sp.pos_ned_m[2])
-        vref = sp.vel_ned_m_s or (0.0, 0.0, 0.0)
-        ev = (est.vel_ned_m_s[0] - vref[0], est.vel_ned_m_s[1] - vref[1],
-              est.vel_ned_m_s[2] - vref[2])
-        aref = sp.acc_ned_m_s2 or (0.0, 0.0, 0.0)
+        pn, pe, pd = pos_ned_m
+        sp_pos, vref, aref = sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2
+        if sp_pos is None:
+            epn = epe = epd = 0.0
+        else:
+            epn, epe, epd = pn - sp_pos[0], pe - sp_pos[1], pd - sp_pos[2]
+        vn, ve, vd = vel_ned_m_s
+        if vref:
+            vn, ve, vd = vn - vref[0], ve - vref[1], vd - vref[2]
+        an, ae, ad = aref or (0.0, 0.0, 0.0)
 
         # Altitude, Eq. 27-28 (h = −d, so the signs of the down errors flip).
-        r_bar = (-g.k_z1 * (-ev[2]) - g.k_z2 * (-ep[2])) * af.mass_kg \
-            + af.mass_kg * (GRAVITY_M_S2 - aref[2])
-        tilt = max(0.2, math.cos(est.theta) * math.cos(est.phi))
-        thrust = min(af.thrust_max_n, max(0.0, r_bar / tilt))
+        r_bar = (-g.k_z1 * (-vd) - g.k_z2 * (-epd)) * m + m * (GRAVITY_M_S2 - ad)
+        # max(0.2, ·) and the clip to [0, u_max], as comparisons (min/max cost 4x as much).
+        tilt = math.cos(theta) * math.cos(phi)
+        tilt = tilt if tilt > 0.2 else 0.2
+        thrust = r_bar / tilt
+        thrust = thrust if thrust > 0.0 else 0.0
+        u_max = af.thrust_max_n
+        thrust = thrust if thrust < u_max else u_max
 
         # Yaw, Eq. 29 (the error is wrapped: headings are not).
+        yaw_rate_ref = sp.yaw_rate_rad_s
+        tau_psi = -sat(g.k_psi1 * (psi_dot - (yaw_rate_ref or 0.0)), g.m_psi1)
         if sp.yaw_rad is not None:
-            e_psi = wrap_pi(est.psi - sp.yaw_rad)
-            tau_psi = -sat(g.k_psi1 * (est.psi_dot - (sp.yaw_rate_rad_s or 0.0)), g.m_psi1) \
-                - sat(g.k_psi2 * e_psi, g.m_psi2)
-        else:
-            tau_psi = -sat(g.k_psi1 * (est.psi_dot - (sp.yaw_rate_rad_s or 0.0)), g.m_psi1)
+            tau_psi -= sat(g.k_psi2 * wrap_pi(psi - sp.yaw_rad), g.m_psi2)
 
         # Heading frame: forward x along ψ, lateral y to the right.
-        ex, ey = cps * ep[0] + sps * ep[1], -sps * ep[0] + cps * ep[1]
-        evx, evy = cps * ev[0] + sps * ev[1], -sps * ev[0] + cps * ev[1]
-        ax, ay = cps * aref[0] + sps * aref[1], -sps * aref[0] + cps * aref[1]
-        phi_ref = sat(math.atan2(ay, GRAVITY_M_S2), g.tilt_max_rad)
-        theta_ref = sat(math.atan2(-ax, GRAVITY_M_S2), g.tilt_max_rad)
+        ex, ey = cps * epn + sps * epe, -sps * epn + cps * epe
+        evx, evy = cps * vn + sps * ve, -sps * vn + cps * ve
+        if aref:  # acceleration feed-forward, Eq. 30: tilted references
+            ax, ay = cps * an + sps * ae, -sps * an + cps * ae
+            tilt_max = g.tilt_max_rad
+            phi_ref = sat(math.atan2(ay, GRAVITY_M_S2), tilt_max)
+            theta_ref = sat(math.atan2(-ax, GRAVITY_M_S2), tilt_max)
+        else:  # none (hold, take-off, land): level, as atan2(0, g) is
+            phi_ref = theta_ref = 0.0
 
         # Roll / lateral, Eq. 31; pitch / forward, Eq. 32.
         tau_phi = (-sat(g.k_phi1 * evy, g.m_phi1) - sat(g.k_phi2 * ey, g.m_phi2)
-                   - sat(g.k_phi3 * est.phi_dot, g.m_phi3)
-                   - sat(g.k_phi4 * (est.phi - phi_ref), g.m_phi4))
+                   - sat(g.k_phi3 * phi_dot, g.m_phi3)
+                   - sat(g.k_phi4 * (phi - phi_ref), g.m_phi4))
         tau_theta = (sat(g.k_theta1 * evx, g.m_theta1) + sat(g.k_theta2 * ex, g.m_theta2)
-                     - sat(g.k_theta3 * est.theta_dot, g.m_theta3)
-                     - sat(g.k_theta4 * (est.theta - theta_ref), g.m_theta4))
+                     - sat(g.k_theta3 * theta_dot, g.m_theta3)
+                     - sat(g.k_theta4 * (theta - theta_ref), g.m_theta4))
         return AutopilotOutput(thrust, tau_psi * af.izz_kg_m2, tau_theta * af.iyy_kg_m2,
                                tau_phi * af.ixx_kg_m2, theta_ref, phi_ref)
 

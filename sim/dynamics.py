@@ -24,9 +24,11 @@ import math
 from dataclasses import dataclass
 
 from sim.airframe import Airframe
-from sim.attitude import body_rates_from_euler_rates, rotation_from_euler
+from sim.attitude import Mat3, body_rates_from_trig, rotation_from_trig
 from sim.motors import MotorState, forces
 from sim.truth import GRAVITY_M_S2, KinematicTruth
+
+Vec3 = tuple[float, float, float]
 
 
 @dataclass
@@ -69,16 +71,55 @@ class Wind:
                 self.steady_d + self.gust_d)
 
 
-def _thrust_accel(af: Airframe, u: float, psi: float, theta: float,
-                  phi: float) -> tuple[float, float, float]:
-    # (Cached across steps by RigidBody.step: a step starts where the last one ended.)
-    """R·[0, 0, −u]/m + g e_z: the third column of R scaled by −u/m, plus gravity."""
+def _thrust_accel(k: float, psi: float, theta: float, phi: float) -> tuple[float, float, float]:
+    """R·[0, 0, −u]/m + g e_z with k = −u/m: the third column of R scaled by k, plus gravity."""
     cps, sps = math.cos(psi), math.sin(psi)
     cth, sth = math.cos(theta), math.sin(theta)
     cph, sph = math.cos(phi), math.sin(phi)
-    k = -u / af.mass_kg
     return (k * (cps * sth + sps * sph * cth), k * (sps * sth - cps * sph * cth),
             k * cph * cth + GRAVITY_M_S2)
+
+
+def _new_truth(t_s: float, pos_ned_m: Vec3, vel_ned_m_s: Vec3, acc_ned_m_s2: Vec3,
+               rotation: Mat3, omega_body_rad_s: Vec3) -> KinematicTruth:
+    """``KinematicTruth(...)`` without the frozen ``__init__``'s per-field ``__setattr__``.
+
+    The same frozen object (equality, hash and repr come from the fields), built in 0.7 µs
+    instead of 1.8 µs with keywords: the loop builds one at every sensor tick.
+    """
+    truth = object.__new__(KinematicTruth)
+    truth.__dict__.update(t_s=t_s, pos_ned_m=pos_ned_m, vel_ned_m_s=vel_ned_m_s,
+                          acc_ned_m_s2=acc_ned_m_s2, rotation=rotation,
+                          omega_body_rad_s=omega_body_rad_s)
+    return truth
+
+
+def _rk4_drag_coefficients(kd: float, h: float) -> tuple[float, ...]:
+    """RK4 on p' = v, v' = a(t) − kd (v − w) over one step h, as the linear map it is.
+
+    With u = v − w and the thrust acceleration known at t, t + h/2 and t + h (a0, ah, a1),
+    the stages k1 = a0 − kd u, k2 = ah − kd (u + h/2 k1), k3 = ah − kd (u + h/2 k2) and
+    k4 = a1 − kd (u + h k3) give v(t + h) = v + h/6 (k1 + 2 k2 + 2 k3 + k4) and
+    p(t + h) = p + h v + h²/6 (k1 + k2 + k3): both linear in (u, a0, ah, a1). Their
+    coefficients (the stages applied to each unit input) depend only on kd and h, so they
+    are computed once per step size; per axis a step then takes 9 products instead of the
+    stages' 13, the same RK4 up to rounding (the stages were a third of the physics step).
+
+    Returns (cv_u, cv_a0, cv_ah, cv_a1, cp_u, cp_a0, cp_ah); p has no a1 term.
+    """
+    hh = 0.5 * h
+
+    def stages(u: float, a0: float, ah: float, a1: float) -> tuple[float, float]:
+        k1 = a0 - kd * u
+        k2 = ah - kd * (u + hh * k1)
+        k3 = ah - kd * (u + hh * k2)
+        k4 = a1 - kd * (u + h * k3)
+        return h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4), h * h / 6.0 * (k1 + k2 + k3)
+
+    (cv_u, cp_u), (cv_a0, cp_a0), (cv_ah, cp_ah), (cv_a1, _) = (
+        stages(1.0, 0.0, 0.0, 0.0), stages(0.0, 1.0, 0.0, 0.0), stages(0.0, 0.0, 1.0, 0.0),
+        stages(0.0, 0.0, 0.0, 1.0))
+    return cv_u, cv_a0, cv_ah, cv_a1, cp_u, cp_a0, cp_ah
 
 
 class RigidBody:
@@ -89,71 +130,87 @@ class RigidBody:
         self.state = state or RigidBodyState()
         self.motors = MotorState()
         self.wind = Wind()
-        self._h_cached = -1.0
+        self._consts_key: tuple | None = None
         self._step_consts = (0.0,) * 5
+        self._rk4_coef = (0.0,) * 7
+        # Acceleration at the end of the last step, reused by the next one; keyed on the
+        # values it is a function of, so a state changed from outside just misses.
         self._a_end_key: tuple | None = None
         self._a_end = (0.0, 0.0, 0.0)
 
     def step(self, cmd: tuple[float, float, float, float], h: float) -> None:
         af, s, mo = self.af, self.state, self.motors
-        if h != self._h_cached:
+        if self._consts_key != (h, af):
             self._cache_step(h)
         decay, half, g1, q1, q_half = self._step_consts
+        c1, c2, c3, c4 = cmd
         # Thrust and torques now and commanded (exact under the first-order lag).
         u0, tp0, tt0, tf0 = forces(af, mo.f1, mo.f2, mo.f3, mo.f4)
-        uc, tpc, ttc, tfc = forces(af, *cmd)
+        uc, tpc, ttc, tfc = forces(af, c1, c2, c3, c4)
         u_half = uc + (u0 - uc) * half
-        u1 = uc + (u0 - uc) * decay
+        f1 = c1 + (mo.f1 - c1) * decay
+        f2 = c2 + (mo.f2 - c2) * decay
+        f3 = c3 + (mo.f3 - c3) * decay
+        f4 = c4 + (mo.f4 - c4) * decay
+        # u(t + h) = uc + (u0 − uc) e^{−h/τm}, summed as ``forces`` sums it: bit for bit the
+        # u0 of the next step, so its start-of-step acceleration is this step's a1.
+        u1 = f1 + f2 + f3 + f4
         # Angular subsystem, exact: η̈(t) = (τc + (τ0 − τc) e^{−t/τm}) / I, so
         # η(t) = η + η̇ t + (τc t²/2 + (τ0 − τc) q(t)) / I and η̇(t) = η̇ + (τc t + (τ0 − τc) g(t)) / I
         # with g(t) = τm (1 − e^{−t/τm}) and q(t) = τm (t − g(t)), precomputed per h.
         hh = 0.5 * h
+        c_half, c_full = 0.5 * hh * hh, 0.5 * h * h
         izz, iyy, ixx = af.izz_kg_m2, af.iyy_kg_m2, af.ixx_kg_m2
         dp, dt_, df = tp0 - tpc, tt0 - ttc, tf0 - tfc
-        psi_h = s.psi + s.psi_dot * hh + (0.5 * tpc * hh * hh + dp * q_half) / izz
-        th_h = s.theta + s.theta_dot * hh + (0.5 * ttc * hh * hh + dt_ * q_half) / iyy
-        ph_h = s.phi + s.phi_dot * hh + (0.5 * tfc * hh * hh + df * q_half) / ixx
-        psi1 = s.psi + s.psi_dot * h + (0.5 * tpc * h * h + dp * q1) / izz
-        th1 = s.theta + s.theta_dot * h + (0.5 * ttc * h * h + dt_ * q1) / iyy
-        ph1 = s.phi + s.phi_dot * h + (0.5 * tfc * h * h + df * q1) / ixx
-        s.psi_dot += (tpc * h + dp * g1) / izz
-        s.theta_dot += (ttc * h + dt_ * g1) / iyy
-        s.phi_dot += (tfc * h + df * g1) / ixx
+        psi, theta, phi = s.psi, s.theta, s.phi
+        psi_dot, theta_dot, phi_dot = s.psi_dot, s.theta_dot, s.phi_dot
+        psi_h = psi + psi_dot * hh + (tpc * c_half + dp * q_half) / izz
+        th_h = theta + theta_dot * hh + (ttc * c_half + dt_ * q_half) / iyy
+        ph_h = phi + phi_dot * hh + (tfc * c_half + df * q_half) / ixx
+        psi1 = psi + psi_dot * h + (tpc * c_full + dp * q1) / izz
+        th1 = theta + theta_dot * h + (ttc * c_full + dt_ * q1) / iyy
+        ph1 = phi + phi_dot * h + (tfc * c_full + df * q1) / ixx
+        s.psi_dot = psi_dot + (tpc * h + dp * g1) / izz
+        s.theta_dot = theta_dot + (ttc * h + dt_ * g1) / iyy
+        s.phi_dot = phi_dot + (tfc * h + df * g1) / ixx
 
-        key = (u0, s.psi, s.theta, s.phi)
-        # The start of this step is the end of the last one unless something reset it.
-        a0 = self._a_end if key == self._a_end_key else _thrust_accel(af, *key)
-        ah = _thrust_accel(af, u_half, psi_h, th_h, ph_h)
-        a1 = _thrust_accel(af, u1, psi1, th1, ph1)
-        kd = af.drag_n_per_m_s / af.mass_kg
-        w = self.wind.velocity
-        pos = (s.n, s.e, s.d)
-        vel = (s.vn, s.ve, s.vd)
-        new_p, new_v, acc = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
-        for i in range(3):  # RK4 on p' = v, v' = a(t) − kd (v − w)
-            v = vel[i]
-            k1v = a0[i] - kd * (v - w[i])
-            k2v = ah[i] - kd * (v + hh * k1v - w[i])
-            k3v = ah[i] - kd * (v + hh * k2v - w[i])
-            k4v = a1[i] - kd * (v + h * k3v - w[i])
-            new_v[i] = v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-            new_p[i] = pos[i] + h * (v + h / 6.0 * (k1v + k2v + k3v))
-            acc[i] = a1[i] - kd * (new_v[i] - w[i])
-
-        mo.f1 = cmd[0] + (mo.f1 - cmd[0]) * decay
-        mo.f2 = cmd[1] + (mo.f2 - cmd[1]) * decay
-        mo.f3 = cmd[2] + (mo.f3 - cmd[2]) * decay
-        mo.f4 = cmd[3] + (mo.f4 - cmd[3]) * decay
-        s.n, s.e, s.d = new_p
-        s.vn, s.ve, s.vd = new_v
-        s.an, s.ae, s.ad = acc
+        m = af.mass_kg
+        k0, k1 = -u0 / m, -u1 / m
+        # The start of this step is the end of the last one unless something reset it
+        # (a1 is a function of exactly the values in its key).
+        key = (k0, psi, theta, phi)
+        a0 = self._a_end if key == self._a_end_key else _thrust_accel(k0, psi, theta, phi)
+        ah = _thrust_accel(-u_half / m, psi_h, th_h, ph_h)
+        a1 = _thrust_accel(k1, psi1, th1, ph1)
+        # RK4 per axis as its precomputed linear map (``_rk4_drag_coefficients``), written
+        # out for the three axes: a helper call per axis would cost a third more.
+        kd = af.drag_n_per_m_s / m
+        cv_u, cv_a0, cv_ah, cv_a1, cp_u, cp_a0, cp_ah = self._rk4_coef
+        wind = self.wind
+        w, v, a0_, ah_, a1_ = wind.steady_n + wind.gust_n, s.vn, a0[0], ah[0], a1[0]
+        u = v - w
+        s.vn = v1 = v + (cv_u * u + cv_a0 * a0_ + cv_ah * ah_ + cv_a1 * a1_)
+        s.n += h * v + (cp_u * u + cp_a0 * a0_ + cp_ah * ah_)
+        s.an = a1_ - kd * (v1 - w)
+        w, v, a0_, ah_, a1_ = wind.steady_e + wind.gust_e, s.ve, a0[1], ah[1], a1[1]
+        u = v - w
+        s.ve = v1 = v + (cv_u * u + cv_a0 * a0_ + cv_ah * ah_ + cv_a1 * a1_)
+        s.e += h * v + (cp_u * u + cp_a0 * a0_ + cp_ah * ah_)
+        s.ae = a1_ - kd * (v1 - w)
+        w, v, a0_, ah_, a1_ = wind.steady_d + wind.gust_d, s.vd, a0[2], ah[2], a1[2]
+        u = v - w
+        s.vd = v1 = v + (cv_u * u + cv_a0 * a0_ + cv_ah * ah_ + cv_a1 * a1_)
+        s.d += h * v + (cp_u * u + cp_a0 * a0_ + cp_ah * ah_)
+        s.ad = a1_ - kd * (v1 - w)
+        mo.f1, mo.f2, mo.f3, mo.f4 = f1, f2, f3, f4
         s.psi, s.theta, s.phi = psi1, th1, ph1
         # Keyed on the integrated state: if ground contact changes it, the key misses.
-        self._a_end_key = (u1, psi1, th1, ph1)
+        self._a_end_key = (k1, psi1, th1, ph1)
         self._a_end = a1
         self._ground_contact(u1)
+
     def _cache_step(self, h: float) -> None:
-        """Per-step constants of the exact motor-lag / angular integration."""
+        """Per-step constants: exact motor lag and angular integration, RK4 coefficients."""
         tau_m = self.af.motor_time_constant_s
         if tau_m > 0:
             decay, half = math.exp(-h / tau_m), math.exp(-0.5 * h / tau_m)
@@ -162,7 +219,8 @@ class RigidBody:
         else:  # no lag: the commanded torque acts at once
             decay = half = g1 = g_half = q1 = q_half = 0.0
         self._step_consts = (decay, half, g1, q1, q_half)
-        self._h_cached = h
+        self._rk4_coef = _rk4_drag_coefficients(self.af.drag_n_per_m_s / self.af.mass_kg, h)
+        self._consts_key = (h, self.af)
 
     def _ground_contact(self, thrust: float) -> None:
         s = self.state
@@ -187,9 +245,10 @@ class RigidBody:
     def truth(self, t_s: float) -> KinematicTruth:
         """The kinematic truth the sensors see (``sim.truth``)."""
         s = self.state
-        return KinematicTruth(
-            t_s=t_s, pos_ned_m=(s.n, s.e, s.d), vel_ned_m_s=(s.vn, s.ve, s.vd),
-            acc_ned_m_s2=(s.an, s.ae, s.ad),
-            rotation=rotation_from_euler(s.psi, s.theta, s.phi),
-            omega_body_rad_s=body_rates_from_euler_rates(s.theta, s.phi, s.psi_dot,
-                                                         s.theta_dot, s.phi_dot))
+        theta, phi = s.theta, s.phi
+        cth, sth, cph, sph = math.cos(theta), math.sin(theta), math.cos(phi), math.sin(phi)
+        # One set of sines and cosines for both R and the body rates.
+        return _new_truth(
+            t_s, (s.n, s.e, s.d), (s.vn, s.ve, s.vd), (s.an, s.ae, s.ad),
+            rotation_from_trig(math.cos(s.psi), math.sin(s.psi), cth, sth, cph, sph),
+            body_rates_from_trig(cth, sth, cph, sph, s.psi_dot, s.theta_dot, s.phi_dot))

@@ -99,7 +99,6 @@ observable.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections import deque
 from collections.abc import Callable
@@ -241,7 +240,7 @@ class EkfTuning:
         return cls(**kw)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class InnovationRecord:
     """One measurement's innovation test, fused or not (for ESTIMATOR_STATUS and NIS).
 
@@ -262,6 +261,15 @@ class InnovationRecord:
     test_ratio: tuple[float, ...]
     nis: float
     fused: bool
+
+    def __init__(self, t_s: float, innovation: tuple[float, ...],
+                 innovation_variance: tuple[float, ...], test_ratio: tuple[float, ...],
+                 nis: float, fused: bool) -> None:
+        # One per gated measurement, up to 250 a second: filling the instance dict at once
+        # costs half the generated frozen __init__ (no slots: they would need setattr).
+        self.__dict__.update(t_s=t_s, innovation=innovation,
+                             innovation_variance=innovation_variance, test_ratio=test_ratio,
+                             nis=nis, fused=fused)
 
 
 @dataclass(slots=True)
@@ -318,19 +326,22 @@ class Estimate:
     healthy: bool
     aligned: bool = True
 
-
-_ESTIMATE_FIELDS = tuple(f.name for f in dataclasses.fields(Estimate))
-
-
-def _new_estimate(*values) -> Estimate:
-    """``Estimate(*values)`` without the frozen ``__init__``'s 19 ``object.__setattr__``.
-
-    The autopilot asks for an estimate at every IMU sample; this builds the same frozen
-    object (fields in declaration order) in 0.9 µs instead of 2.1 µs.
-    """
-    e = object.__new__(Estimate)
-    e.__dict__.update(zip(_ESTIMATE_FIELDS, values, strict=True))
-    return e
+    def __init__(self, t_s: float, pos_ned_m: Vec3, vel_ned_m_s: Vec3, acc_ned_m_s2: Vec3,
+                 rotation: Mat3, q: Quat, psi_rad: float, theta_rad: float, phi_rad: float,
+                 omega_body_rad_s: Vec3, psi_dot_rad_s: float, theta_dot_rad_s: float,
+                 phi_dot_rad_s: float, pos_std_m: Vec3, vel_std_m_s: Vec3, att_std_rad: Vec3,
+                 gyro_bias_rad_s: Vec3, accel_bias_m_s2: Vec3, healthy: bool,
+                 aligned: bool = True) -> None:
+        # The generated frozen __init__ sets the 20 fields one object.__setattr__ at a
+        # time (3.4 µs); the autopilot asks for an estimate at every IMU sample, so this
+        # one (every field, same order and default) fills the instance dict at once (1.3 µs).
+        self.__dict__.update(
+            t_s=t_s, pos_ned_m=pos_ned_m, vel_ned_m_s=vel_ned_m_s, acc_ned_m_s2=acc_ned_m_s2,
+            rotation=rotation, q=q, psi_rad=psi_rad, theta_rad=theta_rad, phi_rad=phi_rad,
+            omega_body_rad_s=omega_body_rad_s, psi_dot_rad_s=psi_dot_rad_s,
+            theta_dot_rad_s=theta_dot_rad_s, phi_dot_rad_s=phi_dot_rad_s, pos_std_m=pos_std_m,
+            vel_std_m_s=vel_std_m_s, att_std_rad=att_std_rad, gyro_bias_rad_s=gyro_bias_rad_s,
+            accel_bias_m_s2=accel_bias_m_s2, healthy=healthy, aligned=aligned)
 
 
 def attitude_error_ned(rotation_true: Mat3, rotation_est: Mat3) -> Vec3:
@@ -563,6 +574,28 @@ class Ekf:
                               else self._unaligned_estimate())
         return self._estimate
 
+    def control_inputs(self) -> tuple[Vec3, Vec3, float, float, float, float, float, float,
+                                      bool]:
+        """What the control tick reads of :meth:`estimate`, without building an Estimate.
+
+        ``(pos_ned_m, vel_ned_m_s, psi_rad, theta_rad, phi_rad, psi_dot_rad_s,
+        theta_dot_rad_s, phi_dot_rad_s, healthy)``: the same values as ``estimate()``'s
+        fields. The simulation loop asks at every control tick, and the state has changed
+        since the last tick (an IMU sample) every time: a 20-field Estimate that nobody
+        else reads would cost a fifth of the tick.
+        """
+        if self._update_due:
+            self._update()
+        e = self._estimate
+        if e is None:
+            if self.initialized:
+                psi, theta, phi, psi_dot, theta_dot, phi_dot = self._euler_and_rates()
+                return (self.pos_ned_m, self.vel_ned_m_s, psi, theta, phi, psi_dot, theta_dot,
+                        phi_dot, self.healthy)
+            e = self.estimate()
+        return (e.pos_ned_m, e.vel_ned_m_s, e.psi_rad, e.theta_rad, e.phi_rad, e.psi_dot_rad_s,
+                e.theta_dot_rad_s, e.phi_dot_rad_s, e.healthy)
+
     def innovation(self, kind: str) -> InnovationRecord | None:
         """The latest innovation test of ``kind`` (``position``, ``baro``, ``mag``)."""
         return self.stats[kind].last
@@ -664,21 +697,25 @@ class Ekf:
         if dt <= 0.0:
             return
         ax, ay, az = self._pend_sf  # integral of the specific force = its mean times dt
-        r = self._rot
-        nr = [-v * dt for v in r]
-        ac = [0.0, az, -ay, -az, 0.0, ax, ay, -ax, 0.0]  # -[a]x dt
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = self._rot
         h = 0.5 * dt
+        # The blocks in _F_IDX order, written out: a comprehension over 3x3 index triples
+        # cost more than the arithmetic.
+        ac = [0.0, az, -ay, -az, 0.0, ax, ay, -ax, 0.0]  # -[a]x dt
+        nr = [-r00 * dt, -r01 * dt, -r02 * dt, -r10 * dt, -r11 * dt, -r12 * dt,
+              -r20 * dt, -r21 * dt, -r22 * dt]  # -R dt
         # ½ A² dt²: dp/dtheta = -[a]x dt²/2, dp/db_a = -R dt²/2, dv/db_g = [a]x R dt²/2.
-        acr = [-h * (ac[3 * i] * r[j] + ac[3 * i + 1] * r[3 + j] + ac[3 * i + 2] * r[6 + j])
-               for i in range(3) for j in range(3)]
+        acr = [-h * (az * r10 - ay * r20), -h * (az * r11 - ay * r21), -h * (az * r12 - ay * r22),
+               -h * (ax * r20 - az * r00), -h * (ax * r21 - az * r01), -h * (ax * r22 - az * r02),
+               -h * (ay * r00 - ax * r10), -h * (ay * r01 - ax * r11), -h * (ay * r02 - ax * r12)]
         self._F.put(_F_IDX, ac + nr + nr + [dt, dt, dt] + [h * v for v in ac]
                     + [h * v for v in nr] + acr)
-        key = round(dt, 9)
-        Q = self._q_cache.get(key)
+        # Keyed on dt exactly: the intervals repeat (the same number of IMU samples).
+        Q = self._q_cache.get(dt)
         if Q is None:
             Q = self._q_rate * dt
             if len(self._q_cache) < 64:
-                self._q_cache[key] = Q
+                self._q_cache[dt] = Q
         self.kf.predict(F=self._F, Q=Q)
         self._n_cov += 1
         if self._n_cov % 16 == 0:  # keep P exactly symmetric against rounding
@@ -867,7 +904,7 @@ class Ekf:
             if len(self._r_cache) < 64:
                 self._r_cache[key] = R
         s_list = (H @ kf.P @ H.T + R).tolist()
-        keep: list[int] = []
+        rejected: list[int] = []  # rows of the observations the gate rejects
         fixes = []
         i0 = 0
         stats, hook = self.stats, self.on_innovation
@@ -880,27 +917,39 @@ class Ekf:
                 sd = (s0,)
                 ratios = (nis / (gates[0] * gates[0]),)
                 ok = ratios[0] <= 1.0
-            else:
-                sd = tuple([s_list[i0 + k][i0 + k] for k in range(m)])
-                ratios = tuple([yo[k] * yo[k] / (gates[k] * gates[k] * sd[k])
-                                for k in range(m)])
+            elif m == 3:
+                # A position fix, the usual case (four a batch at 100 Hz): written out, as
+                # the general branch's comprehensions cost twice as much.
+                i3 = i0 + 3
+                block = (s_list[i0][i0:i3], s_list[i0 + 1][i0:i3], s_list[i0 + 2][i0:i3])
+                sd = (block[0][0], block[1][1], block[2][2])
+                (y0, y1, y2), (g0, g1, g2) = yo, gates
+                ratios = (y0 * y0 / (g0 * g0 * sd[0]), y1 * y1 / (g1 * g1 * sd[1]),
+                          y2 * y2 / (g2 * g2 * sd[2]))
                 ok = max(ratios) <= 1.0
-                nis = _nis(yo, [row[i0:i0 + m] for row in s_list[i0:i0 + m]])
+                nis = _nis(yo, block)
+            else:
+                block = [row[i0:i0 + m] for row in s_list[i0:i0 + m]]
+                sd = tuple([block[k][k] for k in range(m)])
+                ratios = tuple([v * v / (g * g * s) for v, g, s in zip(yo, gates, sd, strict=True)])
+                ok = max(ratios) <= 1.0
+                nis = _nis(yo, block)
             st.last = rec = InnovationRecord(t_s, tuple(yo), sd, ratios, nis, ok)
             if hook is not None:
                 hook(kind, rec)
             if ok:
                 st.fused += 1
                 st.rejection_streak = 0
-                keep.extend(range(i0, i0 + m))
             else:
                 st.rejected_gate += 1
                 st.rejection_streak += 1
+                rejected.extend(range(i0, i0 + m))
             if ctx is not None:
                 fixes.append((ok, ctx))
             i0 += m
-        if keep:
-            if len(keep) < n:
+        if len(rejected) < n:
+            if rejected:
+                keep = [i for i in range(n) if i not in rejected]
                 H = H[keep]
                 R = R[np.ix_(keep, keep)]
                 y = [y[i] for i in keep]
@@ -1082,15 +1131,19 @@ class Ekf:
                         (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, w, 0.0, 0.0, 0.0, inf3, inf3,
                         inf3, zero3, zero3, False, False)
 
-    def _make_estimate(self) -> Estimate:
-        rot = self._rot
-        psi, theta, phi = euler_from_rotation(rot)
+    def _euler_and_rates(self) -> tuple[float, float, float, float, float, float]:
+        """(ψ, θ, φ) of the attitude and (ψ̇, θ̇, φ̇) of the bias-corrected body rates."""
+        psi, theta, phi = euler_from_rotation(self._rot)
         wx, wy, wz = self._omega
         psi_dot, theta_dot, phi_dot = euler_rates_from_body_rates(theta, phi, wx, wy, wz)
+        return psi, theta, phi, psi_dot, theta_dot, phi_dot
+
+    def _make_estimate(self) -> Estimate:
+        psi, theta, phi, psi_dot, theta_dot, phi_dot = self._euler_and_rates()
         ps, vs, att = self._stds()
-        return _new_estimate(self.t_s, self.pos_ned_m, self.vel_ned_m_s, self._acc, rot, self.q,
-                        psi, theta, phi, self._omega, psi_dot, theta_dot, phi_dot, ps, vs,
-                        att, self.gyro_bias_rad_s, self.accel_bias_m_s2, self.healthy, True)
+        return Estimate(self.t_s, self.pos_ned_m, self.vel_ned_m_s, self._acc, self._rot,
+                        self.q, psi, theta, phi, self._omega, psi_dot, theta_dot, phi_dot, ps,
+                        vs, att, self.gyro_bias_rad_s, self.accel_bias_m_s2, self.healthy, True)
 
 
 def _cross(a, b) -> Vec3:

@@ -33,10 +33,16 @@ def mix(af: Airframe, u: float, tau_psi: float, tau_theta: float,
     c = tau_psi / (4.0 * af.yaw_moment_m)
     base = u / 4.0
     # Roll/pitch differential first; the yaw term may only use the remaining headroom.
-    lo = min(base + a, base - a, base - b, base + b)
-    hi = max(base + a, base - a, base - b, base + b)
-    room_yaw = max(0.0, min(lo, fmax - hi))
-    c = max(-room_yaw, min(room_yaw, c))
+    # base ± a and base ± b span base ± max(|a|, |b|) (exactly: rounding is monotonic).
+    # The two-value min/max below are comparisons with the builtins' result (NaN too):
+    # a builtin call costs four times as much, and this runs at every control tick.
+    abs_a, abs_b = abs(a), abs(b)
+    spread = abs_b if abs_b > abs_a else abs_a
+    lo, hi = base - spread, base + spread
+    room_yaw = fmax - hi if fmax - hi < lo else lo  # min(lo, fmax - hi) ...
+    room_yaw = room_yaw if room_yaw > 0.0 else 0.0  # ... and not below 0
+    c = c if c < room_yaw else room_yaw  # c clipped to ±room_yaw
+    c = c if c > -room_yaw else -room_yaw
     f1, f3 = base + a + c, base - a + c
     f2, f4 = base - b - c, base + b - c
     # Keep the differential, shift the collective into range, then clip what remains.
@@ -46,8 +52,11 @@ def mix(af: Airframe, u: float, tau_psi: float, tau_theta: float,
         shift = fmax - top
     elif bottom < 0.0:
         shift = -bottom
-    return (min(fmax, max(0.0, f1 + shift)), min(fmax, max(0.0, f2 + shift)),
-            min(fmax, max(0.0, f3 + shift)), min(fmax, max(0.0, f4 + shift)))
+    f1, f2, f3, f4 = f1 + shift, f2 + shift, f3 + shift, f4 + shift
+    if 0.0 < f1 <= fmax and 0.0 < f2 <= fmax and 0.0 < f3 <= fmax and 0.0 < f4 <= fmax:
+        return f1, f2, f3, f4  # the usual case: nothing to clip
+    return (min(fmax, max(0.0, f1)), min(fmax, max(0.0, f2)), min(fmax, max(0.0, f3)),
+            min(fmax, max(0.0, f4)))
 
 
 def forces(af: Airframe, f1: float, f2: float, f3: float,

@@ -188,7 +188,12 @@ def _as_profile(p: SensorProfile | str) -> SensorProfile:
     return profile(p) if isinstance(p, str) else p
 
 
-@dataclass(frozen=True, slots=True)
+# The measurements are frozen dataclasses with an explicit __init__ that fills the instance
+# dict at once: the generated frozen __init__ sets each field through object.__setattr__
+# (slots too), which costs twice as much, and the loop builds ~450 of them a second.
+
+
+@dataclass(frozen=True)
 class ImuSample:
     """One accelerometer + gyroscope sample, body axes (x forward, y right, z down).
 
@@ -201,8 +206,13 @@ class ImuSample:
     gyro_body_rad_s: Vec3
     dt_s: float
 
+    def __init__(self, t_s: float, accel_body_m_s2: Vec3, gyro_body_rad_s: Vec3,
+                 dt_s: float) -> None:
+        self.__dict__.update(t_s=t_s, accel_body_m_s2=accel_body_m_s2,
+                             gyro_body_rad_s=gyro_body_rad_s, dt_s=dt_s)
 
-@dataclass(frozen=True, slots=True)
+
+@dataclass(frozen=True)
 class PositionFix:
     """A position (and maybe velocity) fix in NED, released at ``t_s``.
 
@@ -218,8 +228,13 @@ class PositionFix:
     vel_std_m_s: Vec3 | None
     delay_s: float
 
+    def __init__(self, t_s: float, pos_ned_m: Vec3, vel_ned_m_s: Vec3 | None,
+                 pos_std_m: Vec3, vel_std_m_s: Vec3 | None, delay_s: float) -> None:
+        self.__dict__.update(t_s=t_s, pos_ned_m=pos_ned_m, vel_ned_m_s=vel_ned_m_s,
+                             pos_std_m=pos_std_m, vel_std_m_s=vel_std_m_s, delay_s=delay_s)
 
-@dataclass(frozen=True, slots=True)
+
+@dataclass(frozen=True)
 class BaroSample:
     """Barometric altitude above the NED origin (m, up positive) and its noise std."""
 
@@ -227,14 +242,20 @@ class BaroSample:
     altitude_m: float
     std_m: float
 
+    def __init__(self, t_s: float, altitude_m: float, std_m: float) -> None:
+        self.__dict__.update(t_s=t_s, altitude_m=altitude_m, std_m=std_m)
 
-@dataclass(frozen=True, slots=True)
+
+@dataclass(frozen=True)
 class MagSample:
     """Magnetic field in body axes (gauss) and its per-axis noise std."""
 
     t_s: float
     field_body_gauss: Vec3
     std_gauss: float
+
+    def __init__(self, t_s: float, field_body_gauss: Vec3, std_gauss: float) -> None:
+        self.__dict__.update(t_s=t_s, field_body_gauss=field_body_gauss, std_gauss=std_gauss)
 
 
 Measurement = ImuSample | PositionFix | BaroSample | MagSample
@@ -350,8 +371,11 @@ class SensorSuite:
         The simulation loop builds the truth and calls ``step`` only from then on, so
         the physics steps between sensor samples cost nothing here.
         """
-        due = min(self._imu.next_t_s, self._pos.next_t_s, self._baro.next_t_s,
-                  self._mag.next_t_s)
+        # min() of the four, as comparisons: called after every step that sampled.
+        due = self._imu.next_t_s
+        for t in (self._pos.next_t_s, self._baro.next_t_s, self._mag.next_t_s):
+            if t < due:
+                due = t
         if self._pending:
             release = (self._pending[0][0] - 2.0 * _DUE_EPS) / self._pos.rate_hz \
                 + self.profile.pos_delay_s
@@ -375,26 +399,23 @@ class SensorSuite:
         return out
 
     def _imu_sample(self, truth: KinematicTruth) -> ImuSample:
-        w = self._imu_noise.next()
+        # 250 Hz: the noise row is unpacked once, and the sample is built positionally
+        # (t, accel, gyro, dt: keywords would cost a third more).
+        nx, ny, nz, ax_, ay_, az_, rgx, rgy, rgz, rax, ray, raz = self._imu_noise.next()
         bg, ba = self._gyro_bias, self._accel_bias
         sg, sa = self._gyro_step, self._accel_step
-        bg[0] += sg * w[6]
-        bg[1] += sg * w[7]
-        bg[2] += sg * w[8]
-        ba[0] += sa * w[9]
-        ba[1] += sa * w[10]
-        ba[2] += sa * w[11]
+        bgx, bgy, bgz = bg[0] + sg * rgx, bg[1] + sg * rgy, bg[2] + sg * rgz
+        bax, bay, baz = ba[0] + sa * rax, ba[1] + sa * ray, ba[2] + sa * raz
+        bg[0], bg[1], bg[2] = bgx, bgy, bgz
+        ba[0], ba[1], ba[2] = bax, bay, baz
         a = truth.acc_ned_m_s2
         fx, fy, fz = mat_t_vec(truth.rotation, a[0], a[1], a[2] - GRAVITY_M_S2)
-        om = truth.omega_body_rad_s
+        wx, wy, wz = truth.omega_body_rad_s
         ng, na = self._gyro_sigma, self._accel_sigma
-        return ImuSample(
-            t_s=truth.t_s,
-            accel_body_m_s2=(fx + ba[0] + na * w[3], fy + ba[1] + na * w[4],
-                             fz + ba[2] + na * w[5]),
-            gyro_body_rad_s=(om[0] + bg[0] + ng * w[0], om[1] + bg[1] + ng * w[1],
-                             om[2] + bg[2] + ng * w[2]),
-            dt_s=self._imu_dt_s)
+        return ImuSample(truth.t_s,
+                         (fx + bax + na * ax_, fy + bay + na * ay_, fz + baz + na * az_),
+                         (wx + bgx + ng * nx, wy + bgy + ng * ny, wz + bgz + ng * nz),
+                         self._imu_dt_s)
 
     def _measure_fix(self, truth: KinematicTruth) -> None:
         w = self._pos_noise.next()
@@ -413,9 +434,7 @@ class SensorSuite:
         released = math.floor((t_s - delay) * self._pos.rate_hz + _DUE_EPS)
         while self._pending and self._pending[0][0] <= released:
             _, pos, vel = self._pending.popleft()
-            out.append(PositionFix(t_s=t_s, pos_ned_m=pos, vel_ned_m_s=vel,
-                                   pos_std_m=self._pos_std, vel_std_m_s=self._vel_std,
-                                   delay_s=delay))
+            out.append(PositionFix(t_s, pos, vel, self._pos_std, self._vel_std, delay))
 
     def _baro_sample(self, truth: KinematicTruth) -> BaroSample:
         w = self._baro_noise.next()

@@ -21,7 +21,7 @@ import numpy as np
 
 from sim.airframe import Airframe, airframe
 from sim.attitude import zyx_from_rotation
-from sim.autopilot import Autopilot, AutopilotGains, AutopilotInput, AutopilotOutput
+from sim.autopilot import Autopilot, AutopilotGains, AutopilotOutput
 from sim.dynamics import RigidBody
 from sim.estimator import Ekf, EkfTuning, Estimate
 from sim.motors import mix
@@ -96,17 +96,21 @@ class Simulation:
 
     def step(self) -> None:
         """Advance one physics tick."""
+        # The hot loop: t_s is computed here rather than through the property, and the
+        # truth is built only on the ticks where a sensor can be due.
         if self.config.gust_std_m_s > 0.0:
             self._gust_step()
         self.body.step(self.motor_cmd, self.dt)
-        self.tick += 1
-        if self.t_s >= self._sensors_due_s:
-            for meas in self.sensors.step(self.body.truth(self.t_s)):
-                self.ekf.process(meas)
-                self.latest[type(meas).__name__] = meas
-            self._sensors_due_s = self.sensors.next_due_s()
-        if self.tick % self._control_every == 0:
-            self._control()
+        self.tick = tick = self.tick + 1
+        t_s = tick * self.dt
+        if t_s >= self._sensors_due_s:
+            sensors, process, latest = self.sensors, self.ekf.process, self.latest
+            for meas in sensors.step(self.body.truth(t_s)):
+                process(meas)
+                latest[type(meas).__name__] = meas
+            self._sensors_due_s = sensors.next_due_s()
+        if tick % self._control_every == 0:
+            self._control(t_s)
 
     def run_for(self, seconds: float) -> None:
         """Advance ``seconds`` of simulation time (rounded to whole ticks)."""
@@ -122,15 +126,18 @@ class Simulation:
             self.step()
         return bool(predicate(self))
 
-    def _control(self) -> None:
-        est = self.ekf.estimate()
+    def _control(self, t_s: float) -> None:
+        # The estimate's values the vehicle and the autopilot fly on (the EKF's, never the
+        # truth), read without building an Estimate at every tick.
+        pos, vel, psi, theta, phi, psi_dot, theta_dot, phi_dot, healthy = \
+            self.ekf.control_inputs()
         af = self.airframe
-        thrust_frac = (self.last_output.thrust_n / af.weight_n) if self.last_output else 0.0
-        nav = NavState(self.t_s, est.pos_ned_m, est.vel_ned_m_s, est.psi_rad, est.healthy,
-                       thrust_frac)
-        sp = self.vehicle.update(nav)
+        last = self.last_output
+        thrust_frac = last.thrust_n / af.weight_n if last is not None else 0.0
+        vehicle = self.vehicle
+        sp = vehicle.update(NavState(t_s, pos, vel, psi, healthy, thrust_frac))
         self.active_setpoint = sp
-        if not self.vehicle.status.armed:
+        if not vehicle.status.armed:
             self.motor_cmd = (0.0, 0.0, 0.0, 0.0)
             self.last_output = None
             return
@@ -139,9 +146,8 @@ class Simulation:
             self.motor_cmd = (idle, idle, idle, idle)
             self.last_output = None
             return
-        out = self.autopilot.update(sp, AutopilotInput(
-            est.pos_ned_m, est.vel_ned_m_s, est.psi_rad, est.theta_rad, est.phi_rad,
-            est.psi_dot_rad_s, est.theta_dot_rad_s, est.phi_dot_rad_s))
+        out = self.autopilot.update_values(sp, pos, vel, psi, theta, phi, psi_dot, theta_dot,
+                                           phi_dot)
         self.last_output = out
         self.motor_cmd = mix(af, out.thrust_n, out.tau_psi_nm, out.tau_theta_nm,
                              out.tau_phi_nm)

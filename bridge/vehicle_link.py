@@ -274,12 +274,13 @@ class VehicleLink:
         return None
 
     def command(self, command: int, *params: float, timeout_s: float = 0.5,
-                attempts: int = 5, while_waiting=None) -> tuple[int, str]:
+                attempts: int = 8, while_waiting=None) -> tuple[int, str]:
         """COMMAND_LONG, resent until acknowledged: (MAV_RESULT, the vehicle's reason).
 
         ``while_waiting()`` is called between reads (the flight keeps its setpoint
-        stream alive through a slow or lossy ACK). Raises LinkError when no ACK arrives
-        after ``attempts`` sends.
+        stream alive through a slow or lossy ACK). Eight sends, 0.5 s apart: on a link
+        losing 20 % each way a send-and-ACK fails 36 % of the time, and eight failures
+        in a row happen once in 3500. Raises LinkError when no ACK arrives.
         """
         p = list(params) + [math.nan] * (7 - len(params))
         for attempt in range(attempts):

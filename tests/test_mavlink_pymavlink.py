@@ -262,6 +262,11 @@ def test_failsafe_over_udp(client):
     shows when the target switched from ours (mask 2552) to the Hold target.
     """
     _ready(client)
+    # Streams this test does not read are turned off, so that at 10x the client keeps up
+    # with POSITION_TARGET_LOCAL_NED at 250 Hz and no datagram is dropped by its socket.
+    for msg_id in (105, 331, 31, 108, 33, 32, 30):
+        assert client.command(m.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, -1).result \
+            == m.MAV_RESULT_ACCEPTED
     assert client.command(m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == m.MAV_RESULT_ACCEPTED
     assert client.command(m.MAV_CMD_NAV_TAKEOFF).result == m.MAV_RESULT_ACCEPTED
     assert client.mode(30, want=HOLD) is not None
@@ -277,11 +282,25 @@ def test_failsafe_over_udp(client):
     client.conn.mav.timesync_send(0, 42)
     ts = client.wait("TIMESYNC", 3, lambda t: t.ts1 == 42)
     t_last_ms = ts.tc1 / 1e6
-    hold = client.wait("POSITION_TARGET_LOCAL_NED", 10, lambda t: t.type_mask != 2552)
-    assert hold is not None
+    # The Hold target and the failsafe STATUSTEXT come in the same tick or one apart,
+    # in either order: read until both were seen.
+    hold = text = None
+    deadline = time.monotonic() + 10
+    while (hold is None or text is None) and time.monotonic() < deadline:
+        msg = client.conn.recv_match(type=["POSITION_TARGET_LOCAL_NED", "STATUSTEXT"],
+                                     blocking=True, timeout=0.5)
+        if msg is None:
+            continue
+        if msg.get_type() == "STATUSTEXT" and "failsafe" in msg.text:
+            text = msg
+        elif msg.get_type() == "POSITION_TARGET_LOCAL_NED" and msg.type_mask != 2552 \
+                and hold is None:
+            hold = msg
+    assert hold is not None and text is not None
     elapsed_s = (hold.time_boot_ms - t_last_ms) / 1000.0
-    assert 1.0 < elapsed_s <= 1.0 + 0.004 + 0.004 + 0.001, elapsed_s  # + stream period, ms
-    assert client.wait("STATUSTEXT", 5, lambda s: "failsafe" in s.text) is not None
+    # Not before COM_OF_LOSS_T (1 s; time_boot_ms has 1 ms resolution), and within one
+    # control period (4 ms) plus one POSITION_TARGET period (4 ms) after it.
+    assert 1.0 - 0.001 <= elapsed_s <= 1.0 + 0.004 + 0.004 + 0.001, elapsed_s
     hb = client.mode(5, want=HOLD)
     assert hb is not None and hb.system_status == m.MAV_STATE_CRITICAL
 

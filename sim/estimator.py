@@ -333,8 +333,9 @@ class Estimate:
                  gyro_bias_rad_s: Vec3, accel_bias_m_s2: Vec3, healthy: bool,
                  aligned: bool = True) -> None:
         # The generated frozen __init__ sets the 20 fields one object.__setattr__ at a
-        # time (3.4 µs); the autopilot asks for an estimate at every IMU sample, so this
-        # one (every field, same order and default) fills the instance dict at once (1.3 µs).
+        # time (3.4 µs); this one (every field, same order and default) fills the instance
+        # dict at once (1.3 µs). An estimate is built whenever one is asked for after the
+        # state changed: up to the IMU rate.
         self.__dict__.update(
             t_s=t_s, pos_ned_m=pos_ned_m, vel_ned_m_s=vel_ned_m_s, acc_ned_m_s2=acc_ned_m_s2,
             rotation=rotation, q=q, psi_rad=psi_rad, theta_rad=theta_rad, phi_rad=phi_rad,

@@ -72,6 +72,19 @@ def start_sitl(*extra: str, speedup: float = 1.0, gcs: bool = False,
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=env)
+    match, line = wait_for_banner(proc, timeout_s)
+    if match:
+        return SitlProcess(proc, int(match.group(1)), api_client,
+                           int(match.group(3)) if match.group(3) else None, gcs_client,
+                           line.strip())
+    with contextlib.suppress(Exception):
+        proc.kill()
+        proc.communicate(timeout=5)
+    raise RuntimeError(f"the simulated vehicle did not start: {line.strip()!r}")
+
+
+def wait_for_banner(proc: subprocess.Popen, timeout_s: float) -> tuple[re.Match | None, str]:
+    """Read ``mintime sim``'s stdout (bounded) until its banner: (match, last line read)."""
     deadline = time.monotonic() + timeout_s
     line = ""
     while time.monotonic() < deadline:
@@ -83,10 +96,5 @@ def start_sitl(*extra: str, speedup: float = 1.0, gcs: bool = False,
             break
         match = BANNER.search(line)
         if match:
-            return SitlProcess(proc, int(match.group(1)), api_client,
-                               int(match.group(3)) if match.group(3) else None, gcs_client,
-                               line.strip())
-    with contextlib.suppress(Exception):
-        proc.kill()
-        proc.communicate(timeout=5)
-    raise RuntimeError(f"the simulated vehicle did not start: {line.strip()!r}")
+            return match, line
+    return None, line

@@ -88,7 +88,6 @@ import contextlib
 import json
 import math
 import os
-import re
 import select
 import socket
 import statistics
@@ -104,6 +103,7 @@ sys.path.insert(0, str(ROOT))
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as m  # noqa: E402
 
+from bridge.sitl_process import wait_for_banner  # noqa: E402
 from sim.mavlink.telemetry import STREAMS  # noqa: E402
 
 TARGET_SPEEDUP = 50.0
@@ -124,7 +124,6 @@ RCVBUF_BYTES = 4 << 20
 HOLD_MODE = (4 << 16) | (3 << 24)
 OFFBOARD_MODE = 6 << 16
 POSITION_ONLY_MASK = 2552      # position + yaw, as MAVSDK's set_position_ned
-BANNER = re.compile(r"API 127\.0\.0\.1:(\d+) -> (\d+)")
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 #: streams the client expects on the API link: msgid -> default Hz
@@ -184,18 +183,9 @@ def _start_vehicle(speedup: float, client_port: int, python_args: tuple[str, ...
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, env=env, cwd=ROOT)
-    deadline = time.monotonic() + timeout_s
-    line = ""
-    while time.monotonic() < deadline:
-        ready, _, _ = select.select([proc.stdout], [], [], max(0.0, deadline - time.monotonic()))
-        if not ready:
-            break
-        line = proc.stdout.readline()
-        if not line and proc.poll() is not None:
-            break
-        match = BANNER.search(line)
-        if match:
-            return proc, int(match.group(1))
+    match, line = wait_for_banner(proc, timeout_s)
+    if match:
+        return proc, int(match.group(1))
     _stop_vehicle(proc)
     raise RuntimeError(f"vehicle did not start: {line!r}")
 

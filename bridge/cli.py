@@ -41,19 +41,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def load_plan(spec: str, method: str, progress):
-    """(trajectory, mission name, source path, mission text) for a mission or a JSON file."""
+    """(trajectory, mission name, source path, mission text, plan) for a mission or a
+    JSON file; ``plan`` is the ``planner.Plan`` when one was solved here, else None."""
     from planner import PlannerError, Trajectory, load_mission, plan_mission
 
     path = Path(spec)
     if path.suffix == ".json":
         traj = Trajectory.load(path)
-        return traj, str(traj.metadata.get("mission", path.stem)), str(path), ""
+        return traj, str(traj.metadata.get("mission", path.stem)), str(path), "", None
     mission = load_mission(spec)
     plan = plan_mission(mission, method, progress=progress)
     failed = [f"{s.start}->{s.end}" for s in plan.segments if not s.success]
     if failed:
         raise PlannerError(f"the planner did not converge on {', '.join(failed)}")
-    return plan.trajectory, mission.name, mission.source, mission.source_text
+    return plan.trajectory, mission.name, mission.source, mission.source_text, plan
 
 
 def parse_key(text: str | None) -> bytes | None:
@@ -99,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     url = f"udpin:127.0.0.1:{14540 + args.instance}" if args.instance is not None else args.url
     try:
-        traj, name, source, text = load_plan(args.plan, args.method, progress)
+        traj, name, source, text, _ = load_plan(args.plan, args.method, progress)
     except (PlannerError, OSError) as exc:
         print(f"mintime fly: error: {exc}", file=sys.stderr)
         return 2

@@ -49,16 +49,16 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     progress(f"planning {args.mission} ({args.method})")
     try:
-        traj, name, source, text = load_plan(args.mission, args.method, None)
+        traj, name, source, text, plan = load_plan(args.mission, args.method, None)
     except (PlannerError, OSError) as exc:
         print(f"mintime demo: error: {exc}", file=sys.stderr)
         return 2
     progress(f"planned {traj.duration_s:.1f} s in {len(traj.segments)} segments")
     try:
-        from planner import load_mission, plan_mission
         from planner.plots import write_plan_plots
 
-        write_plan_plots(plan_mission(load_mission(args.mission), args.method), out / "plots")
+        if plan is not None:  # a stored trajectory has no Plan to draw
+            write_plan_plots(plan, out / "plots")
     except Exception as exc:  # noqa: BLE001 - plots are a bonus; the flight still goes
         progress(f"warning: plan plots not written: {exc}")
 

@@ -508,6 +508,7 @@ class Ekf:
         # Fix bookkeeping for health and the rejection reset.
         self._t_last_fix_fused: float | None = None
         self._t_first_rejected: float | None = None
+        self._first_rejected_fix: PositionFix | None = None
         # Caches, invalidated when the state or P changes.
         self._estimate: Estimate | None = None
         self._std: tuple[Vec3, Vec3, Vec3] | None = None
@@ -856,6 +857,7 @@ class Ekf:
             self._t_first_rejected = None
         elif self._t_first_rejected is None:
             self._t_first_rejected = self.t_s
+            self._first_rejected_fix = fix
         elif self.t_s - self._t_first_rejected >= self.tuning.pos_reset_after_s:
             self._reset_to_fix(fix, tau)
 
@@ -976,20 +978,35 @@ class Ekf:
         self._estimate = None
 
     def _reset_to_fix(self, fix: PositionFix, tau: float) -> None:
-        """Every fix rejected for ``pos_reset_after_s``: trust the source, reset p (and v)."""
-        v = fix.vel_ned_m_s if fix.vel_ned_m_s is not None else self.vel_ned_m_s
+        """Every fix rejected for ``pos_reset_after_s``: trust the source, reset p and v.
+
+        A source without velocity (motion capture) resets the velocity to the fixes' own
+        mean velocity over the rejection window, with a variance that lets the next fixes
+        correct it: keeping the diverged velocity would diverge again at once.
+        """
+        v = fix.vel_ned_m_s
+        first = self._first_rejected_fix
+        if v is None and first is not None and fix.t_s - first.t_s > 0.5:
+            span = fix.t_s - first.t_s
+            v = tuple((fix.pos_ned_m[i] - first.pos_ned_m[i]) / span for i in range(3))
+            v_std = tuple(max(0.1, 3.0 * math.hypot(fix.pos_std_m[i], first.pos_std_m[i])
+                              / span) for i in range(3))
+        elif v is None:
+            v, v_std = (0.0, 0.0, 0.0), (1.0, 1.0, 1.0)
+        else:
+            v_std = fix.vel_std_m_s
         self.pos_ned_m = tuple(fix.pos_ned_m[i] + v[i] * tau for i in range(3))
         P = self.kf.P
         P[0:3, :] = 0.0
         P[:, 0:3] = 0.0
         P[0:3, 0:3] = np.diag([s * s for s in fix.pos_std_m])
-        if fix.vel_ned_m_s is not None:
-            self.vel_ned_m_s = tuple(fix.vel_ned_m_s)
-            P[3:6, :] = 0.0
-            P[:, 3:6] = 0.0
-            P[3:6, 3:6] = np.diag([s * s for s in fix.vel_std_m_s])
+        self.vel_ned_m_s = tuple(v)
+        P[3:6, :] = 0.0
+        P[:, 3:6] = 0.0
+        P[3:6, 3:6] = np.diag([s * s for s in v_std])
         self.stats["position"].rejection_streak = 0
         self._t_first_rejected = None
+        self._first_rejected_fix = None
         self._t_last_fix_fused = self.t_s
         self._std = None
         self._estimate = None

@@ -14,6 +14,11 @@ Noise models (all Gaussian, all drawn from the one ``numpy.random.Generator`` pa
   walk. The Gazebo plugin uses a first-order Gauss-Markov bias with correlation times of
   1000 s (gyro) and 300 s (accel); over a flight of minutes that is a random walk, which
   is what is simulated (and what the EKF models).
+- The accelerometer reads the *mean* specific force over its sample interval, the
+  velocity change since its last sample divided by the interval (a delta-velocity
+  IMU, as PX4's drivers deliver). An instantaneous sample would miss the impulse of a
+  touchdown (the ground stops a 0.7 m/s descent within one physics step), and an
+  estimator fed that would go on descending through the ground.
 - Position (and velocity) fixes: white noise, horizontal and vertical std separately; a
   GNSS fix is released ``pos_delay_s`` after the instant it describes (receiver latency).
 - Barometer: altitude above the NED origin (``-p_down``) plus white noise and, optionally,
@@ -330,6 +335,7 @@ class SensorSuite:
         self._accel_bias = [p.accel_turn_on_bias_m_s2 * w for w in turn_on[3:]]
         self._baro_drift_m = 0.0
         self._imu_dt_s = 1.0 / p.imu_rate_hz
+        self._imu_last: tuple[float, float, float, float] | None = None  # t, v_ned
         self._gyro_sigma = p.gyro_white_std_rad_s
         self._accel_sigma = p.accel_white_std_m_s2
         self._gyro_step = p.gyro_bias_rw_rad_s2_rt_hz * math.sqrt(self._imu_dt_s)
@@ -408,7 +414,15 @@ class SensorSuite:
         bax, bay, baz = ba[0] + sa * rax, ba[1] + sa * ray, ba[2] + sa * raz
         bg[0], bg[1], bg[2] = bgx, bgy, bgz
         ba[0], ba[1], ba[2] = bax, bay, baz
-        a = truth.acc_ned_m_s2
+        # Mean acceleration over the interval since the last sample (delta velocity / dt).
+        v = truth.vel_ned_m_s
+        last = self._imu_last
+        self._imu_last = (truth.t_s, v[0], v[1], v[2])
+        if last is not None and truth.t_s > last[0]:
+            inv = 1.0 / (truth.t_s - last[0])
+            a = ((v[0] - last[1]) * inv, (v[1] - last[2]) * inv, (v[2] - last[3]) * inv)
+        else:
+            a = truth.acc_ned_m_s2
         fx, fy, fz = mat_t_vec(truth.rotation, a[0], a[1], a[2] - GRAVITY_M_S2)
         wx, wy, wz = truth.omega_body_rad_s
         ng, na = self._gyro_sigma, self._accel_sigma

@@ -385,6 +385,25 @@ def test_a_persistent_jump_is_rejected_then_reset_to(hover):
     assert r.ekf.stats["position"].rejected_gate >= 500
 
 
+def test_a_reset_without_velocity_aiding_resets_the_velocity_too(hover):
+    """A velocity gone wrong by 0.7 m/s at once (a touchdown the IMU did not see): the
+    mocap fixes are rejected, and the reset after 5 s puts position *and* velocity back,
+    so the estimate stays with the truth instead of diverging again."""
+
+    def kick(t, ekf):
+        if abs(t - 5.0) < 1e-9:
+            v = ekf.vel_ned_m_s
+            ekf.vel_ned_m_s = (v[0], v[1], v[2] + 0.7)
+            ekf._estimate = None
+
+    r = run("mocap", 8, hover, sample_times=(7.0, 13.96), inject=kick)
+    assert r.ekf.stats["position"].rejected_gate >= 100  # it did diverge and gate
+    truth, est = r.samples[1][:2]
+    assert est.healthy
+    assert math.dist(est.pos_ned_m, truth.pos_ned_m) < 0.02
+    assert math.dist(est.vel_ned_m_s, truth.vel_ned_m_s) < 0.05
+
+
 def test_a_long_update_interval_fuses_everything_in_several_updates(hover):
     """0.5 s between filter updates: 75 measurements (175 rows) wait, fused in chunks."""
     r = run("mocap", 9, hover[:4000], sample_times=(7.5,), update_interval_s=0.5)

@@ -173,9 +173,19 @@ def test_illegal_transitions_are_refused_with_a_reason():
 
 
 def test_land_detects_touchdown_and_disarms():
+    """Descent at MPC_LAND_SPEED, touchdown, COM_DISARM_LAND later disarmed; the
+    estimate stays with the truth through the touchdown (the accelerometer sees the
+    impact: an estimator that missed it went on descending through the ground)."""
     sim = _airborne("mocap")
+    p = sim.vehicle.params
     assert sim.vehicle.land().accepted
-    assert sim.run_until(lambda s: not s.vehicle.status.armed, 30.0)
+    t0, worst = sim.t_s, 0.0
+    budget = 2.5 / p.MPC_LAND_SPEED + 0.5 + p.COM_DISARM_LAND + 2.0
+    while sim.vehicle.status.armed and sim.t_s - t0 < budget:
+        sim.run_for(0.02)
+        worst = max(worst, math.dist(sim.ekf.estimate().pos_ned_m, sim.truth().pos_ned_m))
+    assert not sim.vehicle.status.armed, f"still armed {budget:.1f} s after LAND"
+    assert worst < 0.03
     assert sim.vehicle.status.landed and sim.vehicle.status.mode is FlightMode.LAND
     assert sim.truth().pos_ned_m[2] == 0.0
     texts = [e.text for e in sim.vehicle.events]

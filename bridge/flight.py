@@ -15,12 +15,14 @@ Ctrl-C sends HOLD (or LAND) and re-raises.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numpy as np
 from pymavlink.dialects.v20 import common as m
 
 from bridge.setpoints import setpoint_message
@@ -31,6 +33,18 @@ from bridge.vehicle_link import (
     LinkError,
     VehicleLink,
 )
+
+#: ``/plan/execution``: where the plan was flown in the vehicle's frame and clock, so a
+#: log's reader can put the reference beside the telemetry (``mintime analyze``).
+EXECUTION_SCHEMA = {
+    "title": "mintime.plan_execution", "type": "object",
+    "properties": {
+        "t0_vehicle_s": {"type": "number",
+                         "description": "vehicle-clock time (s) of the plan's t = 0"},
+        "offset_ne_m": {"type": "array", "items": {"type": "number"},
+                        "description": "plan position + (N, E) offset = vehicle local NED"},
+        "rate_hz": {"type": "number", "description": "setpoint rate (vehicle time)"},
+        "duration_s": {"type": "number", "description": "planned flight time"}}}
 
 
 class FlightError(Exception):
@@ -156,6 +170,18 @@ class Flight:
                               f"{self.phase}; setpoint stream stopped"
                               + (f" (vehicle says: {texts})" if texts else ""), 3)
 
+    def _vehicle_state(self) -> str:
+        """What the vehicle last said of itself, for an error message."""
+        st = self.link.state
+        landed = {m.MAV_LANDED_STATE_ON_GROUND: "on the ground",
+                  m.MAV_LANDED_STATE_IN_AIR: "in the air",
+                  m.MAV_LANDED_STATE_LANDING: "landing"}.get(st.landed_state, "landed state "
+                                                                             "unknown")
+        alt = f", altitude {-st.pos_ned_m[2]:.2f} m" if st.pos_ned_m is not None else ""
+        texts = "; ".join(t for _, _, t in list(st.statustexts)[-3:])
+        return (f"vehicle: {st.mode_name}, {'armed' if st.armed else 'disarmed'}, {landed}"
+                f"{alt}" + (f"; it says: {texts}" if texts else ""))
+
     def _keepalive(self) -> None:
         """Between the reads of a command's wait: the stream of ``self._holding`` goes on."""
         sample = self._holding
@@ -244,8 +270,6 @@ class Flight:
 
     def _check_limits(self) -> None:
         """The plan's demands within what the vehicle says it can do (tilt, speed)."""
-        import numpy as np
-
         t = np.linspace(0.0, self.traj.duration_s, max(2, int(self.traj.duration_s * 10)))
         s = self.traj.sample(t)
         acc_h = float(np.max(np.hypot(s.acc_ned_m_s2[:, 0], s.acc_ned_m_s2[:, 1])))
@@ -316,6 +340,11 @@ class Flight:
         self._t0_vehicle = t0
         k = 0
         link.on_message = self._measure
+        if link.log is not None:
+            link.log.document("/plan/execution", "mintime.plan_execution", EXECUTION_SCHEMA,
+                              {"t0_vehicle_s": t0, "offset_ne_m": list(self.offset_ne),
+                               "rate_hz": cfg.rate_hz, "duration_s": self.traj.duration_s},
+                              time.time_ns(), int(t0 * 1e9))
         self.event(f"flying the plan: {self.traj.duration_s:.1f} s, "
                    f"{len(self.traj.segments)} segments")
         try:
@@ -370,8 +399,18 @@ class Flight:
     def hold_and_land(self) -> None:
         link, cfg = self.link, self.cfg
         self.phase = "hold"
-        self._holding = None  # HOLD is the vehicle's own: the stream ends here
-        self._command("HOLD", m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3)
+        # The stream goes on (the end pose, at rest) until HOLD is acknowledged: a HOLD
+        # lost on the link must not leave the vehicle to its offboard-loss failsafe.
+        end = self.traj.sample(self.traj.duration_s)
+        zero = np.zeros(3)
+        self._holding = dataclasses.replace(end, vel_m_s=zero, acc_m_s2=zero,
+                                            yaw_rate_rad_s=0.0)
+        self._keepalive_next = -math.inf
+        try:
+            self._command("HOLD", m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                          4, 3)
+        finally:
+            self._holding = None  # HOLD is the vehicle's own: the stream ends here
         t_hold = link.clock.now()
         try:
             link.wait_for(lambda: link.clock.now() - t_hold >= cfg.hold_s and
@@ -387,7 +426,7 @@ class Flight:
             link.wait_for(lambda: not link.state.armed, cfg.land_timeout_s / max(
                 link.clock.rate, 1e-3) + 10.0, "touchdown and disarm")
         except LinkError as exc:
-            raise FlightError(str(exc), 6) from None
+            raise FlightError(f"{exc} ({self._vehicle_state()})", 6) from None
         self.event("landed and disarmed")
 
     def run(self) -> FlightStats:

@@ -8,7 +8,8 @@ Channels (JSON encoding, JSON-schema schemas):
 - ``/vehicle/pose`` (``foxglove.PoseInFrame``, estimate), ``/vehicle/truth_pose`` (from
   SIM_STATE when the vehicle is a simulator), ``/plan/path`` (``foxglove.PosesInFrame``),
   ``/plan/reference_pose``: what Foxglove's 3D panel shows, in frame ``ned``;
-- ``/plan/trajectory`` (the stored plan, ``mintime.trajectory`` JSON), ``/plan/mission``
+- ``/plan/trajectory`` (the stored plan, ``mintime.trajectory`` JSON), ``/plan/execution``
+  (the plan's start on the vehicle clock and its N/E offset), ``/plan/mission``
   (the mission file's text), ``/bridge/events`` (``foxglove.Log``).
 
 Times: ``log_time`` is when the bridge received (or sent) the message, wall clock in ns

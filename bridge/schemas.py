@@ -41,6 +41,8 @@ def mavlink_schema(msg_class) -> bytes:
                                             msg_class.array_lengths, strict=True)}
     props["_src"] = {"type": "array", "items": {"type": "integer"},
                      "description": "source system and component"}
+    props["_seq"] = {"type": "integer",
+                     "description": "MAVLink packet sequence number (0-255, per sender)"}
     schema = {"title": f"mavlink.{msg_class.msgname}", "type": "object", "properties": props}
     return json.dumps(schema).encode()
 
@@ -74,6 +76,7 @@ def mavlink_json(msg) -> bytes:
         else:
             d[name] = clean(v)
     d["_src"] = [msg.get_srcSystem(), msg.get_srcComponent()]
+    d["_seq"] = msg.get_seq()
     return _ENCODER.encode(d).encode()
 
 

@@ -58,6 +58,14 @@ def _fly(mission, log, lossy: bool, speedup: float = 2.0) -> tuple[dict, LossyRe
     return json.loads(proc.stdout), relay
 
 
+def _statustexts(path) -> list[str]:
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        return [json.loads(msg.data)["text"] for _, _, msg in
+                make_reader(f).iter_messages(topics=["/mavlink/in/STATUSTEXT"])]
+
+
 def test_lossy_link(tmp_path):
     mission = tmp_path / "short.toml"
     mission.write_text(SHORT_MISSION)
@@ -68,6 +76,10 @@ def test_lossy_link(tmp_path):
           f"{100 * clean['tracking_max_m']:.2f} cm; lossy ({100 * share:.1f} % dropped): RMS "
           f"{100 * lossy['tracking_rms_m']:.2f} cm, max {100 * lossy['tracking_max_m']:.2f} cm")
     assert 0.17 < share < 0.23
+    # The stream outlived the lost HOLD commands: no offboard-loss failsafe on the way out.
+    texts = _statustexts(tmp_path / "lossy.mcap")
+    assert "landing detected" in texts
+    assert not [t for t in texts if "failsafe" in t], texts
     assert abs(lossy["flown_time_s"] - lossy["planned_time_s"]) < 0.5
     assert lossy["tracking_rms_m"] <= 2.0 * clean["tracking_rms_m"]
 

@@ -1,6 +1,13 @@
-"""Shared fixtures: plans are solved once per test session (each takes ~0.1-5 s)."""
+"""Shared fixtures: plans are solved once per test session (each takes ~0.1-5 s), and the
+demo is flown once (its log feeds the bridge and the analysis tests)."""
 
 from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 
@@ -30,3 +37,23 @@ def plan_2d_paper(mission_2d):
 @pytest.fixture(scope="session")
 def plan_3d_accurate(mission_3d):
     return plan_mission(mission_3d, "accurate")
+
+
+@dataclass
+class DemoFlight:
+    out: Path
+    log: Path
+    summary: dict     # what `mintime demo --json` printed: the bridge's live figures
+    stdout: str
+
+
+@pytest.fixture(scope="session")
+def demo_flight(tmp_path_factory) -> DemoFlight:
+    """`mintime demo` run once, as a user runs it: the paper's 2D mission at 5x."""
+    out = tmp_path_factory.mktemp("demo")
+    proc = subprocess.run([sys.executable, "-m", "tools.cli", "demo", "--out", str(out),
+                           "--speedup", "5", "--json"], capture_output=True, text=True,
+                          timeout=400)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads(proc.stdout[proc.stdout.index("{"):proc.stdout.rindex("}") + 1])
+    return DemoFlight(out, out / "flight.mcap", summary, proc.stdout)

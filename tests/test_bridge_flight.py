@@ -50,12 +50,8 @@ def _read_streaming(path):
     return out
 
 
-def test_demo_end_to_end(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "tools.cli", "demo", "--out", str(tmp_path),
-                           "--speedup", "5", "--json"], capture_output=True, text=True,
-                          timeout=400)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    summary = json.loads(proc.stdout[proc.stdout.index("{"):proc.stdout.rindex("}") + 1])
+def test_demo_end_to_end(demo_flight):
+    summary, tmp_path = demo_flight.summary, demo_flight.out
     print({k: summary[k] for k in ("flown_time_s", "setpoint_rate_hz", "tracking_rms_m",
                                    "tracking_max_m", "estimation_rms_m")})
     assert abs(summary["flown_time_s"] - summary["planned_time_s"]) < 0.5

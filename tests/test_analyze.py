@@ -1,0 +1,334 @@
+"""`mintime analyze` on real logs (issue #6): the demo's log, truncated copies of it,
+copies without the truth or the reference, files that are not logs; plots, CSV and the
+HTML report read back (the report rendered by headless Chromium)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+from planner.trajectory import Trajectory
+from tools.analysis.summary import analyze
+
+R_EARTH = 6_371_008.8  # the flat-earth convention the vehicle uses (bridge/geo.py)
+
+
+def _analyze_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "tools.cli", "analyze", *args],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def _messages(path: Path) -> dict[str, list]:
+    """Topic -> [(log_ns, publish_ns, dict)] through the indexed (summary) reader."""
+    out: dict[str, list] = {}
+    with open(path, "rb") as f:
+        for _, ch, msg in make_reader(f).iter_messages(log_time_order=False):
+            out.setdefault(ch.topic, []).append((msg.log_time, msg.publish_time,
+                                                 json.loads(msg.data)))
+    return out
+
+
+@pytest.fixture(scope="module")
+def demo_figures(demo_flight):
+    """Figures of the demo's log computed here, independently of tools.analysis."""
+    msgs = _messages(demo_flight.log)
+    traj = Trajectory.from_dict(msgs["/plan/trajectory"][0][2])
+    ex = msgs["/plan/execution"][0][2]
+    t0, (off_n, off_e) = ex["t0_vehicle_s"], ex["offset_ne_m"]
+    home = msgs["/mavlink/in/HOME_POSITION"][0][2]
+    lat0, lon0 = home["latitude"] * 1e-7, home["longitude"] * 1e-7
+    truth = {}
+    for _, pub, d in msgs["/mavlink/in/SIM_STATE"]:
+        n = math.radians(d["lat_int"] * 1e-7 - lat0) * R_EARTH
+        e = math.radians(d["lon_int"] * 1e-7 - lon0) * R_EARTH * math.cos(math.radians(lat0))
+        truth.setdefault(pub, (n, e, home["altitude"] * 1e-3 - d["alt"]))
+    h_err, est_err = [], []
+    for stamp, (n, e, _) in truth.items():
+        t = stamp / 1e9 - t0
+        if 0.0 <= t <= traj.duration_s:
+            ref = traj.sample(t).pos_ned_m
+            h_err.append(math.hypot(n - ref[0] - off_n, e - ref[1] - off_e))
+    for _, pub, d in msgs["/mavlink/in/LOCAL_POSITION_NED"]:
+        t = d["time_boot_ms"] / 1000.0 - t0
+        if 0.0 <= t <= traj.duration_s and pub in truth:
+            est_err.append(math.dist((d["x"], d["y"], d["z"]), truth[pub]))
+    sp = [d["time_boot_ms"] / 1000.0 for _, _, d in
+          msgs["/mavlink/out/SET_POSITION_TARGET_LOCAL_NED"]
+          if t0 <= d["time_boot_ms"] / 1000.0 <= t0 + traj.duration_s]
+    return {"tracking_rms_m": math.sqrt(np.mean(np.square(h_err))),
+            "tracking_max_m": max(h_err), "estimation_rms_m": math.sqrt(np.mean(
+                np.square(est_err))), "setpoint_rate_hz": (len(sp) - 1) / (sp[-1] - sp[0]),
+            "planned_time_s": traj.duration_s, "segments": traj.segment_times_s,
+            "t0": t0, "duration": traj.duration_s}
+
+
+@pytest.mark.slow
+def test_figures_match_an_independent_computation(demo_flight, demo_figures):
+    proc = _analyze_cli(str(demo_flight.log), "--json")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    r = json.loads(proc.stdout)
+    print({k: r[k] for k in ("duration_s", "tracking_rms_m", "tracking_max_m",
+                             "estimation_rms_m", "setpoint_rate_hz", "recovered_fraction")})
+    for key in ("tracking_rms_m", "tracking_max_m", "estimation_rms_m", "setpoint_rate_hz",
+                "planned_time_s"):
+        assert r[key] == pytest.approx(demo_figures[key], rel=1e-6), key
+    # ... and the bridge's own live figures of the same flight (computed while flying).
+    live = demo_flight.summary
+    assert r["tracking_rms_m"] == pytest.approx(live["tracking_rms_m"], rel=0.02)
+    assert r["tracking_max_m"] == pytest.approx(live["tracking_max_m"], rel=0.02)
+    assert r["recovered_fraction"] == 1.0 and r["complete"] is True
+    assert r["duration_s"] > r["planned_time_s"]
+    assert r["flown_time_s"] == pytest.approx(r["planned_time_s"], abs=0.1)
+    segs = r["segments"]
+    assert [s["planned_s"] for s in segs] == pytest.approx(demo_figures["segments"])
+    assert all(s["miss_m"] < 0.15 for s in segs)
+    assert sum(s["flown_s"] for s in segs) == pytest.approx(r["planned_time_s"], abs=2.0)
+    # The link: clean loopback, nothing lost; setpoints every 20 ms of vehicle time.
+    assert r["link_loss_fraction"] == 0.0
+    assert r["link"]["setpoints"]["nominal_hz"] == 50.0
+    assert r["link"]["telemetry"]["LOCAL_POSITION_NED"]["rate_hz"] == pytest.approx(30.0,
+                                                                                   abs=1.5)
+    # Every limit of Table I that a 2D plan has is checked; violations are the failed ones.
+    checked = {c["limit"] for c in r["constraints"]}
+    assert checked == {"speed_max_m_s", "heading_rate_max_deg_s", "accel_max_m_s2"}
+    assert r["violations"] == [c for c in r["constraints"] if c["violated"]]
+    for c in r["constraints"]:
+        assert c["worst"] is not None and 0.0 <= c["at_s"] <= r["planned_time_s"]
+    kinds = {e["kind"] for e in r["timeline"]}
+    assert {"mode", "command", "info"} <= kinds
+    assert any("OFFBOARD, armed" in e["text"] for e in r["timeline"])
+    assert r["missing"] == {}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("share", [0.02, 0.3, 0.55, 0.8, 0.97])
+def test_a_cut_log_is_analysed_as_far_as_it_goes(demo_flight, demo_figures, tmp_path, share):
+    data = demo_flight.log.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:int(len(data) * share)])
+    r = analyze(cut).result
+    assert r["complete"] is False and "cut short" in r["stopped_at"]
+    # What a streaming reader recovers, independently: the last SIM_STATE stamp it reaches.
+    last = _last_stamp(cut, "/mavlink/in/SIM_STATE")
+    t0, dur = demo_figures["t0"], demo_figures["duration"]
+    expected = 0.0 if last is None else min(1.0, max(0.0, (last - t0) / dur))
+    print(share, r["recovered_fraction"], expected, r["messages"])
+    assert r["recovered_fraction"] == pytest.approx(expected, abs=0.01)
+    if expected == 0.0:
+        assert r["tracking_rms_m"] is None
+    elif expected > 0.05:
+        assert r["tracking_rms_m"] is not None and r["tracking_rms_m"] < 0.1
+        assert r["estimation_rms_m"] is not None
+    proc = _analyze_cli(str(cut), "--json")
+    assert proc.returncode == 0 and "partial log" in proc.stderr
+    assert json.loads(proc.stdout)["recovered_fraction"] == r["recovered_fraction"]
+
+
+def _last_stamp(path: Path, topic: str) -> float | None:
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    ids, last = set(), None
+    with open(path, "rb") as f:
+        try:
+            for rec in StreamReader(f).records:
+                if isinstance(rec, Channel) and rec.topic == topic:
+                    ids.add(rec.id)
+                elif isinstance(rec, Message) and rec.channel_id in ids:
+                    last = rec.publish_time / 1e9
+        except Exception:  # noqa: BLE001 - the cut tail
+            pass
+    return last
+
+
+def _copy_without(src: Path, dst: Path, drop: set[str]) -> None:
+    """Rewrite a log without some topics (as a log from a real vehicle, or a bare one)."""
+    with open(src, "rb") as f, open(dst, "wb") as g:
+        reader = make_reader(f)
+        w = Writer(g, compression=CompressionType.ZSTD)
+        w.start()
+        schemas, channels = {}, {}
+        for schema, ch, msg in reader.iter_messages(log_time_order=False):
+            if ch.topic in drop:
+                continue
+            if ch.id not in channels:
+                if schema.id not in schemas:
+                    schemas[schema.id] = w.register_schema(schema.name, schema.encoding,
+                                                           schema.data)
+                channels[ch.id] = w.register_channel(ch.topic, ch.message_encoding,
+                                                     schemas[schema.id])
+            w.add_message(channels[ch.id], msg.log_time, msg.data, msg.publish_time)
+        w.finish()
+
+
+@pytest.mark.slow
+def test_without_truth_or_reference_it_says_what_it_cannot_compute(demo_flight, tmp_path):
+    no_truth = tmp_path / "no_truth.mcap"
+    _copy_without(demo_flight.log, no_truth, {"/mavlink/in/SIM_STATE", "/vehicle/truth_pose"})
+    proc = _analyze_cli(str(no_truth), "--json")
+    assert proc.returncode == 0, proc.stderr
+    r = json.loads(proc.stdout)
+    assert r["tracking_rms_m"] is None and r["estimation_rms_m"] is None
+    assert "SIM_STATE" in r["missing"]["truth"]
+    assert r["estimate_tracking_rms_m"] < 0.05  # the estimate against the plan still works
+    assert r["setpoint_rate_hz"] > 45 and r["segments"][0]["source"] == "estimate"
+    assert all(s["flown_s"] is not None for s in r["segments"])
+
+    no_ref = tmp_path / "no_ref.mcap"
+    _copy_without(demo_flight.log, no_ref, {"/plan/trajectory"})
+    proc = _analyze_cli(str(no_ref))
+    assert proc.returncode == 0, proc.stderr
+    assert "not computed: reference: no /plan/trajectory channel" in proc.stdout
+    r = analyze(no_ref).result
+    assert r["tracking_rms_m"] is None and r["segments"] == [] and r["constraints"] == []
+    assert r["recovered_fraction"] == 1.0
+    assert r["estimation_rms_m"] == pytest.approx(analyze(demo_flight.log).result[
+        "estimation_rms_m"], rel=0.05)  # over the whole log now, not the plan window
+    assert r["setpoint_rate_hz"] is not None
+
+
+def test_files_that_are_not_logs_get_a_clear_error(tmp_path):
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    text = tmp_path / "notes.mcap"
+    text.write_text("this is not a flight log\n")
+    magic_only = tmp_path / "magic.mcap"
+    magic_only.write_bytes(b"\x89MCAP0\r\n")
+    for path, needle in ((empty, "empty"), (text, "not an MCAP file"),
+                         (tmp_path / "missing.mcap", "cannot read"),
+                         (magic_only, "no readable records")):
+        proc = _analyze_cli(str(path), timeout=60)
+        assert proc.returncode == 2, (path, proc.stdout, proc.stderr)
+        assert needle in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+
+
+def _png_ok(path: Path) -> tuple[int, int]:
+    """Check a PNG by its structure (signature, chunk CRCs, IHDR, IDAT inflates)."""
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", path
+    pos, idat, size = 8, b"", None
+    while pos < len(data):
+        n = int.from_bytes(data[pos:pos + 4], "big")
+        kind, body = data[pos + 4:pos + 8], data[pos + 8:pos + 8 + n]
+        crc = int.from_bytes(data[pos + 8 + n:pos + 12 + n], "big")
+        assert zlib.crc32(kind + body) == crc, (path, kind)
+        if kind == b"IHDR":
+            size = (int.from_bytes(body[:4], "big"), int.from_bytes(body[4:8], "big"))
+        elif kind == b"IDAT":
+            idat += body
+        pos += 12 + n
+        if kind == b"IEND":
+            break
+    assert size and size[0] > 100 and size[1] > 100
+    raw = zlib.decompress(idat)
+    assert len(raw) >= size[1] * size[0]  # one filter byte a row, >= 1 byte a pixel
+    return size
+
+
+@pytest.mark.slow
+def test_plots_csv_and_report_are_written(demo_flight, tmp_path):
+    plots, csvs, report = tmp_path / "plots", tmp_path / "csv", tmp_path / "report.html"
+    proc = _analyze_cli(str(demo_flight.log), "--plots", str(plots), "--csv", str(csvs),
+                        "--report", str(report))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    names = sorted(p.name for p in plots.glob("*.png"))
+    assert names == ["attitude.png", "controls.png", "estimation.png", "heading.png",
+                     "link.png", "path.png", "position.png"]
+    for p in plots.glob("*.png"):
+        _png_ok(p)
+    msgs = _messages(demo_flight.log)
+    with open(csvs / "mavlink_in_SIM_STATE.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(msgs["/mavlink/in/SIM_STATE"])
+    assert int(rows[0]["lat_int"]) == msgs["/mavlink/in/SIM_STATE"][0][2]["lat_int"]
+    assert int(rows[0]["publish_time_ns"]) == msgs["/mavlink/in/SIM_STATE"][0][1]
+    with open(csvs / "mavlink_in_ODOMETRY.csv", newline="") as f:
+        head = next(csv.reader(f))
+    assert "pose_covariance[20]" in head
+    with open(csvs / "tracking.csv", newline="") as f:
+        track = list(csv.DictReader(f))
+    assert {"plan_time_s", "ref_n_m", "truth_n_m", "est_n_m"} <= set(track[0])
+    html = report.read_text()
+    assert html.count("data:image/png;base64,") == 7
+    assert "src='http" not in html and "href='http" not in html and "<script" not in html
+    assert "Segments: planned against flown" in html
+
+
+def _chromium() -> str | None:
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+def _render(browser: str, page: Path, tmp_path: Path) -> tuple[str, str, Path]:
+    shot = tmp_path / f"{page.stem}.png"
+    proc = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu",
+                           "--no-first-run", "--disable-extensions",
+                           f"--user-data-dir={tmp_path / 'profile'}",
+                           "--enable-logging=stderr", "--v=0", "--window-size=1200,3000",
+                           f"--screenshot={shot}", page.as_uri()],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return proc.stdout, proc.stderr, shot
+
+
+def _console_errors(stderr: str) -> list[str]:
+    return [line for line in stderr.splitlines()
+            if "CONSOLE" in line or "Uncaught" in line or "Failed to load" in line]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(_chromium() is None and not os.environ.get("MINTIME_REQUIRE_BROWSER"),
+                    reason="no Chromium here (.ci/run installs Debian's chromium)")
+def test_the_report_renders_in_headless_chromium(demo_flight, tmp_path):
+    browser = _chromium()
+    assert browser, "MINTIME_REQUIRE_BROWSER is set but no Chromium is installed"
+    other = tmp_path / "other.mcap"
+    data = demo_flight.log.read_bytes()
+    other.write_bytes(data[:len(data) // 2])  # a comparison with a cut copy
+    report = tmp_path / "report.html"
+    proc = _analyze_cli(str(demo_flight.log), str(other), "--report", str(report))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    # The check itself works: a page with a script error is caught.
+    bad = tmp_path / "bad.html"
+    bad.write_text("<!DOCTYPE html><html><body><script>undefined_function()</script>"
+                   "</body></html>")
+    _, stderr, _ = _render(browser, bad, tmp_path)
+    assert _console_errors(stderr), stderr[-2000:]
+    _, stderr, shot = _render(browser, report, tmp_path)
+    assert _console_errors(stderr) == [], stderr[-2000:]
+    w, h = _png_ok(shot)
+    assert (w, h) == (1200, 3000)
+
+
+@pytest.mark.slow
+def test_two_logs_side_by_side(demo_flight, tmp_path):
+    other = tmp_path / "other.mcap"
+    shutil.copy(demo_flight.log, other)
+    proc = _analyze_cli(str(demo_flight.log), str(other), "--json", "--plots",
+                        str(tmp_path / "plots"))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    a, b = json.loads(proc.stdout)
+    assert a["log"].endswith("flight.mcap") and b["log"].endswith("other.mcap")
+    assert a["tracking_rms_m"] == b["tracking_rms_m"]
+    for name in ("compare_path.png", "compare_tracking.png", "flight/path.png",
+                 "other/path.png"):
+        _png_ok(tmp_path / "plots" / name)
+    text = _analyze_cli(str(demo_flight.log), str(other)).stdout
+    header = text.splitlines()[0]
+    assert "flight.mcap" in header and "other.mcap" in header
+    assert "tracking RMS (horizontal)" in text

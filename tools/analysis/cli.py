@@ -1,0 +1,117 @@
+"""Analyse flight logs (MCAP from ``mintime fly`` / ``mintime demo``): tracking against the
+plan, estimation against the truth, planned against flown time per segment, the
+mission's limits, the link. One log: its figures; several (``A.mcap B.mcap``): side by
+side. A log cut short (a killed process) is read as far as it goes and the share of
+the planned flight it covers is reported (``recovered_fraction``).
+
+Exit status: 0 analysed (even a partial log), 2 a file that is not a readable log.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("logs", nargs="+", type=Path, metavar="LOG",
+                        help="MCAP flight log(s); two or more are compared side by side")
+    parser.add_argument("--json", action="store_true",
+                        help="print the figures as JSON (a list when comparing)")
+    parser.add_argument("--plots", type=Path, metavar="DIR", help="write PNG figures here")
+    parser.add_argument("--csv", type=Path, metavar="DIR",
+                        help="export every channel as CSV here (one file per channel)")
+    parser.add_argument("--report", type=Path, metavar="FILE",
+                        help="write a self-contained HTML report")
+    parser.add_argument("--window", type=float, default=1.0, metavar="S",
+                        help="window (s) of the mean slopes for rate/acceleration checks")
+    parser.add_argument("--tolerance", type=float, default=0.01, metavar="F",
+                        help="a limit is violated beyond (1 + F) x bound (default 0.01)")
+
+
+def _labels(paths: list[Path]) -> list[str]:
+    names = [p.name for p in paths]
+    if len(set(names)) == len(names):
+        return names
+    return [str(p) for p in paths]
+
+
+def run(args) -> int:
+    from tools.analysis.log_reader import LogFileError
+    from tools.analysis.summary import analyze, text_summary
+
+    if not args.window > 0 or not args.tolerance >= 0:
+        print("mintime analyze: error: --window must be > 0 and --tolerance >= 0",
+              file=sys.stderr)
+        return 2
+    analyses = []
+    for path in args.logs:
+        try:
+            analyses.append(analyze(path, args.window, args.tolerance))
+        except LogFileError as exc:
+            print(f"mintime analyze: error: {exc}", file=sys.stderr)
+            return 2
+    labels = _labels(args.logs)
+    multi = len(analyses) > 1
+    written: list[Path] = []
+    if args.plots:
+        from tools.analysis.plots import write_comparison_plots, write_flight_plots
+
+        for a, label in zip(analyses, labels, strict=True):
+            out = args.plots / Path(label).stem if multi else args.plots
+            written += write_flight_plots(a.data, out)
+        if multi:
+            written += write_comparison_plots([a.data for a in analyses], labels, args.plots)
+    if args.csv:
+        from tools.analysis.csv_export import write_csv
+
+        for a, label in zip(analyses, labels, strict=True):
+            written += write_csv(a.data, args.csv / Path(label).stem if multi else args.csv)
+    if args.report:
+        from tools.analysis.html_report import write_report
+
+        written.append(write_report(analyses, labels, args.report))
+    if args.json:
+        results = [a.result for a in analyses]
+        print(json.dumps(results if multi else results[0], indent=2, allow_nan=False))
+    else:
+        if multi:
+            print(_side_by_side(analyses, labels))
+        else:
+            print(text_summary(analyses[0].result))
+        for w in (args.plots, args.csv, args.report):
+            if w:
+                print(f"wrote {w}")
+    if not all(a.result["complete"] for a in analyses):
+        for a in analyses:
+            if not a.result["complete"]:
+                print(f"mintime analyze: {a.result['log']}: partial log: {a.result['stopped_at']}"
+                      f"; recovered {a.result['messages']} messages", file=sys.stderr)
+    return 0
+
+
+def _side_by_side(analyses, labels) -> str:
+    from tools.analysis.summary import HEADLINE, fmt
+
+    table = []
+    for label, key, unit, scale, digits in HEADLINE:
+        cells = []
+        for a in analyses:
+            v = a.result.get(key)
+            cells.append(fmt(v) if isinstance(v, (str, bool)) or key == "complete"
+                         else fmt(v, unit, scale, digits))
+        table.append((label, cells))
+    width = max(12, *(len(label) for label in labels),
+                *(len(c) for _, cells in table for c in cells))
+    lines = [f"{'':30s}" + "".join(f"{label:>{width + 2}s}" for label in labels)]
+    lines += [f"{label:30s}" + "".join(f"{c:>{width + 2}s}" for c in cells)
+              for label, cells in table]
+    for a, label in zip(analyses, labels, strict=True):
+        for c in a.result["violations"]:
+            lines.append(f"{label}: {c['quantity']} {c['worst']:.4g} {c['unit']} > bound "
+                         f"{c['bound']:.4g} at plan time {c['at_s']:.1f} s")
+        for what, why in a.result["missing"].items():
+            lines.append(f"{label}: not computed: {what}: {why}")
+    return "\n".join(lines)

@@ -1,0 +1,90 @@
+"""Every channel of a log as a CSV file, for pandas or a spreadsheet.
+
+One file per topic, named after it (``/mavlink/in/SIM_STATE`` → ``mavlink_in_SIM_STATE.csv``),
+columns ``log_time_ns``, ``publish_time_ns`` (the vehicle's clock), then the payload's
+fields: nested objects flattened with dots (``pose.position.x``), short arrays spread
+over ``name[0]``, ``name[1]``..., anything bigger (the stored plan) as one JSON cell.
+``tracking.csv`` adds the derived series: plan time, reference, truth and estimate in
+local NED (m), truth at the estimate's stamps.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+
+from tools.analysis.flight_data import FlightData
+from tools.analysis.metrics import in_plan
+
+MAX_SPREAD = 64  # arrays up to this length get one column per element
+
+
+def _flatten(value, prefix: str, out: dict) -> None:
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _flatten(v, f"{prefix}.{k}" if prefix else k, out)
+    elif isinstance(value, list) and len(value) <= MAX_SPREAD and \
+            all(not isinstance(v, (list, dict)) for v in value):
+        for i, v in enumerate(value):
+            out[f"{prefix}[{i}]"] = v
+    elif isinstance(value, list):
+        out[prefix] = json.dumps(value, separators=(",", ":"))
+    else:
+        out[prefix] = value
+
+
+def file_name(topic: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", topic.strip("/")) + ".csv"
+
+
+def write_csv(fd: FlightData, out_dir) -> list[Path]:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, topic in sorted(fd.log.topics.items()):
+        rows = []
+        columns: dict[str, None] = {}
+        for row in topic.decoded():
+            flat: dict = {}
+            _flatten(row, "", flat)
+            rows.append(flat)
+            for k in flat:
+                columns.setdefault(k, None)
+        path = out / file_name(name)
+        with open(path, "w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f)
+            w.writerow(["log_time_ns", "publish_time_ns", *columns])
+            for log_ns, pub_ns, flat in zip(topic.log_ns, topic.publish_ns, rows, strict=True):
+                w.writerow([log_ns, pub_ns, *("" if flat.get(c) is None else flat[c]
+                                              for c in columns)])
+        written.append(path)
+    tracking = _tracking_csv(fd, out / "tracking.csv")
+    if tracking is not None:
+        written.append(tracking)
+    return written
+
+
+def _tracking_csv(fd: FlightData, path: Path) -> Path | None:
+    est = in_plan(fd, fd.estimate)
+    if est is None:
+        return None
+    _, ref = fd.reference(est.t_s)
+    cols = {"vehicle_time_s": est.t_s, "plan_time_s": fd.plan_t(est.t_s)}
+    for i, a in enumerate("ned"):
+        cols[f"ref_{a}_m"] = ref[:, i]
+    if fd.truth is not None and len(fd.truth) > 1:
+        for i, a in enumerate("ned"):
+            cols[f"truth_{a}_m"] = np.interp(est.t_s, fd.truth.t_s, fd.truth["pos"][:, i],
+                                             left=np.nan, right=np.nan)
+    for i, a in enumerate("ned"):
+        cols[f"est_{a}_m"] = est["pos"][:, i]
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(list(cols))
+        for row in zip(*cols.values(), strict=True):
+            w.writerow(["" if not np.isfinite(v) else f"{v:.6f}" for v in row])
+    return path

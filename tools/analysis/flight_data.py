@@ -1,0 +1,285 @@
+"""The time series of one flight, taken out of its log (``log_reader``) as numpy arrays.
+
+Frames and clocks (``DESIGN.md``): positions are local NED (m) around the vehicle's home;
+every time here is the *vehicle's* clock in seconds (``publish_time`` of the log, the
+messages' own ``time_boot_ms`` / ``time_usec``), and ``plan_t`` maps it to time along the
+plan (s since the plan's t = 0, ``/plan/execution``).
+
+Where each series comes from:
+
+- truth: ``SIM_STATE`` (the simulator's), lat/lon in 1e-7 deg around ``HOME_POSITION``
+  with the bridge's flat-earth formula (``bridge.geo``); SIM_STATE has no stamp of its
+  own, its publish time is the last vehicle stamp the bridge had seen (the same tick's);
+- estimate: ``LOCAL_POSITION_NED`` (position, velocity) and ``ATTITUDE`` (roll, pitch,
+  yaw); its 1-sigma from ``ODOMETRY``'s covariance diagonals;
+- reference: ``/plan/trajectory`` (``planner.Trajectory``) shifted by the execution
+  record's N/E offset;
+- setpoints: ``/mavlink/out/SET_POSITION_TARGET_LOCAL_NED`` (vehicle time_boot_ms, and the
+  wall time they were sent).
+
+Anything missing is None, with the reason in ``missing``; nothing here raises on a log
+that lacks a channel.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bridge.geo import global_to_ned
+from bridge.vehicle_link import MODE_NAMES, RESULT_NAMES
+from planner.trajectory import Trajectory, TrajectoryFileError
+from tools.analysis.log_reader import RecoveredLog
+
+_NS = 1e-9
+
+
+@dataclass
+class Series:
+    """Samples at vehicle times ``t_s`` [N]; ``values`` name -> array [N] or [N, k]."""
+
+    t_s: np.ndarray
+    values: dict[str, np.ndarray]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.values[name]
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+    def window(self, t_from: float, t_to: float) -> Series:
+        keep = (self.t_s >= t_from) & (self.t_s <= t_to)
+        return Series(self.t_s[keep], {k: v[keep] for k, v in self.values.items()})
+
+
+@dataclass
+class Execution:
+    """Where the plan was flown: its t = 0 on the vehicle clock, the N/E offset."""
+
+    t0_vehicle_s: float
+    offset_ne_m: tuple[float, float]
+    rate_hz: float | None
+    source: str  # "/plan/execution" or the event it was inferred from
+
+
+@dataclass
+class FlightData:
+    """Everything the analysis works from; see the module docstring."""
+
+    log: RecoveredLog
+    trajectory: Trajectory | None = None
+    execution: Execution | None = None
+    home: tuple[float, float, float] | None = None
+    truth: Series | None = None
+    estimate: Series | None = None
+    attitude: Series | None = None
+    sigma: Series | None = None
+    setpoints: Series | None = None
+    events: list[tuple[float, str, str]] = field(default_factory=list)
+    missing: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def limits(self) -> dict[str, float]:
+        if self.trajectory is None:
+            return {}
+        lim = self.trajectory.metadata.get("limits", {})
+        return {k: float(v) for k, v in lim.items() if isinstance(v, (int, float))}
+
+    def plan_t(self, t_vehicle: np.ndarray) -> np.ndarray:
+        return t_vehicle - self.execution.t0_vehicle_s
+
+    def reference(self, t_vehicle: np.ndarray):
+        """The reference (``TrajectorySample``) at vehicle times, in vehicle NED."""
+        s = self.trajectory.sample(np.clip(self.plan_t(np.asarray(t_vehicle, float)), 0.0,
+                                           self.trajectory.duration_s))
+        off = np.array([self.execution.offset_ne_m[0], self.execution.offset_ne_m[1], 0.0])
+        return s, s.pos_ned_m + off
+
+    @property
+    def plan_window(self) -> tuple[float, float] | None:
+        """[start, end] of the plan on the vehicle clock."""
+        if self.trajectory is None or self.execution is None:
+            return None
+        t0 = self.execution.t0_vehicle_s
+        return t0, t0 + self.trajectory.duration_s
+
+
+def _arr(rows, keys) -> np.ndarray:
+    return np.array([[math.nan if r.get(k) is None else r[k] for k in keys] for r in rows],
+                    dtype=float).reshape(len(rows), len(keys))
+
+
+def load_flight(log: RecoveredLog) -> FlightData:
+    """Assemble the series of ``log``; what cannot be built is named in ``missing``."""
+    fd = FlightData(log)
+    _trajectory(fd)
+    _execution(fd)
+    _events(fd)
+    _home(fd)
+    _truth(fd)
+    _estimate(fd)
+    _setpoints(fd)
+    return fd
+
+
+def _trajectory(fd: FlightData) -> None:
+    docs = fd.log.decoded("/plan/trajectory")
+    if not docs:
+        fd.missing["reference"] = "no /plan/trajectory channel in the log"
+        return
+    try:
+        fd.trajectory = Trajectory.from_dict(docs[-1], "/plan/trajectory")
+    except TrajectoryFileError as exc:
+        fd.missing["reference"] = f"the stored plan is unreadable: {exc}"
+
+
+def _execution(fd: FlightData) -> None:
+    topic = fd.log.topic("/plan/execution")
+    if topic is not None:
+        d = topic.decoded()[-1]
+        try:
+            off = d.get("offset_ne_m") or (0.0, 0.0)
+            fd.execution = Execution(float(d["t0_vehicle_s"]), (float(off[0]), float(off[1])),
+                                     d.get("rate_hz"), "/plan/execution")
+            return
+        except (KeyError, TypeError, ValueError, IndexError):
+            pass
+    # Older logs: the "flying the plan" event, stamped with the vehicle clock.
+    ev = fd.log.topic("/bridge/events")
+    if ev is not None:
+        for pub, d in zip(ev.publish_ns, ev.decoded(), strict=True):
+            if str(d.get("message", "")).startswith("flying the plan"):
+                fd.execution = Execution(pub * _NS, (0.0, 0.0), None, "the 'flying the plan' "
+                                         "event (no /plan/execution record)")
+                return
+    if fd.trajectory is not None:
+        fd.missing["plan_start"] = ("the log ends before the plan was started (no "
+                                    "/plan/execution record)")
+
+
+def _events(fd: FlightData) -> None:
+    levels = {1: "debug", 2: "info", 3: "warning", 4: "error", 5: "fatal"}
+    ev = fd.log.topic("/bridge/events")
+    if ev is not None:
+        for pub, d in zip(ev.publish_ns, ev.decoded(), strict=True):
+            fd.events.append((pub * _NS, levels.get(d.get("level"), "info"),
+                              "bridge: " + str(d.get("message", ""))))
+    st = fd.log.topic("/mavlink/in/STATUSTEXT")
+    if st is not None:
+        for pub, d in zip(st.publish_ns, st.decoded(), strict=True):
+            sev = d.get("severity", 6)
+            fd.events.append((pub * _NS, "warning" if sev <= 4 else "info",
+                              "vehicle: " + str(d.get("text", ""))))
+    hb = fd.log.topic("/mavlink/in/HEARTBEAT")
+    if hb is not None:
+        last = None
+        for pub, d in zip(hb.publish_ns, hb.decoded(), strict=True):
+            if tuple(d.get("_src", (1, 1)))[1] != 1:
+                continue  # another component's heartbeat (a GCS, the bridge's own echo)
+            state = (d.get("custom_mode"), bool((d.get("base_mode") or 0) & 128))
+            if state != last:
+                mode = MODE_NAMES.get(state[0], f"custom_mode {state[0]}")
+                fd.events.append((pub * _NS, "mode", f"vehicle: {mode}, "
+                                  f"{'armed' if state[1] else 'disarmed'}"))
+                last = state
+    ack = fd.log.topic("/mavlink/in/COMMAND_ACK")
+    if ack is not None:
+        for pub, d in zip(ack.publish_ns, ack.decoded(), strict=True):
+            fd.events.append((pub * _NS, "command", f"vehicle: command {d.get('command')} "
+                              f"{RESULT_NAMES.get(d.get('result'), d.get('result'))}"))
+    fd.events.sort(key=lambda e: e[0])
+
+
+def _home(fd: FlightData) -> None:
+    rows = fd.log.decoded("/mavlink/in/HOME_POSITION")
+    for r in rows:
+        try:
+            fd.home = (r["latitude"] * 1e-7, r["longitude"] * 1e-7, r["altitude"] * 1e-3)
+            return
+        except (KeyError, TypeError):
+            continue
+
+
+def _truth(fd: FlightData) -> None:
+    topic = fd.log.topic("/mavlink/in/SIM_STATE")
+    if topic is None:
+        fd.missing["truth"] = "no SIM_STATE in the log (not a simulator, or not streamed)"
+        return
+    if fd.home is None:
+        fd.missing["truth"] = "SIM_STATE without a HOME_POSITION to put it in local NED"
+        return
+    rows = topic.decoded()
+    t = np.array(topic.publish_ns, dtype=float) * _NS
+    # Two truths with one inferred stamp: the later one's own stamped messages were lost;
+    # keep the first, whose stamp is its own.
+    keep = np.concatenate([[True], np.diff(t) > 0]) if len(t) else np.zeros(0, bool)
+    pos, vel, att, acc = [], [], [], []
+    for r, k in zip(rows, keep, strict=True):
+        if not k:
+            continue
+        lat = r["lat_int"] * 1e-7 if r.get("lat_int") else r.get("lat")
+        lon = r["lon_int"] * 1e-7 if r.get("lon_int") else r.get("lon")
+        try:
+            pos.append(global_to_ned(lat, lon, r["alt"], *fd.home))
+        except (TypeError, KeyError):
+            pos.append((math.nan,) * 3)
+        vel.append(tuple(_num(r, k) for k in ("vn", "ve", "vd")))
+        att.append(tuple(_num(r, k) for k in ("roll", "pitch", "yaw")))
+        acc.append(tuple(_num(r, k) for k in ("xacc", "yacc", "zacc")))
+    fd.truth = Series(t[keep], {"pos": np.array(pos, float).reshape(-1, 3),
+                                "vel": np.array(vel, float).reshape(-1, 3),
+                                "att": np.array(att, float).reshape(-1, 3),
+                                "specific_force": np.array(acc, float).reshape(-1, 3)})
+
+
+def _num(r: dict, k: str) -> float:
+    v = r.get(k)
+    return math.nan if v is None else float(v)
+
+
+def _estimate(fd: FlightData) -> None:
+    lp = fd.log.topic("/mavlink/in/LOCAL_POSITION_NED")
+    if lp is None:
+        fd.missing["estimate"] = "no LOCAL_POSITION_NED in the log"
+    else:
+        rows = lp.decoded()
+        t = _arr(rows, ["time_boot_ms"])[:, 0] / 1000.0
+        fd.estimate = Series(t, {"pos": _arr(rows, ["x", "y", "z"]),
+                                 "vel": _arr(rows, ["vx", "vy", "vz"])})
+    at = fd.log.topic("/mavlink/in/ATTITUDE")
+    if at is not None:
+        rows = at.decoded()
+        fd.attitude = Series(_arr(rows, ["time_boot_ms"])[:, 0] / 1000.0,
+                             {"att": _arr(rows, ["roll", "pitch", "yaw"])})
+    od = fd.log.topic("/mavlink/in/ODOMETRY")
+    if od is None:
+        fd.missing["sigma"] = "no ODOMETRY in the log: the EKF's own uncertainty is unknown"
+        return
+    rows = od.decoded()
+    t = _arr(rows, ["time_usec"])[:, 0] / 1e6
+    pose = np.array([_cov(r.get("pose_covariance")) for r in rows], float).reshape(-1, 21)
+    velc = np.array([_cov(r.get("velocity_covariance")) for r in rows], float).reshape(-1, 21)
+    diag = [0, 6, 11, 15, 18, 20]  # the diagonal of a row-major upper triangle of 6x6
+    with np.errstate(invalid="ignore"):
+        fd.sigma = Series(t, {"pos": np.sqrt(pose[:, diag[:3]]),
+                              "att": np.sqrt(pose[:, diag[3:]]),
+                              "vel": np.sqrt(velc[:, diag[:3]])})
+
+
+def _cov(v) -> list[float]:
+    if not isinstance(v, list) or len(v) != 21:
+        return [math.nan] * 21
+    return [math.nan if x is None else float(x) for x in v]
+
+
+def _setpoints(fd: FlightData) -> None:
+    sp = fd.log.topic("/mavlink/out/SET_POSITION_TARGET_LOCAL_NED")
+    if sp is None:
+        fd.missing["setpoints"] = "no setpoints sent in the log"
+        return
+    rows = sp.decoded()
+    fd.setpoints = Series(_arr(rows, ["time_boot_ms"])[:, 0] / 1000.0,
+                          {"wall_s": np.array(sp.log_ns, float) * _NS,
+                           "pos": _arr(rows, ["x", "y", "z"])})

@@ -1,0 +1,172 @@
+"""Read a flight log (MCAP) front to back with a streaming reader, recovering what a cut
+file holds.
+
+A log written by ``mintime fly`` ends with a summary and an index; a killed bridge leaves
+a file without them whose complete chunks are still readable in order. This reader never
+relies on the summary: it walks the records from the start with
+:class:`mcap.stream_reader.StreamReader` (chunk CRCs checked), keeps every message of
+every complete chunk, and stops at the first record it cannot read, saying why.
+
+Payloads are kept as bytes and decoded (JSON) only for the channels that are asked for,
+so a 400 000-message log costs only what its analysis reads.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mcap.exceptions import McapError
+from mcap.records import Channel, DataEnd, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+MAGIC = b"\x89MCAP0\r\n"
+
+
+class LogFileError(Exception):
+    """The file is not a flight log that can be read at all (missing, empty, not MCAP)."""
+
+
+@dataclass
+class Topic:
+    """One channel's messages in file order: parallel lists of times (ns) and payloads."""
+
+    topic: str
+    schema: str
+    encoding: str
+    log_ns: list[int] = field(default_factory=list)
+    publish_ns: list[int] = field(default_factory=list)
+    raw: list[bytes] = field(default_factory=list)
+    _decoded: list[dict] | None = None
+
+    def __len__(self) -> int:
+        return len(self.raw)
+
+    def decoded(self) -> list[dict]:
+        """The payloads as dicts (JSON channels); a payload that is not JSON becomes {}."""
+        if self._decoded is None:
+            out = []
+            loads = json.loads
+            for data in self.raw:
+                try:
+                    value = loads(data)
+                except (ValueError, UnicodeDecodeError):
+                    value = {}
+                out.append(value if isinstance(value, dict) else {"value": value})
+            self._decoded = out
+        return self._decoded
+
+
+@dataclass
+class RecoveredLog:
+    """What was read from one log file.
+
+    Attributes:
+        path: the file.
+        topics: topic name -> :class:`Topic`.
+        metadata: MCAP metadata records by name (``"mintime"``: versions, command line...).
+        complete: the file ended with its footer (a normally closed log).
+        stopped_at: why reading stopped early (None for a complete file).
+        bytes_total, bytes_read: the file size and how far the readable records reach.
+        messages: messages recovered.
+    """
+
+    path: Path
+    topics: dict[str, Topic]
+    metadata: dict[str, dict[str, str]]
+    complete: bool
+    stopped_at: str | None
+    bytes_total: int
+    bytes_read: int
+    messages: int
+
+    def topic(self, name: str) -> Topic | None:
+        t = self.topics.get(name)
+        return t if t is not None and len(t) else None
+
+    def decoded(self, name: str) -> list[dict]:
+        t = self.topics.get(name)
+        return t.decoded() if t is not None else []
+
+
+class _CountingFile:
+    """A read-only file wrapper that knows how many bytes were consumed."""
+
+    def __init__(self, f) -> None:
+        self._f = f
+        self.count = 0
+
+    def read(self, n: int = -1) -> bytes:
+        data = self._f.read(n)
+        self.count += len(data)
+        return data
+
+
+def read_log(path: str | Path) -> RecoveredLog:
+    """Read ``path``; LogFileError if it is missing, empty or not MCAP at all."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        f = open(path, "rb")  # noqa: SIM115 - closed below
+    except OSError as exc:
+        raise LogFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    with f:
+        head = f.read(len(MAGIC))
+        if not head:
+            raise LogFileError(f"{path}: the file is empty (0 bytes): no flight log in it")
+        if head != MAGIC[:len(head)]:
+            raise LogFileError(f"{path}: not an MCAP file (it starts with {head[:8]!r}, an "
+                               f"MCAP log starts with {MAGIC!r})")
+        f.seek(0)
+        counter = _CountingFile(f)
+        reader = StreamReader(counter, validate_crcs=True)  # type: ignore[arg-type]
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, Topic] = {}
+        topics: dict[str, Topic] = {}
+        metadata: dict[str, dict[str, str]] = {}
+        complete, stopped_at, read_to, n = False, None, 0, 0
+        try:
+            for record in reader.records:
+                kind = type(record)
+                if kind is Message:
+                    t = channels.get(record.channel_id)
+                    if t is not None:
+                        t.log_ns.append(record.log_time)
+                        t.publish_ns.append(record.publish_time)
+                        t.raw.append(record.data)
+                        n += 1
+                elif kind is Channel:
+                    sch = schemas.get(record.schema_id)
+                    t = topics.get(record.topic)
+                    if t is None:
+                        t = Topic(record.topic, sch.name if sch else "",
+                                  record.message_encoding)
+                        topics[record.topic] = t
+                    channels[record.id] = t
+                elif kind is Schema:
+                    schemas[record.id] = record
+                elif kind is Metadata:
+                    metadata[record.name] = dict(record.metadata)
+                elif kind is DataEnd:
+                    read_to = counter.count
+                elif kind is Footer:
+                    complete = True
+                read_to = max(read_to, counter.count)
+        except (McapError, struct.error, EOFError, ValueError) as exc:
+            # A cut file ends inside a record; a corrupt one fails a CRC or a decompression.
+            stopped_at = _why(exc, read_to, size)
+        except Exception as exc:  # zstandard.ZstdError and friends: a damaged chunk
+            stopped_at = _why(exc, read_to, size)
+    if n == 0 and not topics and not complete and read_to <= len(MAGIC):
+        raise LogFileError(f"{path}: an MCAP file with no readable records ({stopped_at})")
+    return RecoveredLog(path, topics, metadata, complete, stopped_at, size, read_to, n)
+
+
+def _why(exc: Exception, read_to: int, size: int) -> str:
+    name = type(exc).__name__
+    if name == "EndOfFile" or isinstance(exc, (struct.error, EOFError)):
+        return (f"the file ends inside a record at byte {read_to} of {size} (a log cut "
+                f"short, e.g. a killed process): the rest is lost")
+    return f"unreadable record after byte {read_to} of {size}: {name}: {exc}"

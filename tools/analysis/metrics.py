@@ -1,0 +1,360 @@
+"""The figures of one flight, computed from its series (``flight_data.FlightData``).
+
+Units: m, m/s, rad inside, degrees where a key says ``_deg``; times are plan time (s since
+the plan's t = 0) where a key says ``at_s``, else vehicle seconds.
+
+- Tracking: truth (SIM_STATE) and estimate against the reference over the plan window,
+  per axis (N, E, D), horizontal and vertical: RMS, max, and when; heading error (yaw
+  against the plan's ψ, wrapped).
+- Estimation: estimate against truth (position, velocity, attitude), the EKF's reported
+  1-sigma (ODOMETRY) beside it and the share of samples inside 2 sigma, per axis.
+- Segments: planned against flown time. A segment's flown time ends at the closest
+  approach of the vehicle to the segment's end configuration (searched within half a
+  segment either side of the planned arrival); "miss" is that closest distance.
+- Constraints: the flown trajectory against the mission's limits (Table I names): speed
+  |v|, flight-path (pitch) angle atan2(-v_d, |v_h|), heading rate d(yaw)/dt, pitch rate and
+  acceleration d|v|/dt, the rates as mean slopes over ``window_s`` (a derivative of raw
+  30 Hz telemetry is all noise). Angles and angle rates are only meaningful in motion:
+  they are checked where the speed is at least 25 % of ``speed_max``; a 2D plan (θ = 0
+  by construction) has no pitch checks.
+- Link: setpoint rate and jitter (vehicle clock, what the vehicle sees) and the wall-clock
+  jitter of sending, telemetry rates and largest gaps per message type, loss from the
+  MAVLink sequence numbers of the vehicle's packets.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bridge.geo import EARTH_RADIUS_M
+from tools.analysis.flight_data import FlightData, Series
+
+#: Limits checked: (mission key, what, unit factor for display, display unit).
+CHECKS = (
+    ("speed_max_m_s", "speed", 1.0, "m/s"),
+    ("pitch_max_deg", "pitch (flight-path angle)", 1.0, "deg"),
+    ("pitch_rate_max_deg_s", "pitch rate", 1.0, "deg/s"),
+    ("heading_rate_max_deg_s", "heading rate", 1.0, "deg/s"),
+    ("accel_max_m_s2", "acceleration", 1.0, "m/s^2"),
+)
+
+
+#: Angles and angle rates of the flown path are checked where |v| >= this share of
+#: speed_max: below it a mm/s of vertical jitter is a large flight-path angle.
+MOVING_SHARE = 0.25
+
+#: The truth's resolution: SIM_STATE lat_int/lon_int are 1e-7 deg, 1.1 cm north and
+#: 1.1·cos(lat) cm east. Its uniform rounding error (std q/sqrt(12)) is added to the
+#: EKF's sigma before the 2-sigma test, or a mm-accurate estimate would look inconsistent.
+TRUTH_RESOLUTION_DEG = 1e-7
+
+
+def _rms(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    return float(np.sqrt(np.mean(x * x))) if len(x) else math.nan
+
+
+def _max_at(x: np.ndarray, t: np.ndarray) -> tuple[float, float]:
+    ok = np.isfinite(x)
+    if not ok.any():
+        return math.nan, math.nan
+    i = int(np.argmax(np.where(ok, x, -np.inf)))
+    return float(x[i]), float(t[i])
+
+
+def wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _error_block(err: np.ndarray, t_plan: np.ndarray) -> dict:
+    """RMS / max / when for per-axis errors [N, 3], horizontal and vertical."""
+    out: dict = {"samples": int(len(t_plan))}
+    for i, axis in enumerate("ned"):
+        mx, at = _max_at(np.abs(err[:, i]), t_plan)
+        out[axis] = {"rms_m": _rms(err[:, i]), "max_m": mx, "max_at_s": at}
+    h = np.hypot(err[:, 0], err[:, 1])
+    mx, at = _max_at(h, t_plan)
+    out["horizontal"] = {"rms_m": _rms(h), "max_m": mx, "max_at_s": at}
+    mx, at = _max_at(np.abs(err[:, 2]), t_plan)
+    out["vertical"] = {"rms_m": _rms(err[:, 2]), "max_m": mx, "max_at_s": at}
+    return out
+
+
+def in_plan(fd: FlightData, s: Series | None) -> Series | None:
+    w = fd.plan_window
+    if s is None or w is None:
+        return None
+    out = s.window(*w)
+    return out if len(out) else None
+
+
+def tracking(fd: FlightData) -> dict:
+    """Truth and estimate against the reference, over the plan window."""
+    out: dict = {}
+    if fd.trajectory is None or fd.execution is None:
+        return out
+    for name, series in (("truth", fd.truth), ("estimate", fd.estimate)):
+        s = in_plan(fd, series)
+        if s is None:
+            continue
+        ref, ref_pos = fd.reference(s.t_s)
+        block = _error_block(s["pos"] - ref_pos, fd.plan_t(s.t_s))
+        if name == "truth":
+            yaw_err = np.degrees(np.abs(wrap(s["att"][:, 2] - ref.yaw_rad)))
+            mx, at = _max_at(yaw_err, fd.plan_t(s.t_s))
+            block["heading"] = {"rms_deg": _rms(yaw_err), "max_deg": mx, "max_at_s": at}
+        out[name] = block
+    return out
+
+
+def estimation(fd: FlightData) -> dict:
+    """The estimate against the truth, with the EKF's own sigma beside it."""
+    if fd.truth is None or fd.estimate is None or len(fd.truth) < 2:
+        return {}
+    w = fd.plan_window or (float(fd.truth.t_s[0]), float(fd.truth.t_s[-1]))
+    est = fd.estimate.window(*w)
+    est = est.window(float(fd.truth.t_s[0]), float(fd.truth.t_s[-1]))
+    if not len(est):
+        return {}
+    t = est.t_s
+    out: dict = {"window": "plan" if fd.plan_window else "whole log", "samples": len(t)}
+    sig = fd.sigma
+    for key, est_series, truth_key, unit in (("position", est, "pos", "m"),
+                                             ("velocity", est, "vel", "m/s")):
+        truth = np.column_stack([np.interp(t, fd.truth.t_s, fd.truth[truth_key][:, i])
+                                 for i in range(3)])
+        err = est_series[truth_key] - truth
+        floor = (0.0, 0.0, 0.0)
+        if key == "position" and fd.home is not None:
+            q_n = math.radians(TRUTH_RESOLUTION_DEG) * EARTH_RADIUS_M
+            floor = (q_n / math.sqrt(12), q_n * math.cos(math.radians(fd.home[0]))
+                     / math.sqrt(12), 0.0)
+        out[key] = _axes(err, t, sig, truth_key, unit, "ned", floor)
+    if fd.attitude is not None:
+        att = fd.attitude.window(*w).window(float(fd.truth.t_s[0]), float(fd.truth.t_s[-1]))
+        if len(att):
+            ta = att.t_s
+            tr = np.column_stack([np.interp(ta, fd.truth.t_s, np.unwrap(fd.truth["att"][:, i]))
+                                  for i in range(3)])
+            err = wrap(att["att"] - tr)
+            out["attitude"] = _axes(err, ta, sig, "att", "rad", ("roll", "pitch", "yaw"))
+    return out
+
+
+def _axes(err, t, sig: Series | None, key: str, unit: str, names,
+          floor=(0.0, 0.0, 0.0)) -> dict:
+    block: dict = {}
+    s = None
+    if sig is not None and len(sig) >= 2:
+        s = np.column_stack([np.interp(t, sig.t_s, sig[key][:, i]) for i in range(3)])
+    for i, name in enumerate(names):
+        entry = {f"rms_{unit}": _rms(err[:, i]),
+                 f"max_{unit}": float(np.nanmax(np.abs(err[:, i]))) if len(err) else math.nan}
+        if s is not None and np.isfinite(s[:, i]).any():
+            ok = np.isfinite(s[:, i]) & np.isfinite(err[:, i])
+            entry[f"sigma_mean_{unit}"] = float(np.mean(s[ok, i])) if ok.any() else math.nan
+            s_eff = np.sqrt(s[ok, i] ** 2 + floor[i] ** 2)
+            entry["inside_2sigma"] = (float(np.mean(np.abs(err[ok, i]) <= 2 * s_eff))
+                                      if ok.any() else math.nan)
+            if floor[i]:
+                entry["truth_resolution_std_m"] = floor[i]
+        block[name] = entry
+    if unit == "m":
+        block[f"rms_3d_{unit}"] = _rms(np.linalg.norm(err, axis=1))
+    return block
+
+
+def segments(fd: FlightData) -> list[dict]:
+    """Planned against flown time per segment (closest approach to each end)."""
+    traj = fd.trajectory
+    if traj is None:
+        return []
+    out = []
+    track = fd.truth if fd.truth is not None else fd.estimate
+    source = "truth" if fd.truth is not None else "estimate"
+    prev_arrival = 0.0
+    segs = traj.segments
+    for k, seg in enumerate(segs):
+        entry = {"segment": k + 1, "start": seg.start, "end": seg.end,
+                 "planned_s": seg.duration_s, "flown_s": None, "miss_m": None,
+                 "arrival_s": None, "source": source}
+        if fd.execution is not None and track is not None and prev_arrival is not None:
+            t_end = seg.t0_s + seg.duration_s
+            after = segs[k + 1].duration_s / 2 if k + 1 < len(segs) else 10.0
+            lo, hi = t_end - seg.duration_s / 2, t_end + after
+            t0 = fd.execution.t0_vehicle_s
+            s = track.window(t0 + lo, t0 + hi)
+            covered = len(s) and s.t_s[-1] - t0 >= min(hi, t_end + 1.0)
+            if covered:
+                _, ref_pos = fd.reference(np.array([t0 + t_end]))
+                d = np.linalg.norm(s["pos"] - ref_pos[0], axis=1)
+                i = int(np.nanargmin(d))
+                arrival = float(s.t_s[i] - t0)
+                entry.update(flown_s=arrival - prev_arrival, miss_m=float(d[i]),
+                             arrival_s=arrival)
+                prev_arrival = arrival
+            else:
+                prev_arrival = None
+        out.append(entry)
+    return out
+
+
+def _slope(t: np.ndarray, x: np.ndarray, window_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Mean slope of x over ``window_s`` centred on a uniform 20 Hz grid."""
+    if len(t) < 3 or t[-1] - t[0] < window_s:
+        return np.zeros(0), np.zeros(0)
+    dt = 0.05
+    grid = np.arange(t[0], t[-1], dt)
+    xg = np.interp(grid, t, x)
+    k = max(1, int(round(window_s / (2 * dt))))
+    d = (xg[2 * k:] - xg[:-2 * k]) / (2 * k * dt)
+    return grid[k:-k], d
+
+
+def constraints(fd: FlightData, window_s: float = 1.0, tolerance: float = 0.01) -> list[dict]:
+    """Each limit of the mission: the flown worst value, the excess and where."""
+    lim = fd.limits
+    track = fd.truth if fd.truth is not None else fd.estimate
+    s = in_plan(fd, track)
+    if not lim or s is None or len(s) < 3:
+        return []
+    t, v = s.t_s, s["vel"]
+    speed = np.linalg.norm(v, axis=1)
+    h = np.hypot(v[:, 0], v[:, 1])
+    moving_speed = MOVING_SHARE * lim.get("speed_max_m_s", 0.0)
+    gamma = np.degrees(np.arctan2(-v[:, 2], h))
+    values: dict[str, tuple[np.ndarray, np.ndarray]] = {
+        "speed_max_m_s": (t, speed),
+        "accel_max_m_s2": _abs(_slope(t, speed, window_s)),
+    }
+    moving = speed >= moving_speed
+    if fd.trajectory.metadata.get("dim", 3) != 2:  # a 2D plan has no pitch (θ = 0)
+        values["pitch_max_deg"] = (t[moving], np.abs(gamma[moving]))
+        tg, rate = _slope(t, np.unwrap(np.radians(gamma)), window_s)
+        values["pitch_rate_max_deg_s"] = _moving(tg, np.degrees(np.abs(rate)), t, speed,
+                                                 moving_speed)
+    if "att" in s.values:
+        tg, rate = _slope(t, np.unwrap(s["att"][:, 2]), window_s)
+    else:  # the estimate has no yaw here: the course instead
+        tg, rate = _slope(t, np.unwrap(np.arctan2(v[:, 1], v[:, 0])), window_s)
+    values["heading_rate_max_deg_s"] = _moving(tg, np.degrees(np.abs(rate)), t, speed,
+                                               moving_speed)
+    out = []
+    for key, what, _, unit in CHECKS:
+        if key not in lim or key not in values:
+            continue
+        tt, x = values[key]
+        limit = lim[key]
+        entry = {"limit": key, "quantity": what, "unit": unit, "bound": limit,
+                 "worst": None, "at_s": None, "segment": None, "excess": None,
+                 "time_over_s": 0.0, "violated": False, "checked_samples": int(len(x))}
+        if len(x):
+            worst, at_v = _max_at(x, tt)
+            at = at_v - fd.execution.t0_vehicle_s
+            over = x > limit * (1 + tolerance)
+            dt_mean = float(np.mean(np.diff(tt))) if len(tt) > 1 else 0.0
+            entry.update(worst=worst, at_s=at, excess=worst - limit,
+                         segment=int(fd.trajectory.sample(min(max(at, 0.0),
+                                                              fd.trajectory.duration_s))
+                                     .segment) + 1,
+                         time_over_s=float(np.sum(over)) * dt_mean,
+                         violated=bool(worst > limit * (1 + tolerance)))
+        out.append(entry)
+    return out
+
+
+def _abs(pair):
+    return pair[0], np.abs(pair[1])
+
+
+def _moving(tg, rate, t, speed, threshold):
+    if not len(tg):
+        return tg, rate
+    keep = np.interp(tg, t, speed) >= threshold
+    return tg[keep], rate[keep]
+
+
+def link(fd: FlightData) -> dict:
+    """Setpoint stream, telemetry rates and gaps, loss from sequence numbers."""
+    out: dict = {}
+    sp = in_plan(fd, fd.setpoints) if fd.plan_window else fd.setpoints
+    if sp is not None and len(sp) > 2:
+        d = np.diff(sp.t_s)
+        dw = np.diff(sp["wall_s"])
+        span = sp.t_s[-1] - sp.t_s[0]
+        nominal = fd.execution.rate_hz if fd.execution and fd.execution.rate_hz else None
+        out["setpoints"] = {
+            "count": int(len(sp)), "rate_hz": float((len(sp) - 1) / span) if span > 0
+            else math.nan, "nominal_hz": nominal,
+            "jitter_ms": float(np.std(d) * 1e3), "max_gap_s": float(np.max(d)),
+            "wall_jitter_ms": float(np.std(dw) * 1e3), "wall_max_gap_s": float(np.max(dw)),
+        }
+    rates = {}
+    merged = []
+    for name, topic in fd.log.topics.items():
+        if not name.startswith("/mavlink/in/") or not len(topic):
+            continue
+        rows = topic.decoded()
+        mine = [i for i, r in enumerate(rows) if tuple(r.get("_src", (0, 0))) == (1, 1)]
+        if not mine:
+            continue
+        pub = np.array([topic.publish_ns[i] for i in mine], float) * 1e-9
+        wall = np.array([topic.log_ns[i] for i in mine], float) * 1e-9
+        span = float(pub[-1] - pub[0]) if len(pub) > 1 else 0.0
+        rates[name.rsplit("/", 1)[1]] = {
+            "count": len(mine), "rate_hz": (len(mine) - 1) / span if span > 0 else math.nan,
+            "max_gap_s": float(np.max(np.diff(pub))) if len(pub) > 1 else math.nan,
+            "max_gap_wall_s": float(np.max(np.diff(wall))) if len(wall) > 1 else math.nan}
+        merged.extend((topic.log_ns[i], rows[i].get("_seq")) for i in mine)
+    out["telemetry"] = dict(sorted(rates.items()))
+    merged.sort(key=lambda x: x[0])
+    seqs = [s for _, s in merged if isinstance(s, int)]
+    if len(seqs) > 1:
+        lost = 0
+        for a, b in zip(seqs, seqs[1:], strict=False):
+            gap = (b - a - 1) % 256
+            if gap < 128:  # a larger gap is a reordering, not a loss
+                lost += gap
+        out["loss"] = {"received": len(seqs), "lost": lost,
+                       "fraction": lost / (lost + len(seqs))}
+    else:
+        out["loss"] = {"received": len(merged), "lost": None, "fraction": None,
+                       "note": "no sequence numbers in this log (written before they were)"}
+    return out
+
+
+def recovered_fraction(fd: FlightData) -> float | None:
+    """Share of the planned flight time the recovered messages cover (1.0: complete)."""
+    if fd.log.complete:
+        return 1.0
+    if fd.trajectory is None:
+        return None
+    if fd.execution is None:
+        return 0.0
+    t0, t1 = fd.plan_window
+    last = -math.inf
+    for series in (fd.truth, fd.estimate, fd.setpoints):
+        if series is not None and len(series):
+            last = max(last, float(series.t_s[-1]))
+    if not math.isfinite(last):
+        return 0.0
+    return float(min(1.0, max(0.0, (min(last, t1) - t0) / (t1 - t0))))
+
+
+def duration_s(fd: FlightData) -> float:
+    """Vehicle-clock span the telemetry covers."""
+    lo, hi = math.inf, -math.inf
+    for series in (fd.truth, fd.estimate, fd.attitude, fd.sigma):
+        if series is not None and len(series):
+            lo, hi = min(lo, float(series.t_s[0])), max(hi, float(series.t_s[-1]))
+    return hi - lo if hi > lo else 0.0
+
+
+def flown_time_s(fd: FlightData) -> float | None:
+    """Plan time of the last setpoint of the plan (the plan's end, if it was flown)."""
+    sp = in_plan(fd, fd.setpoints)
+    if sp is None:
+        return None
+    return float(sp.t_s[-1] - fd.execution.t0_vehicle_s)

@@ -1,0 +1,285 @@
+"""PNG figures of a flown log, in the spirit of the paper's Figures 3-12.
+
+``write_flight_plots(data, out_dir)`` writes what the log allows (reference dashed, flown
+solid, estimate thin; times are plan time, s):
+
+* ``path.png``: the horizontal path, east across and north up (Figs. 3, 8);
+* ``position.png``: north, east, altitude against time beside their errors (Figs. 9-10);
+* ``heading.png``: heading ψ against time and its error (Fig. 11);
+* ``attitude.png``: pitch and roll, truth and estimate (Fig. 12);
+* ``controls.png``: the plan's inputs ψ̇ and V̇ (θ̇ in 3D) against the flown ones
+  (mean slopes over 1 s), and the collective thrust per unit mass u/m from SIM_STATE's
+  specific force (Eq. 2);
+* ``estimation.png``: estimate minus truth per axis with the EKF's ±2σ band;
+* ``link.png``: setpoint intervals on the vehicle clock, with the mode changes.
+
+``write_comparison_plots(datas, labels, out_dir)``: the paths and the tracking errors of
+several logs on common axes. Agg canvas only: no display, no pyplot state.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from tools.analysis.flight_data import FlightData
+from tools.analysis.metrics import _slope, in_plan, wrap
+
+DPI = 100
+REF = {"color": "k", "linestyle": "--", "linewidth": 1.0, "label": "reference"}
+TRUTH = {"color": "tab:blue", "linewidth": 1.3, "label": "flown (truth)"}
+EST = {"color": "tab:orange", "linewidth": 0.8, "label": "estimate"}
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    FigureCanvasAgg(fig)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def _ref_grid(fd: FlightData, n: int = 2000):
+    t0, t1 = fd.plan_window
+    t = np.linspace(t0, t1, n)
+    s, pos = fd.reference(t)
+    return t - t0, s, pos
+
+
+def write_flight_plots(fd: FlightData, out_dir) -> list[Path]:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    have_ref = fd.trajectory is not None and fd.execution is not None
+    truth, est = in_plan(fd, fd.truth), in_plan(fd, fd.estimate)
+    if not have_ref:  # no plan window: the whole flight, on the vehicle clock
+        truth, est = fd.truth, fd.estimate
+    t_of = fd.plan_t if have_ref else (lambda t: t)
+    if have_ref or truth is not None or est is not None:
+        written.append(_path(fd, truth, est, have_ref, out / "path.png"))
+    if have_ref and (truth is not None or est is not None):
+        written.append(_position(fd, truth, est, out / "position.png"))
+        if truth is not None:
+            written.append(_heading(fd, truth, out / "heading.png"))
+            written.append(_controls(fd, truth, out / "controls.png"))
+    if truth is not None or fd.attitude is not None:
+        written.append(_attitude(fd, truth, t_of, out / "attitude.png"))
+    if fd.truth is not None and fd.estimate is not None:
+        written.append(_estimation(fd, t_of, out / "estimation.png"))
+    if fd.setpoints is not None and len(fd.setpoints) > 2:
+        written.append(_link(fd, t_of, out / "link.png"))
+    return written
+
+
+def _path(fd, truth, est, have_ref, path: Path) -> Path:
+    fig = Figure(figsize=(8, 7))
+    ax = fig.add_subplot()
+    if have_ref:
+        _, s, pos = _ref_grid(fd)
+        ax.plot(pos[:, 1], pos[:, 0], **REF)
+        off = fd.execution.offset_ne_m
+        for seg in fd.trajectory.segments:
+            x, y = seg.states[-1][0] + off[0], seg.states[-1][1] + off[1]
+            ax.plot(y, x, "o", color="tab:red", ms=4)
+            ax.annotate(seg.end, (y, x), textcoords="offset points", xytext=(4, 4), fontsize=8)
+        first = fd.trajectory.segments[0]
+        ax.annotate(first.start, (first.states[0][1] + off[1], first.states[0][0] + off[0]),
+                    textcoords="offset points", xytext=(4, 4), fontsize=8)
+    if truth is not None:
+        ax.plot(truth["pos"][:, 1], truth["pos"][:, 0], **TRUTH)
+    if est is not None:
+        ax.plot(est["pos"][:, 1], est["pos"][:, 0], **EST)
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("path (map view)")
+    return _save(fig, path)
+
+
+def _position(fd, truth, est, path: Path) -> Path:
+    fig = Figure(figsize=(11, 8))
+    names = ("north (m)", "east (m)", "altitude (m)")
+    sign = (1.0, 1.0, -1.0)
+    tr, s, pos = _ref_grid(fd)
+    for i in range(3):
+        ax = fig.add_subplot(3, 2, 2 * i + 1)
+        ax.plot(tr, sign[i] * pos[:, i], **REF)
+        err_ax = fig.add_subplot(3, 2, 2 * i + 2)
+        for series, style in ((truth, TRUTH), (est, EST)):
+            if series is None:
+                continue
+            t = fd.plan_t(series.t_s)
+            ax.plot(t, sign[i] * series["pos"][:, i], **style)
+            _, ref_pos = fd.reference(series.t_s)
+            err_ax.plot(t, sign[i] * (series["pos"][:, i] - ref_pos[:, i]) * 100.0,
+                        **{**style, "label": f"{style['label']} - reference"})
+        ax.set_ylabel(names[i])
+        err_ax.set_ylabel("error (cm)")
+        for a in (ax, err_ax):
+            a.grid(True, alpha=0.3)
+        if i == 0:
+            ax.legend(fontsize=8)
+            err_ax.legend(fontsize=8)
+        if i == 2:
+            ax.set_xlabel("plan time (s)")
+            err_ax.set_xlabel("plan time (s)")
+    return _save(fig, path)
+
+
+def _heading(fd, truth, path: Path) -> Path:
+    fig = Figure(figsize=(10, 6))
+    ax, ax2 = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
+    tr, s, _ = _ref_grid(fd)
+    ax.plot(tr, np.degrees(s.yaw_rad), **REF)
+    t = fd.plan_t(truth.t_s)
+    ref, _ = fd.reference(truth.t_s)
+    yaw = ref.yaw_rad + wrap(truth["att"][:, 2] - ref.yaw_rad)  # unwrapped onto the plan's
+    ax.plot(t, np.degrees(yaw), **TRUTH)
+    ax2.plot(t, np.degrees(wrap(truth["att"][:, 2] - ref.yaw_rad)), **TRUTH)
+    ax.set_ylabel("heading ψ (deg)")
+    ax2.set_ylabel("heading error (deg)")
+    ax2.set_xlabel("plan time (s)")
+    for a in (ax, ax2):
+        a.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def _attitude(fd, truth, t_of, path: Path) -> Path:
+    fig = Figure(figsize=(10, 6))
+    for i, (k, name) in enumerate(((1, "pitch θ (deg)"), (0, "roll φ (deg)"))):
+        ax = fig.add_subplot(2, 1, i + 1)
+        if truth is not None:
+            ax.plot(t_of(truth.t_s), np.degrees(truth["att"][:, k]), **TRUTH)
+        if fd.attitude is not None:
+            att = fd.attitude
+            if fd.plan_window:
+                att = att.window(*fd.plan_window)
+            ax.plot(t_of(att.t_s), np.degrees(att["att"][:, k]), **EST)
+        ax.set_ylabel(name)
+        ax.grid(True, alpha=0.3)
+        if i == 0:
+            ax.legend(fontsize=8)
+    ax.set_xlabel("plan time (s)" if fd.plan_window else "vehicle time (s)")
+    return _save(fig, path)
+
+
+def _controls(fd, truth, path: Path) -> Path:
+    dim3 = fd.trajectory.metadata.get("dim", 3) != 2
+    rows = 4 if dim3 else 3
+    fig = Figure(figsize=(10, 2.4 * rows))
+    tr, s, _ = _ref_grid(fd)
+    t, v = truth.t_s, truth["vel"]
+    speed = np.linalg.norm(v, axis=1)
+    panels = [("ψ̇ (deg/s)", s.yaw_rate_rad_s, np.unwrap(truth["att"][:, 2]), True),
+              ("V̇ (m/s²)", s.accel_m_s2, speed, False)]
+    if dim3:
+        gamma = np.arctan2(-v[:, 2], np.hypot(v[:, 0], v[:, 1]))
+        panels.append(("θ̇ (deg/s)", s.pitch_rate_rad_s, gamma, True))
+    lim = fd.limits
+    bounds = {"ψ̇ (deg/s)": lim.get("heading_rate_max_deg_s"),
+              "V̇ (m/s²)": lim.get("accel_max_m_s2"),
+              "θ̇ (deg/s)": lim.get("pitch_rate_max_deg_s")}
+    for i, (name, ref, flown, deg) in enumerate(panels):
+        ax = fig.add_subplot(rows, 1, i + 1)
+        k = np.degrees if deg else (lambda x: x)
+        ax.step(tr, k(ref), where="post", **REF)
+        tg, d = _slope(t, flown, 1.0)
+        if len(tg):
+            ax.plot(fd.plan_t(tg), k(d), **{**TRUTH, "label": "flown (1 s mean slope)"})
+        b = bounds.get(name)
+        if b:
+            for sgn in (1, -1):
+                ax.axhline(sgn * b, color="tab:red", linewidth=0.8, linestyle=":")
+        ax.set_ylabel(name)
+        ax.grid(True, alpha=0.3)
+        if i == 0:
+            ax.legend(fontsize=8)
+    ax = fig.add_subplot(rows, 1, rows)
+    ax.plot(fd.plan_t(t), -truth["specific_force"][:, 2], **{**TRUTH, "label": "u/m"})
+    ax.axhline(9.80665, color="0.5", linewidth=0.8, linestyle=":", label="g")
+    ax.set_ylabel("thrust u/m (m/s²)")
+    ax.set_xlabel("plan time (s)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def _estimation(fd, t_of, path: Path) -> Path:
+    fig = Figure(figsize=(10, 7))
+    est = fd.estimate.window(float(fd.truth.t_s[0]), float(fd.truth.t_s[-1]))
+    if fd.plan_window:
+        est = est.window(*fd.plan_window)
+    t = est.t_s
+    for i, name in enumerate(("north", "east", "down")):
+        ax = fig.add_subplot(3, 1, i + 1)
+        if len(t):
+            truth = np.interp(t, fd.truth.t_s, fd.truth["pos"][:, i])
+            ax.plot(t_of(t), (est["pos"][:, i] - truth) * 100.0, **{**EST,
+                                                                   "label": "estimate - truth"})
+            if fd.sigma is not None and len(fd.sigma) > 1:
+                s = np.interp(t, fd.sigma.t_s, fd.sigma["pos"][:, i]) * 100.0
+                ax.fill_between(t_of(t), -2 * s, 2 * s, color="tab:green", alpha=0.25,
+                                label="EKF ±2σ")
+        ax.set_ylabel(f"{name} (cm)")
+        ax.grid(True, alpha=0.3)
+        if i == 0:
+            ax.legend(fontsize=8)
+    ax.set_xlabel("plan time (s)" if fd.plan_window else "vehicle time (s)")
+    return _save(fig, path)
+
+
+def _link(fd, t_of, path: Path) -> Path:
+    fig = Figure(figsize=(10, 4))
+    ax = fig.add_subplot()
+    sp = fd.setpoints
+    ax.plot(t_of(sp.t_s[1:]), np.diff(sp.t_s) * 1000.0, ".", ms=2, color="tab:blue",
+            label="setpoint interval (vehicle ms)")
+    top = max(1.0, float(np.percentile(np.diff(sp.t_s) * 1000.0, 99.9)) * 1.3)
+    for t, kind, text in fd.events:
+        if kind == "mode":
+            ax.axvline(t_of(t), color="0.6", linewidth=0.6)
+            ax.annotate(text.replace("vehicle: ", ""), (t_of(t), top * 0.95), rotation=90,
+                        fontsize=7, va="top", ha="right")
+    ax.set_ylim(0, top)
+    ax.set_xlabel("plan time (s)" if fd.plan_window else "vehicle time (s)")
+    ax.set_ylabel("interval (ms)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    return _save(fig, path)
+
+
+def write_comparison_plots(datas: list[FlightData], labels: list[str], out_dir) -> list[Path]:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    fig = Figure(figsize=(8, 7))
+    ax = fig.add_subplot()
+    fig2 = Figure(figsize=(10, 4))
+    ax2 = fig2.add_subplot()
+    drew_ref = False
+    for fd, label in zip(datas, labels, strict=True):
+        if fd.trajectory is not None and fd.execution is not None and not drew_ref:
+            _, _, pos = _ref_grid(fd)
+            ax.plot(pos[:, 1], pos[:, 0], **REF)
+            drew_ref = True
+        truth = in_plan(fd, fd.truth)
+        if truth is None:
+            continue
+        ax.plot(truth["pos"][:, 1], truth["pos"][:, 0], linewidth=1.2, label=label)
+        _, ref_pos = fd.reference(truth.t_s)
+        err = np.hypot(*(truth["pos"][:, :2] - ref_pos[:, :2]).T) * 100.0
+        ax2.plot(fd.plan_t(truth.t_s), err, linewidth=1.0, label=label)
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax2.set_xlabel("plan time (s)")
+    ax2.set_ylabel("horizontal tracking error (cm)")
+    ax2.grid(True, alpha=0.3)
+    ax2.legend(fontsize=8)
+    return [_save(fig, out / "compare_path.png"), _save(fig2, out / "compare_tracking.png")]

@@ -1,0 +1,156 @@
+"""One log → its figures as a dict with stable keys (``--json``), and the terminal summary.
+
+Top-level keys (always present; None/NaN-free: what cannot be computed is None and the
+reason is in ``missing``):
+
+``log``, ``complete``, ``stopped_at``, ``messages``, ``bytes_read``, ``bytes_total``,
+``mission``, ``duration_s``, ``planned_time_s``, ``flown_time_s``, ``recovered_fraction``,
+``tracking_rms_m``, ``tracking_max_m``, ``tracking_max_at_s`` (horizontal, truth against
+reference), ``vertical_rms_m``, ``heading_rms_deg``, ``estimate_tracking_rms_m``
+(estimate against reference), ``estimation_rms_m`` (3D position, estimate against
+truth), ``estimation_inside_2sigma`` (position, mean over N/E/D), ``setpoint_rate_hz``,
+``setpoint_jitter_ms``, ``link_loss_fraction``, ``segments``, ``constraints``,
+``violations``, ``tracking``, ``estimation``, ``link``, ``timeline``, ``missing``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from tools.analysis import metrics
+from tools.analysis.flight_data import FlightData, load_flight
+from tools.analysis.log_reader import read_log
+
+
+@dataclass
+class Analysis:
+    data: FlightData
+    result: dict
+
+
+def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) -> Analysis:
+    """Read and analyse one log (LogFileError if it cannot be read at all)."""
+    log = read_log(path)
+    fd = load_flight(log)
+    track = metrics.tracking(fd)
+    est = metrics.estimation(fd)
+    link = metrics.link(fd)
+    cons = metrics.constraints(fd, window_s, tolerance)
+    missing = dict(fd.missing)
+    if "truth" not in track and "reference" not in missing and "truth" not in missing:
+        missing["tracking"] = "no truth samples inside the plan window"
+    if not est and "truth" not in missing:
+        missing["estimation"] = "no estimate and truth samples to compare"
+    h = track.get("truth", {}).get("horizontal", {})
+    eh = track.get("estimate", {}).get("horizontal", {})
+    pos = est.get("position", {})
+    inside = [pos[a]["inside_2sigma"] for a in "ned" if "inside_2sigma" in pos.get(a, {})]
+    sp = link.get("setpoints", {})
+    t0 = fd.execution.t0_vehicle_s if fd.execution else None
+    result = {
+        "log": str(log.path),
+        "complete": log.complete,
+        "stopped_at": log.stopped_at,
+        "messages": log.messages,
+        "bytes_read": log.bytes_read,
+        "bytes_total": log.bytes_total,
+        "mission": (fd.trajectory.metadata.get("mission") if fd.trajectory else None),
+        "duration_s": metrics.duration_s(fd),
+        "planned_time_s": fd.trajectory.duration_s if fd.trajectory else None,
+        "flown_time_s": metrics.flown_time_s(fd),
+        "recovered_fraction": metrics.recovered_fraction(fd),
+        "tracking_rms_m": h.get("rms_m"),
+        "tracking_max_m": h.get("max_m"),
+        "tracking_max_at_s": h.get("max_at_s"),
+        "vertical_rms_m": track.get("truth", {}).get("vertical", {}).get("rms_m"),
+        "heading_rms_deg": track.get("truth", {}).get("heading", {}).get("rms_deg"),
+        "estimate_tracking_rms_m": eh.get("rms_m"),
+        "estimation_rms_m": pos.get("rms_3d_m"),
+        "estimation_inside_2sigma": sum(inside) / len(inside) if inside else None,
+        "setpoint_rate_hz": sp.get("rate_hz"),
+        "setpoint_jitter_ms": sp.get("jitter_ms"),
+        "link_loss_fraction": link.get("loss", {}).get("fraction"),
+        "segments": metrics.segments(fd),
+        "constraints": cons,
+        "violations": [c for c in cons if c["violated"]],
+        "tracking": track,
+        "estimation": est,
+        "link": link,
+        "timeline": [{"t_s": t, "plan_t_s": (t - t0) if t0 is not None else None,
+                      "kind": kind, "text": text} for t, kind, text in fd.events],
+        "missing": missing,
+    }
+    return Analysis(fd, _json_safe(result))
+
+
+def _json_safe(v):
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: _json_safe(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_json_safe(x) for x in v]
+    if hasattr(v, "item"):  # numpy scalars
+        return _json_safe(v.item())
+    return v
+
+
+def fmt(v, unit: str = "", scale: float = 1.0, digits: int = 2) -> str:
+    if v is None:
+        return "n/a"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, (int, float)):
+        return f"{v * scale:.{digits}f}{(' ' + unit) if unit else ''}"
+    return str(v)
+
+
+#: The headline rows: (label, key, unit, scale, digits), shared by text, HTML, comparison.
+HEADLINE = (
+    ("mission", "mission", "", 1.0, 0),
+    ("log complete", "complete", "", 1.0, 0),
+    ("recovered (share of plan)", "recovered_fraction", "%", 100.0, 1),
+    ("planned time", "planned_time_s", "s", 1.0, 2),
+    ("flown time", "flown_time_s", "s", 1.0, 2),
+    ("tracking RMS (horizontal)", "tracking_rms_m", "cm", 100.0, 2),
+    ("tracking max (horizontal)", "tracking_max_m", "cm", 100.0, 2),
+    ("  at plan time", "tracking_max_at_s", "s", 1.0, 1),
+    ("vertical RMS", "vertical_rms_m", "cm", 100.0, 2),
+    ("heading RMS", "heading_rms_deg", "deg", 1.0, 2),
+    ("estimate vs reference RMS", "estimate_tracking_rms_m", "cm", 100.0, 2),
+    ("estimation RMS (3D)", "estimation_rms_m", "cm", 100.0, 2),
+    ("estimate inside 2 sigma", "estimation_inside_2sigma", "%", 100.0, 1),
+    ("setpoint rate", "setpoint_rate_hz", "Hz", 1.0, 2),
+    ("setpoint jitter", "setpoint_jitter_ms", "ms", 1.0, 2),
+    ("link loss", "link_loss_fraction", "%", 100.0, 2),
+)
+
+
+def text_summary(r: dict) -> str:
+    lines = [f"{r['log']}: {r['messages']} messages"
+             + ("" if r["complete"] else f" recovered; {r['stopped_at']}")]
+    for label, key, unit, scale, digits in HEADLINE:
+        v = r.get(key)
+        if isinstance(v, str) or key == "complete":
+            lines.append(f"  {label:28s} {fmt(v)}")
+        else:
+            lines.append(f"  {label:28s} {fmt(v, unit, scale, digits)}")
+    if r["segments"]:
+        lines.append("  segments (planned -> flown, miss):")
+        for s in r["segments"]:
+            lines.append(f"    {s['segment']:2d} {s['start']}->{s['end']}: "
+                         f"{fmt(s['planned_s'], 's')} -> {fmt(s['flown_s'], 's')}, "
+                         f"miss {fmt(s['miss_m'], 'cm', 100.0)}")
+    if r["constraints"]:
+        lines.append("  constraints (flown worst / bound):")
+        for c in r["constraints"]:
+            flag = "VIOLATED" if c["violated"] else "ok"
+            where = (f" at t {c['at_s']:.1f} s (segment {c['segment']})"
+                     if c["at_s"] is not None else "")
+            lines.append(f"    {c['quantity']:26s} {fmt(c['worst'], c['unit'], digits=4)} / "
+                         f"{fmt(c['bound'], c['unit'], digits=4)} {flag}{where}")
+    for what, why in r["missing"].items():
+        lines.append(f"  not computed: {what}: {why}")
+    return "\n".join(lines)

@@ -131,9 +131,10 @@ def test_a_cut_log_is_analysed_as_far_as_it_goes(demo_flight, demo_figures, tmp_
     elif expected > 0.05:
         assert r["tracking_rms_m"] is not None and r["tracking_rms_m"] < 0.1
         assert r["estimation_rms_m"] is not None
-    proc = _analyze_cli(str(cut), "--json")
-    assert proc.returncode == 0 and "partial log" in proc.stderr
-    assert json.loads(proc.stdout)["recovered_fraction"] == r["recovered_fraction"]
+    if share == 0.55:  # once through the command line, as a user runs it
+        proc = _analyze_cli(str(cut), "--json")
+        assert proc.returncode == 0 and "partial log" in proc.stderr
+        assert json.loads(proc.stdout)["recovered_fraction"] == r["recovered_fraction"]
 
 
 def _last_stamp(path: Path, topic: str) -> float | None:

@@ -9,6 +9,7 @@ import sys
 
 import pytest
 from lossy_relay import LossyRelay
+from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.sitl_process import free_udp_port, start_sitl
 
@@ -58,12 +59,16 @@ def _fly(mission, log, lossy: bool, speedup: float = 2.0) -> tuple[dict, LossyRe
     return json.loads(proc.stdout), relay
 
 
-def _statustexts(path) -> list[str]:
+def _topics(path) -> dict[str, list[tuple[float, dict]]]:
+    """Topic -> [(publish time s, payload)] of the vehicle heartbeats and bridge events."""
     from mcap.reader import make_reader
 
+    out: dict[str, list] = {}
     with open(path, "rb") as f:
-        return [json.loads(msg.data)["text"] for _, _, msg in
-                make_reader(f).iter_messages(topics=["/mavlink/in/STATUSTEXT"])]
+        for _, ch, msg in make_reader(f).iter_messages(
+                topics=["/mavlink/in/HEARTBEAT", "/bridge/events"]):
+            out.setdefault(ch.topic, []).append((msg.publish_time / 1e9, json.loads(msg.data)))
+    return out
 
 
 def test_lossy_link(tmp_path):
@@ -76,10 +81,15 @@ def test_lossy_link(tmp_path):
           f"{100 * clean['tracking_max_m']:.2f} cm; lossy ({100 * share:.1f} % dropped): RMS "
           f"{100 * lossy['tracking_rms_m']:.2f} cm, max {100 * lossy['tracking_max_m']:.2f} cm")
     assert 0.17 < share < 0.23
-    # The stream outlived the lost HOLD commands: no offboard-loss failsafe on the way out.
-    texts = _statustexts(tmp_path / "lossy.mcap")
-    assert "landing detected" in texts
-    assert not [t for t in texts if "failsafe" in t], texts
+    # The stream outlived any lost HOLD command: no offboard-loss failsafe on the way out
+    # (the vehicle's heartbeats say MAV_STATE_CRITICAL while one is active; STATUSTEXTs
+    # may be lost, heartbeats come every second). The landing took its 2.5 m / 0.7 m/s
+    # plus detection and COM_DISARM_LAND, by the bridge's own event stamps.
+    log = _topics(tmp_path / "lossy.mcap")
+    states = [d["system_status"] for _, d in log["/mavlink/in/HEARTBEAT"] if d["_src"] == [1, 1]]
+    assert len(states) > 40 and mavlink2.MAV_STATE_CRITICAL not in states
+    events = {d["message"]: t for t, d in log["/bridge/events"]}
+    assert events["landed and disarmed"] - events["LAND: accepted"] < 10.0
     assert abs(lossy["flown_time_s"] - lossy["planned_time_s"]) < 0.5
     assert lossy["tracking_rms_m"] <= 2.0 * clean["tracking_rms_m"]
 

@@ -128,6 +128,9 @@ HEADLINE = (
 )
 
 
+MAX_TIMELINE_LINES = 20
+
+
 def text_summary(r: dict) -> str:
     lines = [f"{r['log']}: {r['messages']} messages"
              + ("" if r["complete"] else f" recovered; {r['stopped_at']}")]
@@ -151,6 +154,15 @@ def text_summary(r: dict) -> str:
                      if c["at_s"] is not None else "")
             lines.append(f"    {c['quantity']:26s} {fmt(c['worst'], c['unit'], digits=4)} / "
                          f"{fmt(c['bound'], c['unit'], digits=4)} {flag}{where}")
+    shown = [e for e in r["timeline"] if e["kind"] in ("mode", "warning", "error", "fatal")]
+    if shown:
+        lines.append("  timeline (modes, warnings; plan time):")
+        for e in shown[:MAX_TIMELINE_LINES]:
+            when = fmt(e["plan_t_s"], "s", digits=2) if e["plan_t_s"] is not None \
+                else fmt(e["t_s"], "s (vehicle)", digits=2)
+            lines.append(f"    {when:>12s}  {e['kind']:7s} {e['text']}")
+        if len(shown) > MAX_TIMELINE_LINES:
+            lines.append(f"    ... {len(shown) - MAX_TIMELINE_LINES} more in --json / --report")
     for what, why in r["missing"].items():
         lines.append(f"  not computed: {what}: {why}")
     return "\n".join(lines)

@@ -13,12 +13,16 @@ from __future__ import annotations
 
 import errno
 import socket
+import struct
 import time
 from collections import Counter
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from sim.mavlink.signing import UNSIGNED_ALLOWED
+
+#: fastcrc's CRC-16/MCRF4XX, as pymavlink uses it (None without fastcrc: pymavlink packs).
+mcrf4xx = getattr(mavlink2, "mcrf4xx", None)
 
 LOOPBACK = "127.0.0.1"
 MAX_DATAGRAMS_PER_POLL = 2000
@@ -56,6 +60,36 @@ class DropCounters(Counter):
             return False
         self._reported.add(kind)
         return True
+
+
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+
+
+def _capture(_mav, crc_extra: int, payload: bytes, force_mavlink1: bool = False):
+    return crc_extra, payload
+
+
+def frame_v2(msg, seq: int, system_id: int, component_id: int) -> bytes:
+    """An unsigned MAVLink 2 frame of ``msg``, byte for byte what ``msg.pack`` makes.
+
+    pymavlink's ``pack`` builds the payload with the message's own ``struct`` (kept here:
+    it knows the field order and the arrays), then spends most of its time in ``_pack``
+    on header objects and incremental CRC objects. Here the payload is taken from
+    ``pack`` itself (its ``_pack`` shadowed on the instance) and framed directly: the
+    trailing zeros of the payload dropped (MAVLink 2 truncation, at least one byte
+    kept), header, CRC-16/MCRF4XX over header, payload and CRC_EXTRA (fastcrc, as
+    pymavlink uses). About a third of pymavlink's cost per message.
+    """
+    msg._pack = _capture
+    crc_extra, payload = msg.pack(None)
+    del msg._pack
+    payload = payload.rstrip(b"\0") or payload[:1]
+    msg_id = msg._header.msgId
+    head = _HEADER_V2.pack(0xFD, len(payload), 0, 0, seq, system_id, component_id,
+                           msg_id & 0xFFFF, msg_id >> 16)
+    body = head + payload
+    return body + _CRC.pack(mcrf4xx(body[1:] + bytes((crc_extra,)), 0xFFFF))
 
 
 class UdpLink:
@@ -99,8 +133,10 @@ class UdpLink:
         QGroundControl) reads several frames from one datagram, and a sendto costs more
         than the frames in it.
         """
-        buf = msg.pack(self.encoder)
-        self.encoder.seq = (self.encoder.seq + 1) % 256
+        enc = self.encoder
+        buf = msg.pack(enc) if enc.signing.sign_outgoing or mcrf4xx is None else \
+            frame_v2(msg, enc.seq, enc.srcSystem, enc.srcComponent)
+        enc.seq = (enc.seq + 1) % 256
         if self._pending_len + len(buf) > MAX_DATAGRAM:
             self.flush()
         self._pending.append(buf)

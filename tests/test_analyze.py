@@ -215,6 +215,46 @@ def test_files_that_are_not_logs_get_a_clear_error(tmp_path):
         assert needle in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
 
 
+def test_payloads_of_the_wrong_shape_are_reported_not_fatal(tmp_path):
+    """A log with our topic names but anything in them (another tool's, a hand-edited
+    one): the analysis says what it cannot compute and writes every output."""
+    path = tmp_path / "odd.mcap"
+    topics = ["/mavlink/in/LOCAL_POSITION_NED", "/mavlink/in/SIM_STATE",
+              "/mavlink/in/HOME_POSITION", "/mavlink/in/ODOMETRY", "/mavlink/in/ATTITUDE",
+              "/mavlink/in/HEARTBEAT", "/mavlink/out/SET_POSITION_TARGET_LOCAL_NED",
+              "/plan/trajectory", "/plan/execution", "/bridge/events",
+              "/mavlink/in/STATUSTEXT", "/mavlink/in/COMMAND_ACK"]
+    payloads = [b'{"x": "abc", "time_boot_ms": null}', b"[1, 2, 3]", b"not json",
+                b'{"lat_int": "q", "alt": {}}', b'{"latitude": 1, "longitude": "b"}',
+                b'{"pose_covariance": [1, "a"]}', b'{"t0_vehicle_s": "x"}',
+                b'{"format": "mintime.trajectory", "version": 1, "segments": "no"}',
+                b'{"message": 5, "level": "high"}', b'{"custom_mode": "x", "_src": 7}',
+                b'{"text": null, "severity": "s"}', b'{"time_usec": 1e400}', b"{}",
+                b'{"time_boot_ms": 5, "x": 1.0, "y": 2.0, "z": -1.0, "_src": [1, 1]}']
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("x", "jsonschema", b"{}")
+        cids = {t: w.register_channel(t, "json", sid) for t in topics}
+        cdr = w.register_channel("/ros/thing", "cdr", sid)
+        t = 1
+        for _ in range(3):
+            for topic in topics:
+                for p in payloads:
+                    w.add_message(cids[topic], t, p, t)
+                    t += 1000
+            w.add_message(cdr, t, b"\x00\x01\x02", t)
+        w.finish()
+    proc = _analyze_cli(str(path), "--json", "--plots", str(tmp_path / "p"), "--csv",
+                        str(tmp_path / "c"), "--report", str(tmp_path / "r.html"), timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    r = json.loads(proc.stdout)
+    assert "reference" in r["missing"] and "plan_start" in r["missing"]
+    assert r["tracking_rms_m"] is None and r["complete"] is True
+    assert (tmp_path / "r.html").stat().st_size > 0
+    assert (tmp_path / "c" / "ros_thing.csv").exists()
+
+
 def _png_ok(path: Path) -> tuple[int, int]:
     """Check a PNG by its structure (signature, chunk CRCs, IHDR, IDAT inflates)."""
     data = path.read_bytes()

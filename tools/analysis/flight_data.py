@@ -43,6 +43,14 @@ class Series:
     t_s: np.ndarray
     values: dict[str, np.ndarray]
 
+    @classmethod
+    def clean(cls, t_s: np.ndarray, values: dict[str, np.ndarray]) -> Series:
+        """Samples with a finite time, in time order (a log is in receipt order)."""
+        t_s = np.asarray(t_s, float)
+        keep = np.flatnonzero(np.isfinite(t_s))
+        order = keep[np.argsort(t_s[keep], kind="stable")]
+        return cls(t_s[order], {k: np.asarray(v)[order] for k, v in values.items()})
+
     def __getitem__(self, name: str) -> np.ndarray:
         return self.values[name]
 
@@ -106,8 +114,25 @@ class FlightData:
         return t0, t0 + self.trajectory.duration_s
 
 
+def _f(v) -> float:
+    """A payload value as a float; anything that is not a finite-able number is NaN."""
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return float(v)
+    return math.nan
+
+
+def _i(v, default: int | None = None) -> int | None:
+    return v if isinstance(v, int) and not isinstance(v, bool) else default
+
+
+def source(d: dict) -> tuple:
+    """The (system, component) a logged MAVLink message came from; (0, 0) if unknown."""
+    src = d.get("_src")
+    return tuple(src) if isinstance(src, list) and len(src) == 2 else (0, 0)
+
+
 def _arr(rows, keys) -> np.ndarray:
-    return np.array([[math.nan if r.get(k) is None else r[k] for k in keys] for r in rows],
+    return np.array([[_f(r.get(k)) for k in keys] for r in rows],
                     dtype=float).reshape(len(rows), len(keys))
 
 
@@ -139,13 +164,15 @@ def _execution(fd: FlightData) -> None:
     topic = fd.log.topic("/plan/execution")
     if topic is not None:
         d = topic.decoded()[-1]
-        try:
-            off = d.get("offset_ne_m") or (0.0, 0.0)
-            fd.execution = Execution(float(d["t0_vehicle_s"]), (float(off[0]), float(off[1])),
-                                     d.get("rate_hz"), "/plan/execution")
+        off = d.get("offset_ne_m")
+        off = (_f(off[0]), _f(off[1])) if isinstance(off, list) and len(off) == 2 else (0., 0.)
+        t0 = _f(d.get("t0_vehicle_s"))
+        if math.isfinite(t0) and all(math.isfinite(x) for x in off):
+            rate = _f(d.get("rate_hz"))
+            fd.execution = Execution(t0, off, rate if math.isfinite(rate) else None,
+                                     "/plan/execution")
             return
-        except (KeyError, TypeError, ValueError, IndexError):
-            pass
+        fd.missing["plan_start"] = "the /plan/execution record is malformed"
     # Older logs: the "flying the plan" event, stamped with the vehicle clock.
     ev = fd.log.topic("/bridge/events")
     if ev is not None:
@@ -164,21 +191,21 @@ def _events(fd: FlightData) -> None:
     ev = fd.log.topic("/bridge/events")
     if ev is not None:
         for pub, d in zip(ev.publish_ns, ev.decoded(), strict=True):
-            fd.events.append((pub * _NS, levels.get(d.get("level"), "info"),
+            fd.events.append((pub * _NS, levels.get(_i(d.get("level")), "info"),
                               "bridge: " + str(d.get("message", ""))))
     st = fd.log.topic("/mavlink/in/STATUSTEXT")
     if st is not None:
         for pub, d in zip(st.publish_ns, st.decoded(), strict=True):
-            sev = d.get("severity", 6)
+            sev = _i(d.get("severity"), 6)
             fd.events.append((pub * _NS, "warning" if sev <= 4 else "info",
                               "vehicle: " + str(d.get("text", ""))))
     hb = fd.log.topic("/mavlink/in/HEARTBEAT")
     if hb is not None:
         last = None
         for pub, d in zip(hb.publish_ns, hb.decoded(), strict=True):
-            if tuple(d.get("_src", (1, 1)))[1] != 1:
+            if source(d)[1] != 1:
                 continue  # another component's heartbeat (a GCS, the bridge's own echo)
-            state = (d.get("custom_mode"), bool((d.get("base_mode") or 0) & 128))
+            state = (_i(d.get("custom_mode")), bool(_i(d.get("base_mode"), 0) & 128))
             if state != last:
                 mode = MODE_NAMES.get(state[0], f"custom_mode {state[0]}")
                 fd.events.append((pub * _NS, "mode", f"vehicle: {mode}, "
@@ -187,19 +214,20 @@ def _events(fd: FlightData) -> None:
     ack = fd.log.topic("/mavlink/in/COMMAND_ACK")
     if ack is not None:
         for pub, d in zip(ack.publish_ns, ack.decoded(), strict=True):
+            result = _i(d.get("result"))
             fd.events.append((pub * _NS, "command", f"vehicle: command {d.get('command')} "
-                              f"{RESULT_NAMES.get(d.get('result'), d.get('result'))}"))
+                              f"{RESULT_NAMES.get(result, result)}"))
     fd.events.sort(key=lambda e: e[0])
 
 
 def _home(fd: FlightData) -> None:
     rows = fd.log.decoded("/mavlink/in/HOME_POSITION")
     for r in rows:
-        try:
-            fd.home = (r["latitude"] * 1e-7, r["longitude"] * 1e-7, r["altitude"] * 1e-3)
+        home = (_f(r.get("latitude")) * 1e-7, _f(r.get("longitude")) * 1e-7,
+                _f(r.get("altitude")) * 1e-3)
+        if all(math.isfinite(x) for x in home):
+            fd.home = home
             return
-        except (KeyError, TypeError):
-            continue
 
 
 def _truth(fd: FlightData) -> None:
@@ -219,24 +247,21 @@ def _truth(fd: FlightData) -> None:
     for r, k in zip(rows, keep, strict=True):
         if not k:
             continue
-        lat = r["lat_int"] * 1e-7 if r.get("lat_int") else r.get("lat")
-        lon = r["lon_int"] * 1e-7 if r.get("lon_int") else r.get("lon")
-        try:
-            pos.append(global_to_ned(lat, lon, r["alt"], *fd.home))
-        except (TypeError, KeyError):
-            pos.append((math.nan,) * 3)
+        lat_i, lon_i = _f(r.get("lat_int")), _f(r.get("lon_int"))
+        lat = lat_i * 1e-7 if math.isfinite(lat_i) and lat_i else _f(r.get("lat"))
+        lon = lon_i * 1e-7 if math.isfinite(lon_i) and lon_i else _f(r.get("lon"))
+        pos.append(global_to_ned(lat, lon, _f(r.get("alt")), *fd.home))
         vel.append(tuple(_num(r, k) for k in ("vn", "ve", "vd")))
         att.append(tuple(_num(r, k) for k in ("roll", "pitch", "yaw")))
         acc.append(tuple(_num(r, k) for k in ("xacc", "yacc", "zacc")))
-    fd.truth = Series(t[keep], {"pos": np.array(pos, float).reshape(-1, 3),
+    fd.truth = Series.clean(t[keep], {"pos": np.array(pos, float).reshape(-1, 3),
                                 "vel": np.array(vel, float).reshape(-1, 3),
                                 "att": np.array(att, float).reshape(-1, 3),
                                 "specific_force": np.array(acc, float).reshape(-1, 3)})
 
 
 def _num(r: dict, k: str) -> float:
-    v = r.get(k)
-    return math.nan if v is None else float(v)
+    return _f(r.get(k))
 
 
 def _estimate(fd: FlightData) -> None:
@@ -246,12 +271,12 @@ def _estimate(fd: FlightData) -> None:
     else:
         rows = lp.decoded()
         t = _arr(rows, ["time_boot_ms"])[:, 0] / 1000.0
-        fd.estimate = Series(t, {"pos": _arr(rows, ["x", "y", "z"]),
+        fd.estimate = Series.clean(t, {"pos": _arr(rows, ["x", "y", "z"]),
                                  "vel": _arr(rows, ["vx", "vy", "vz"])})
     at = fd.log.topic("/mavlink/in/ATTITUDE")
     if at is not None:
         rows = at.decoded()
-        fd.attitude = Series(_arr(rows, ["time_boot_ms"])[:, 0] / 1000.0,
+        fd.attitude = Series.clean(_arr(rows, ["time_boot_ms"])[:, 0] / 1000.0,
                              {"att": _arr(rows, ["roll", "pitch", "yaw"])})
     od = fd.log.topic("/mavlink/in/ODOMETRY")
     if od is None:
@@ -263,7 +288,7 @@ def _estimate(fd: FlightData) -> None:
     velc = np.array([_cov(r.get("velocity_covariance")) for r in rows], float).reshape(-1, 21)
     diag = [0, 6, 11, 15, 18, 20]  # the diagonal of a row-major upper triangle of 6x6
     with np.errstate(invalid="ignore"):
-        fd.sigma = Series(t, {"pos": np.sqrt(pose[:, diag[:3]]),
+        fd.sigma = Series.clean(t, {"pos": np.sqrt(pose[:, diag[:3]]),
                               "att": np.sqrt(pose[:, diag[3:]]),
                               "vel": np.sqrt(velc[:, diag[:3]])})
 
@@ -271,7 +296,7 @@ def _estimate(fd: FlightData) -> None:
 def _cov(v) -> list[float]:
     if not isinstance(v, list) or len(v) != 21:
         return [math.nan] * 21
-    return [math.nan if x is None else float(x) for x in v]
+    return [_f(x) for x in v]
 
 
 def _setpoints(fd: FlightData) -> None:
@@ -280,6 +305,6 @@ def _setpoints(fd: FlightData) -> None:
         fd.missing["setpoints"] = "no setpoints sent in the log"
         return
     rows = sp.decoded()
-    fd.setpoints = Series(_arr(rows, ["time_boot_ms"])[:, 0] / 1000.0,
+    fd.setpoints = Series.clean(_arr(rows, ["time_boot_ms"])[:, 0] / 1000.0,
                           {"wall_s": np.array(sp.log_ns, float) * _NS,
                            "pos": _arr(rows, ["x", "y", "z"])})

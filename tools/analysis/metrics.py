@@ -29,7 +29,7 @@ import math
 import numpy as np
 
 from bridge.geo import EARTH_RADIUS_M
-from tools.analysis.flight_data import FlightData, Series
+from tools.analysis.flight_data import FlightData, Series, source
 
 #: Limits checked: (mission key, what, unit factor for display, display unit).
 CHECKS = (
@@ -49,6 +49,15 @@ MOVING_SHARE = 0.25
 #: 1.1·cos(lat) cm east. Its uniform rounding error (std q/sqrt(12)) is added to the
 #: EKF's sigma before the 2-sigma test, or a mm-accurate estimate would look inconsistent.
 TRUTH_RESOLUTION_DEG = 1e-7
+
+
+def truth_resolution_std_m(fd: FlightData) -> tuple[float, float, float]:
+    """Std (m) of the truth's rounding to 1e-7 deg, north and east (down: none)."""
+    if fd.home is None:
+        return 0.0, 0.0, 0.0
+    q_n = math.radians(TRUTH_RESOLUTION_DEG) * EARTH_RADIUS_M
+    return (q_n / math.sqrt(12), q_n * math.cos(math.radians(fd.home[0])) / math.sqrt(12),
+            0.0)
 
 
 def _rms(x: np.ndarray) -> float:
@@ -126,11 +135,7 @@ def estimation(fd: FlightData) -> dict:
         truth = np.column_stack([np.interp(t, fd.truth.t_s, fd.truth[truth_key][:, i])
                                  for i in range(3)])
         err = est_series[truth_key] - truth
-        floor = (0.0, 0.0, 0.0)
-        if key == "position" and fd.home is not None:
-            q_n = math.radians(TRUTH_RESOLUTION_DEG) * EARTH_RADIUS_M
-            floor = (q_n / math.sqrt(12), q_n * math.cos(math.radians(fd.home[0]))
-                     / math.sqrt(12), 0.0)
+        floor = truth_resolution_std_m(fd) if key == "position" else (0.0, 0.0, 0.0)
         out[key] = _axes(err, t, sig, truth_key, unit, "ned", floor)
     if fd.attitude is not None:
         att = fd.attitude.window(*w).window(float(fd.truth.t_s[0]), float(fd.truth.t_s[-1]))
@@ -297,7 +302,7 @@ def link(fd: FlightData) -> dict:
         if not name.startswith("/mavlink/in/") or not len(topic):
             continue
         rows = topic.decoded()
-        mine = [i for i, r in enumerate(rows) if tuple(r.get("_src", (0, 0))) == (1, 1)]
+        mine = [i for i, r in enumerate(rows) if source(r) == (1, 1)]
         if not mine:
             continue
         pub = np.array([topic.publish_ns[i] for i in mine], float) * 1e-9

@@ -26,7 +26,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from tools.analysis.flight_data import FlightData
-from tools.analysis.metrics import _slope, in_plan, wrap
+from tools.analysis.metrics import _slope, in_plan, truth_resolution_std_m, wrap
 
 DPI = 100
 REF = {"color": "k", "linestyle": "--", "linewidth": 1.0, "label": "reference"}
@@ -219,12 +219,18 @@ def _estimation(fd, t_of, path: Path) -> Path:
         ax = fig.add_subplot(3, 1, i + 1)
         if len(t):
             truth = np.interp(t, fd.truth.t_s, fd.truth["pos"][:, i])
-            ax.plot(t_of(t), (est["pos"][:, i] - truth) * 100.0, **{**EST,
-                                                                   "label": "estimate - truth"})
+            ax.plot(t_of(t), (est["pos"][:, i] - truth) * 100.0,
+                    **{**EST, "linewidth": 0.5, "alpha": 0.7, "label": "estimate - truth"})
             if fd.sigma is not None and len(fd.sigma) > 1:
                 s = np.interp(t, fd.sigma.t_s, fd.sigma["pos"][:, i]) * 100.0
-                ax.fill_between(t_of(t), -2 * s, 2 * s, color="tab:green", alpha=0.25,
-                                label="EKF ±2σ")
+                floor = truth_resolution_std_m(fd)[i] * 100.0
+                if floor:
+                    s_eff = np.sqrt(s * s + floor * floor)
+                    ax.fill_between(t_of(t), -2 * s_eff, 2 * s_eff, color="tab:green",
+                                    alpha=0.15, zorder=3,
+                                    label="±2σ with the truth's 1e-7° rounding")
+                ax.fill_between(t_of(t), -2 * s, 2 * s, color="tab:green", alpha=0.35,
+                                zorder=3, label="EKF ±2σ")
         ax.set_ylabel(f"{name} (cm)")
         ax.grid(True, alpha=0.3)
         if i == 0:

@@ -34,11 +34,23 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
     """Read and analyse one log (LogFileError if it cannot be read at all)."""
     log = read_log(path)
     fd = load_flight(log)
-    track = metrics.tracking(fd)
-    est = metrics.estimation(fd)
-    link = metrics.link(fd)
-    cons = metrics.constraints(fd, window_s, tolerance)
-    missing = dict(fd.missing)
+    failed: dict[str, str] = {}
+
+    def guarded(name: str, fn, *args, default=None):
+        # A log can hold anything (another tool's file, a hand-edited one): a section
+        # that cannot be computed from it is reported, and the others still are.
+        try:
+            return fn(*args)
+        except Exception as exc:  # noqa: BLE001 - reported in "missing"
+            failed[name] = f"could not be computed from this log: {type(exc).__name__}: {exc}"
+            return {} if default is None else default
+
+    track = guarded("tracking", metrics.tracking, fd)
+    est = guarded("estimation", metrics.estimation, fd)
+    link = guarded("link", metrics.link, fd)
+    cons = guarded("constraints", metrics.constraints, fd, window_s, tolerance, default=[])
+    segments = guarded("segments", metrics.segments, fd, default=[])
+    missing = {**fd.missing, **failed}
     if "truth" not in track and "reference" not in missing and "truth" not in missing:
         missing["tracking"] = "no truth samples inside the plan window"
     if not est and "truth" not in missing:
@@ -72,7 +84,7 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
         "setpoint_rate_hz": sp.get("rate_hz"),
         "setpoint_jitter_ms": sp.get("jitter_ms"),
         "link_loss_fraction": link.get("loss", {}).get("fraction"),
-        "segments": metrics.segments(fd),
+        "segments": segments,
         "constraints": cons,
         "violations": [c for c in cons if c["violated"]],
         "tracking": track,

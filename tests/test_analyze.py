@@ -94,9 +94,11 @@ def test_figures_match_an_independent_computation(demo_flight, demo_figures):
     segs = r["segments"]
     assert [s["planned_s"] for s in segs] == pytest.approx(demo_figures["segments"])
     assert all(s["miss_m"] < 0.15 for s in segs)
-    assert sum(s["flown_s"] for s in segs) == pytest.approx(r["planned_time_s"], abs=2.0)
-    # The link: clean loopback, nothing lost; setpoints every 20 ms of vehicle time.
-    assert r["link_loss_fraction"] == 0.0
+    # The arrivals lag the plan by the tracking lag (~0.2 s), never by the hold after it.
+    assert sum(s["flown_s"] for s in segs) == pytest.approx(r["planned_time_s"], abs=0.5)
+    assert segs[-1]["arrival_s"] <= r["planned_time_s"] + 0.5
+    # The link: clean loopback, (next to) nothing lost; setpoints every 20 ms of vehicle time.
+    assert r["link_loss_fraction"] < 0.005
     assert r["link"]["setpoints"]["nominal_hz"] == 50.0
     assert r["link"]["telemetry"]["LOCAL_POSITION_NED"]["rate_hz"] == pytest.approx(30.0,
                                                                                    abs=1.5)
@@ -358,18 +360,35 @@ def test_the_report_renders_in_headless_chromium(demo_flight, tmp_path):
 
 @pytest.mark.slow
 def test_two_logs_side_by_side(demo_flight, tmp_path):
-    other = tmp_path / "other.mcap"
-    shutil.copy(demo_flight.log, other)
-    proc = _analyze_cli(str(demo_flight.log), str(other), "--json", "--plots",
-                        str(tmp_path / "plots"))
+    # Two runs' logs with the same file name, as `mintime demo --out run1/run2` leaves.
+    (tmp_path / "run1").mkdir()
+    (tmp_path / "run2").mkdir()
+    one, two = tmp_path / "run1" / "flight.mcap", tmp_path / "run2" / "flight.mcap"
+    shutil.copy(demo_flight.log, one)
+    shutil.copy(demo_flight.log, two)
+    proc = _analyze_cli(str(one), str(two), "--json", "--plots", str(tmp_path / "plots"),
+                        "--csv", str(tmp_path / "csv"))
     assert proc.returncode == 0, proc.stderr[-2000:]
     a, b = json.loads(proc.stdout)
-    assert a["log"].endswith("flight.mcap") and b["log"].endswith("other.mcap")
+    assert a["log"] == str(one) and b["log"] == str(two)
     assert a["tracking_rms_m"] == b["tracking_rms_m"]
-    for name in ("compare_path.png", "compare_tracking.png", "flight/path.png",
-                 "other/path.png"):
+    for name in ("compare_path.png", "compare_tracking.png", "run1_flight/path.png",
+                 "run2_flight/path.png"):
         _png_ok(tmp_path / "plots" / name)
-    text = _analyze_cli(str(demo_flight.log), str(other)).stdout
+    assert (tmp_path / "csv" / "run1_flight" / "tracking.csv").exists()
+    assert (tmp_path / "csv" / "run2_flight" / "tracking.csv").exists()
+    text = _analyze_cli(str(one), str(two)).stdout
     header = text.splitlines()[0]
-    assert "flight.mcap" in header and "other.mcap" in header
+    assert str(one) in header and str(two) in header
     assert "tracking RMS (horizontal)" in text
+
+
+def test_packet_loss_from_sequence_numbers():
+    from tools.analysis.metrics import packet_loss
+
+    assert packet_loss(list(range(10))) == (10, 0)
+    assert packet_loss([250, 251, 253, 254, 255, 0, 1]) == (7, 1)   # across the wrap
+    assert packet_loss([0, 1, 3, 2, 4, 5]) == (6, 0)                # late, not lost
+    assert packet_loss([0, 1, 5, 2, 6]) == (5, 2)                   # 3 and 4 lost
+    seq = [k % 256 for k in range(2000) if k % 10]                  # every tenth lost
+    assert packet_loss(seq) == (1800, 199)

@@ -90,6 +90,12 @@ def test_lossy_link(tmp_path):
     assert len(states) > 40 and mavlink2.MAV_STATE_CRITICAL not in states
     events = {d["message"]: t for t, d in log["/bridge/events"]}
     assert events["landed and disarmed"] - events["LAND: accepted"] < 10.0
+    # mintime analyze sees the relay's loss in the vehicle's sequence numbers.
+    from tools.analysis.summary import analyze
+
+    r = analyze(tmp_path / "lossy.mcap").result
+    assert r["link_loss_fraction"] == pytest.approx(share, abs=0.03)
+    assert analyze(tmp_path / "clean.mcap").result["link_loss_fraction"] < 0.01
     assert abs(lossy["flown_time_s"] - lossy["planned_time_s"]) < 0.5
     assert lossy["tracking_rms_m"] <= 2.0 * clean["tracking_rms_m"]
 

@@ -274,7 +274,14 @@ def test_failsafe_over_udp(client):
         == m.MAV_RESULT_ACCEPTED
     client.setpoint(2552, pos=(0, 0, -2.5))
     assert client.command(m.MAV_CMD_DO_SET_MODE, 1, 6, 0).result == m.MAV_RESULT_ACCEPTED
-    assert client.mode(5, want=OFFBOARD) is not None
+    # The stream goes on while the heartbeat that shows OFFBOARD is awaited: it comes
+    # once a simulated second, and COM_OF_LOSS_T is one simulated second too.
+    offboard, deadline = None, time.monotonic() + 5
+    while offboard is None and time.monotonic() < deadline:
+        client.setpoint(2552, pos=(0, 0, -2.5))
+        offboard = client.wait("HEARTBEAT", 0.01, lambda h: h.get_srcComponent() == 1
+                               and h.custom_mode == OFFBOARD)
+    assert offboard is not None
     for _ in range(10):
         client.setpoint(2552, pos=(0, 0, -2.5))
         assert client.wait("POSITION_TARGET_LOCAL_NED", 2, lambda t: t.type_mask == 2552)

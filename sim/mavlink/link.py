@@ -82,8 +82,10 @@ def frame_v2(msg, seq: int, system_id: int, component_id: int) -> bytes:
     pymavlink uses). About a third of pymavlink's cost per message.
     """
     msg._pack = _capture
-    crc_extra, payload = msg.pack(None)
-    del msg._pack
+    try:
+        crc_extra, payload = msg.pack(None)
+    finally:
+        del msg._pack
     payload = payload.rstrip(b"\0") or payload[:1]
     msg_id = msg._header.msgId
     head = _HEADER_V2.pack(0xFD, len(payload), 0, 0, seq, system_id, component_id,

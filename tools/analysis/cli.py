@@ -38,6 +38,18 @@ def _labels(paths: list[Path]) -> list[str]:
     return [str(p) for p in paths]
 
 
+def out_names(paths: list[Path]) -> list[str]:
+    """One folder name per log for --plots / --csv when comparing, never shared: the file
+    stem, with its parent folder when stems repeat (run1/flight.mcap, run2/flight.mcap),
+    and an index when even that repeats."""
+    names = [p.stem for p in paths]
+    if len(set(names)) < len(names):
+        names = [f"{p.resolve().parent.name}_{p.stem}" for p in paths]
+    if len(set(names)) < len(names):
+        names = [f"{k + 1}_{n}" for k, n in enumerate(names)]
+    return names
+
+
 def run(args) -> int:
     from tools.analysis.log_reader import LogFileError
     from tools.analysis.summary import analyze, text_summary
@@ -59,16 +71,15 @@ def run(args) -> int:
     if args.plots:
         from tools.analysis.plots import write_comparison_plots, write_flight_plots
 
-        for a, label in zip(analyses, labels, strict=True):
-            out = args.plots / Path(label).stem if multi else args.plots
-            written += write_flight_plots(a.data, out)
+        for a, name in zip(analyses, out_names(args.logs), strict=True):
+            written += write_flight_plots(a.data, args.plots / name if multi else args.plots)
         if multi:
             written += write_comparison_plots([a.data for a in analyses], labels, args.plots)
     if args.csv:
         from tools.analysis.csv_export import write_csv
 
-        for a, label in zip(analyses, labels, strict=True):
-            written += write_csv(a.data, args.csv / Path(label).stem if multi else args.csv)
+        for a, name in zip(analyses, out_names(args.logs), strict=True):
+            written += write_csv(a.data, args.csv / name if multi else args.csv)
     if args.report:
         from tools.analysis.html_report import write_report
 

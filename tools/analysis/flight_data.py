@@ -172,7 +172,6 @@ def _execution(fd: FlightData) -> None:
             fd.execution = Execution(t0, off, rate if math.isfinite(rate) else None,
                                      "/plan/execution")
             return
-        fd.missing["plan_start"] = "the /plan/execution record is malformed"
     # Older logs: the "flying the plan" event, stamped with the vehicle clock.
     ev = fd.log.topic("/bridge/events")
     if ev is not None:
@@ -181,7 +180,9 @@ def _execution(fd: FlightData) -> None:
                 fd.execution = Execution(pub * _NS, (0.0, 0.0), None, "the 'flying the plan' "
                                          "event (no /plan/execution record)")
                 return
-    if fd.trajectory is not None:
+    if topic is not None:
+        fd.missing["plan_start"] = "the /plan/execution record is malformed"
+    elif fd.trajectory is not None:
         fd.missing["plan_start"] = ("the log ends before the plan was started (no "
                                     "/plan/execution record)")
 

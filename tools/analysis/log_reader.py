@@ -38,6 +38,8 @@ class Topic:
     encoding: str
     log_ns: list[int] = field(default_factory=list)
     publish_ns: list[int] = field(default_factory=list)
+    #: the MCAP record sequence (the bridge numbers every message it writes: receipt order)
+    sequence: list[int] = field(default_factory=list)
     raw: list[bytes] = field(default_factory=list)
     _decoded: list[dict] | None = None
 
@@ -135,6 +137,7 @@ def read_log(path: str | Path) -> RecoveredLog:
                     if t is not None:
                         t.log_ns.append(record.log_time)
                         t.publish_ns.append(record.publish_time)
+                        t.sequence.append(record.sequence)
                         t.raw.append(record.data)
                         n += 1
                 elif kind is Channel:

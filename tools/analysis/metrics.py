@@ -10,7 +10,8 @@ the plan's t = 0) where a key says ``at_s``, else vehicle seconds.
   1-sigma (ODOMETRY) beside it and the share of samples inside 2 sigma, per axis.
 - Segments: planned against flown time. A segment's flown time ends at the closest
   approach of the vehicle to the segment's end configuration (searched within half a
-  segment either side of the planned arrival); "miss" is that closest distance.
+  segment either side of the planned arrival; for the last one, up to 0.5 s past the
+  plan's end, before the hold); "miss" is that closest distance.
 - Constraints: the flown trajectory against the mission's limits (Table I names): speed
   |v|, flight-path (pitch) angle atan2(-v_d, |v_h|), heading rate d(yaw)/dt, pitch rate and
   acceleration d|v|/dt, the rates as mean slopes over ``window_s`` (a derivative of raw
@@ -40,6 +41,9 @@ CHECKS = (
     ("accel_max_m_s2", "acceleration", 1.0, "m/s^2"),
 )
 
+
+#: How far past the plan's end (s) the last configuration's arrival is searched.
+LAST_END_SEARCH_S = 0.5
 
 #: Angles and angle rates of the flown path are checked where |v| >= this share of
 #: speed_max: below it a mm/s of vertical jitter is a large flight-path angle.
@@ -75,6 +79,16 @@ def _max_at(x: np.ndarray, t: np.ndarray) -> tuple[float, float]:
 
 def wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def unwrap(a: np.ndarray) -> np.ndarray:
+    """np.unwrap over the finite samples only (one NaN would poison all that follow)."""
+    a = np.asarray(a, float)
+    out = a.copy()
+    ok = np.isfinite(a)
+    if ok.any():
+        out[ok] = np.unwrap(a[ok])
+    return out
 
 
 def _error_block(err: np.ndarray, t_plan: np.ndarray) -> dict:
@@ -141,7 +155,7 @@ def estimation(fd: FlightData) -> dict:
         att = fd.attitude.window(*w).window(float(fd.truth.t_s[0]), float(fd.truth.t_s[-1]))
         if len(att):
             ta = att.t_s
-            tr = np.column_stack([np.interp(ta, fd.truth.t_s, np.unwrap(fd.truth["att"][:, i]))
+            tr = np.column_stack([np.interp(ta, fd.truth.t_s, unwrap(fd.truth["att"][:, i]))
                                   for i in range(3)])
             err = wrap(att["att"] - tr)
             out["attitude"] = _axes(err, ta, sig, "att", "rad", ("roll", "pitch", "yaw"))
@@ -187,14 +201,18 @@ def segments(fd: FlightData) -> list[dict]:
                  "arrival_s": None, "source": source}
         if fd.execution is not None and track is not None and prev_arrival is not None:
             t_end = seg.t0_s + seg.duration_s
-            after = segs[k + 1].duration_s / 2 if k + 1 < len(segs) else 10.0
+            # The last end is searched only just past the plan: after it the vehicle is
+            # sent to the end pose and held there, and closes in on it for seconds more.
+            after = segs[k + 1].duration_s / 2 if k + 1 < len(segs) else LAST_END_SEARCH_S
             lo, hi = t_end - seg.duration_s / 2, t_end + after
             t0 = fd.execution.t0_vehicle_s
             s = track.window(t0 + lo, t0 + hi)
-            covered = len(s) and s.t_s[-1] - t0 >= min(hi, t_end + 1.0)
-            if covered:
-                _, ref_pos = fd.reference(np.array([t0 + t_end]))
-                d = np.linalg.norm(s["pos"] - ref_pos[0], axis=1)
+            # Covered: the recovered track reaches past the search window's end (a cut
+            # log that stops inside it has not seen the arrival yet).
+            covered = len(s) and track.t_s[-1] - t0 >= hi
+            d = np.linalg.norm(s["pos"] - fd.reference(np.array([t0 + t_end]))[1][0], axis=1) \
+                if covered else np.zeros(0)
+            if covered and np.isfinite(d).any():
                 i = int(np.nanargmin(d))
                 arrival = float(s.t_s[i] - t0)
                 entry.update(flown_s=arrival - prev_arrival, miss_m=float(d[i]),
@@ -237,15 +255,15 @@ def constraints(fd: FlightData, window_s: float = 1.0, tolerance: float = 0.01) 
     moving = speed >= moving_speed
     if fd.trajectory.metadata.get("dim", 3) != 2:  # a 2D plan has no pitch (θ = 0)
         values["pitch_max_deg"] = (t[moving], np.abs(gamma[moving]))
-        tg, rate = _slope(t, np.unwrap(np.radians(gamma)), window_s)
+        tg, rate = _slope(t, unwrap(np.radians(gamma)), window_s)
         values["pitch_rate_max_deg_s"] = _moving(tg, np.degrees(np.abs(rate)), t, speed,
-                                                 moving_speed)
+                                                 moving_speed, window_s)
     if "att" in s.values:
-        tg, rate = _slope(t, np.unwrap(s["att"][:, 2]), window_s)
+        tg, rate = _slope(t, unwrap(s["att"][:, 2]), window_s)
     else:  # the estimate has no yaw here: the course instead
-        tg, rate = _slope(t, np.unwrap(np.arctan2(v[:, 1], v[:, 0])), window_s)
+        tg, rate = _slope(t, unwrap(np.arctan2(v[:, 1], v[:, 0])), window_s)
     values["heading_rate_max_deg_s"] = _moving(tg, np.degrees(np.abs(rate)), t, speed,
-                                               moving_speed)
+                                               moving_speed, window_s)
     out = []
     for key, what, _, unit in CHECKS:
         if key not in lim or key not in values:
@@ -259,12 +277,12 @@ def constraints(fd: FlightData, window_s: float = 1.0, tolerance: float = 0.01) 
             worst, at_v = _max_at(x, tt)
             at = at_v - fd.execution.t0_vehicle_s
             over = x > limit * (1 + tolerance)
-            dt_mean = float(np.mean(np.diff(tt))) if len(tt) > 1 else 0.0
+            dt_sample = float(np.median(np.diff(tt))) if len(tt) > 1 else 0.0
             entry.update(worst=worst, at_s=at, excess=worst - limit,
                          segment=int(fd.trajectory.sample(min(max(at, 0.0),
                                                               fd.trajectory.duration_s))
                                      .segment) + 1,
-                         time_over_s=float(np.sum(over)) * dt_mean,
+                         time_over_s=float(np.sum(over)) * dt_sample,
                          violated=bool(worst > limit * (1 + tolerance)))
         out.append(entry)
     return out
@@ -274,10 +292,13 @@ def _abs(pair):
     return pair[0], np.abs(pair[1])
 
 
-def _moving(tg, rate, t, speed, threshold):
+def _moving(tg, rate, t, speed, threshold, window_s):
+    """Slopes whose whole window (its centre and both ends) is in motion."""
     if not len(tg):
         return tg, rate
-    keep = np.interp(tg, t, speed) >= threshold
+    keep = np.ones(len(tg), bool)
+    for shift in (-window_s / 2, 0.0, window_s / 2):
+        keep &= np.interp(tg + shift, t, speed) >= threshold
     return tg[keep], rate[keep]
 
 
@@ -312,22 +333,39 @@ def link(fd: FlightData) -> dict:
             "count": len(mine), "rate_hz": (len(mine) - 1) / span if span > 0 else math.nan,
             "max_gap_s": float(np.max(np.diff(pub))) if len(pub) > 1 else math.nan,
             "max_gap_wall_s": float(np.max(np.diff(wall))) if len(wall) > 1 else math.nan}
-        merged.extend((topic.log_ns[i], rows[i].get("_seq")) for i in mine)
+        merged.extend((topic.sequence[i], topic.log_ns[i], rows[i].get("_seq")) for i in mine)
     out["telemetry"] = dict(sorted(rates.items()))
-    merged.sort(key=lambda x: x[0])
-    seqs = [s for _, s in merged if isinstance(s, int)]
+    merged.sort(key=lambda x: (x[0], x[1]))  # receipt order: the bridge's write sequence
+    seqs = [s for _, _, s in merged if isinstance(s, int) and 0 <= s <= 255]
     if len(seqs) > 1:
-        lost = 0
-        for a, b in zip(seqs, seqs[1:], strict=False):
-            gap = (b - a - 1) % 256
-            if gap < 128:  # a larger gap is a reordering, not a loss
-                lost += gap
-        out["loss"] = {"received": len(seqs), "lost": lost,
-                       "fraction": lost / (lost + len(seqs))}
+        received, lost = packet_loss(seqs)
+        out["loss"] = {"received": received, "lost": lost,
+                       "fraction": lost / (lost + received) if lost + received else None}
     else:
         out["loss"] = {"received": len(merged), "lost": None, "fraction": None,
                        "note": "no sequence numbers in this log (written before they were)"}
     return out
+
+
+def packet_loss(seqs: list[int]) -> tuple[int, int]:
+    """(received, lost) from 8-bit sequence numbers in receipt order.
+
+    Each number is unwrapped onto one increasing count (the nearest value to the last
+    one, within ±128); lost = the span of the count minus the distinct values seen, so a
+    late datagram counts as received, not as a loss after a jump back.
+    """
+    ext = last = seqs[0]
+    seen = {ext}
+    lo = hi = ext
+    for s in seqs[1:]:
+        delta = (s - last) % 256
+        if delta >= 128:
+            delta -= 256
+        ext += delta
+        last = s
+        seen.add(ext)
+        lo, hi = min(lo, ext), max(hi, ext)
+    return len(seqs), max(0, (hi - lo + 1) - len(seen))
 
 
 def recovered_fraction(fd: FlightData) -> float | None:

@@ -26,7 +26,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from tools.analysis.flight_data import FlightData
-from tools.analysis.metrics import _slope, in_plan, truth_resolution_std_m, wrap
+from tools.analysis.metrics import _slope, in_plan, truth_resolution_std_m, unwrap, wrap
 
 DPI = 100
 REF = {"color": "k", "linestyle": "--", "linewidth": 1.0, "label": "reference"}
@@ -175,7 +175,7 @@ def _controls(fd, truth, path: Path) -> Path:
     tr, s, _ = _ref_grid(fd)
     t, v = truth.t_s, truth["vel"]
     speed = np.linalg.norm(v, axis=1)
-    panels = [("ψ̇ (deg/s)", s.yaw_rate_rad_s, np.unwrap(truth["att"][:, 2]), True),
+    panels = [("ψ̇ (deg/s)", s.yaw_rate_rad_s, unwrap(truth["att"][:, 2]), True),
               ("V̇ (m/s²)", s.accel_m_s2, speed, False)]
     if dim3:
         gamma = np.arctan2(-v[:, 2], np.hypot(v[:, 0], v[:, 1]))

@@ -92,4 +92,6 @@ def run(args: argparse.Namespace) -> int:
     if not args.json:
         print(f"  wall time {wall:.1f} s for {traj.duration_s:.0f} s of plan at "
               f"{args.speedup:g}x")
+        print(f"  the whole analysis: mintime analyze {out / 'flight.mcap'} --report "
+              f"{out / 'report.html'}")
     return result.code

@@ -273,8 +273,8 @@ def constraints(fd: FlightData, window_s: float = 1.0, tolerance: float = 0.01) 
         entry = {"limit": key, "quantity": what, "unit": unit, "bound": limit,
                  "worst": None, "at_s": None, "segment": None, "excess": None,
                  "time_over_s": 0.0, "violated": False, "checked_samples": int(len(x))}
-        if len(x):
-            worst, at_v = _max_at(x, tt)
+        worst, at_v = _max_at(x, tt) if len(x) else (math.nan, math.nan)
+        if math.isfinite(worst) and math.isfinite(at_v):
             at = at_v - fd.execution.t0_vehicle_s
             over = x > limit * (1 + tolerance)
             dt_sample = float(np.median(np.diff(tt))) if len(tt) > 1 else 0.0

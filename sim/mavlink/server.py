@@ -35,11 +35,6 @@ SYSTEM_ID = 1
 COMPONENT_ID = 1  # MAV_COMP_ID_AUTOPILOT1: MAVSDK only accepts an autopilot on 1
 API_BIND, API_REMOTE, GCS_BIND, GCS_REMOTE = 14580, 14540, 18570, 14550
 MAX_BATCH_S = 0.01         # simulated seconds stepped between two input polls (setpoint latency)
-#: Longest a telemetry frame waits for company when the loop runs behind the wall clock
-#: (simulated seconds): at high speedups a datagram then carries ~20 ms of telemetry
-#: instead of 10, half the sendto calls (each wakes the client). A loop that has caught
-#: up sends at once, so at real time nothing waits; replies to input go out at once.
-MAX_OUTPUT_DELAY_S = 0.02
 SEVERITY = {"critical": m.MAV_SEVERITY_CRITICAL, "warning": m.MAV_SEVERITY_WARNING,
             "info": m.MAV_SEVERITY_INFO}
 FTP_NAK, FTP_ACK, FTP_FILE_NOT_FOUND = 129, 128, 10
@@ -384,9 +379,6 @@ class VehicleServer:
         if self._events_sent < len(self.sim.vehicle.events):
             self._flush_events()
 
-    def _sent_count(self) -> int:
-        return sum(link.sent for link in self.links)
-
     def flush(self) -> None:
         """Put every queued message on the wire."""
         for link in self.links:
@@ -408,8 +400,6 @@ class VehicleServer:
         tick0 = self.sim.tick
         end_tick = None if duration_s is None else tick0 + round(duration_s * rate)
         max_batch = max(1, round(MAX_BATCH_S * rate))
-        flush_every = max(1, round(MAX_OUTPUT_DELAY_S * rate))
-        last_flush = self.sim.tick
         next_status = time.monotonic() + status_every_s
         busy = 0.0
         window0 = time.monotonic()
@@ -428,14 +418,13 @@ class VehicleServer:
                 t_busy = time.monotonic()
                 for _ in range(min(max_batch, max(0, target - self.sim.tick))):
                     self.step()
-                if self.sim.tick >= target or self.sim.tick - last_flush >= flush_every:
-                    self.flush()
-                    last_flush = self.sim.tick
-                sent = self._sent_count()
+                # Every batch goes out at once. (Holding telemetry back for up to 20 ms of
+                # simulated time when behind saved sendto calls, but it delays the stamps a
+                # client's clock estimate is built from; with it, one loaded run of the
+                # demo at 5x lost 14 % of its setpoint slots, so it was taken out.)
+                self.flush()
                 self._poll()
-                if self._sent_count() != sent:  # replies (and what waited with them)
-                    self.flush()
-                    last_flush = self.sim.tick
+                self.flush()
                 busy += time.monotonic() - t_busy
                 if end_tick is not None and self.sim.tick >= end_tick:
                     break

@@ -93,7 +93,7 @@ def test_figures_match_an_independent_computation(demo_flight, demo_figures):
     assert r["flown_time_s"] == pytest.approx(r["planned_time_s"], abs=0.1)
     segs = r["segments"]
     assert [s["planned_s"] for s in segs] == pytest.approx(demo_figures["segments"])
-    assert all(s["miss_m"] < 0.15 for s in segs)
+    assert all(s["miss_m"] < 0.15 and s["reached"] for s in segs)
     # The arrivals lag the plan by the tracking lag (~0.2 s), never by the hold after it.
     assert sum(s["flown_s"] for s in segs) == pytest.approx(r["planned_time_s"], abs=0.5)
     assert segs[-1]["arrival_s"] <= r["planned_time_s"] + 0.5

@@ -153,3 +153,11 @@ def test_ctrl_c_mid_flight_leaves_hold_and_a_complete_log(tmp_path):
     assert any("interrupted" in e and "HOLD" in e for e in events)
     assert any(m[0] == "/mavlink/out/COMMAND_LONG" and json.loads(m[3])["command"] == 176
                and json.loads(m[3])["param3"] == 3 for m in msgs)  # DO_SET_MODE Hold sent
+    # mintime analyze on it: a complete file (all recovered) of a plan flown in part.
+    from tools.analysis.summary import analyze
+
+    r = analyze(log).result
+    assert r["complete"] and r["recovered_fraction"] == 1.0
+    assert 0.0 < r["flown_time_s"] < 0.5 * r["planned_time_s"]
+    # Stopped in segment 1: no segment was flown to its end (unknown or not reached).
+    assert all(s["flown_s"] is None and s["reached"] is not True for s in r["segments"])

@@ -11,7 +11,8 @@ the plan's t = 0) where a key says ``at_s``, else vehicle seconds.
 - Segments: planned against flown time. A segment's flown time ends at the closest
   approach of the vehicle to the segment's end configuration (searched within half a
   segment either side of the planned arrival; for the last one, up to 0.5 s past the
-  plan's end, before the hold); "miss" is that closest distance.
+  plan's end, before the hold); "miss" is that closest distance, and a configuration
+  missed by more than 0.5 m was not reached (no flown time for it or after it).
 - Constraints: the flown trajectory against the mission's limits (Table I names): speed
   |v|, flight-path (pitch) angle atan2(-v_d, |v_h|), heading rate d(yaw)/dt, pitch rate and
   acceleration d|v|/dt, the rates as mean slopes over ``window_s`` (a derivative of raw
@@ -44,6 +45,10 @@ CHECKS = (
 
 #: How far past the plan's end (s) the last configuration's arrival is searched.
 LAST_END_SEARCH_S = 0.5
+
+#: A configuration passed farther than this (m) was not reached (a flight that left the
+#: plan): its segment has no flown time, nor do the ones after it.
+REACHED_WITHIN_M = 0.5
 
 #: Angles and angle rates of the flown path are checked where |v| >= this share of
 #: speed_max: below it a mm/s of vertical jitter is a large flight-path angle.
@@ -198,7 +203,7 @@ def segments(fd: FlightData) -> list[dict]:
     for k, seg in enumerate(segs):
         entry = {"segment": k + 1, "start": seg.start, "end": seg.end,
                  "planned_s": seg.duration_s, "flown_s": None, "miss_m": None,
-                 "arrival_s": None, "source": source}
+                 "arrival_s": None, "reached": None, "source": source}
         if fd.execution is not None and track is not None and prev_arrival is not None:
             t_end = seg.t0_s + seg.duration_s
             # The last end is searched only just past the plan: after it the vehicle is
@@ -215,9 +220,10 @@ def segments(fd: FlightData) -> list[dict]:
             if covered and np.isfinite(d).any():
                 i = int(np.nanargmin(d))
                 arrival = float(s.t_s[i] - t0)
-                entry.update(flown_s=arrival - prev_arrival, miss_m=float(d[i]),
-                             arrival_s=arrival)
-                prev_arrival = arrival
+                reached = bool(d[i] <= REACHED_WITHIN_M)
+                entry.update(flown_s=arrival - prev_arrival if reached else None,
+                             miss_m=float(d[i]), arrival_s=arrival, reached=reached)
+                prev_arrival = arrival if reached else None
             else:
                 prev_arrival = None
         out.append(entry)

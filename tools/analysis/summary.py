@@ -157,7 +157,8 @@ def text_summary(r: dict) -> str:
         for s in r["segments"]:
             lines.append(f"    {s['segment']:2d} {s['start']}->{s['end']}: "
                          f"{fmt(s['planned_s'], 's')} -> {fmt(s['flown_s'], 's')}, "
-                         f"miss {fmt(s['miss_m'], 'cm', 100.0)}")
+                         f"miss {fmt(s['miss_m'], 'cm', 100.0)}"
+                         + ("  (not reached)" if s.get("reached") is False else ""))
     if r["constraints"]:
         lines.append("  constraints (flown worst / bound):")
         for c in r["constraints"]:

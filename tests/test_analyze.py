@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from log_messages import log_messages
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
@@ -30,20 +31,10 @@ def _analyze_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProces
                           capture_output=True, text=True, timeout=timeout)
 
 
-def _messages(path: Path) -> dict[str, list]:
-    """Topic -> [(log_ns, publish_ns, dict)] through the indexed (summary) reader."""
-    out: dict[str, list] = {}
-    with open(path, "rb") as f:
-        for _, ch, msg in make_reader(f).iter_messages(log_time_order=False):
-            out.setdefault(ch.topic, []).append((msg.log_time, msg.publish_time,
-                                                 json.loads(msg.data)))
-    return out
-
-
 @pytest.fixture(scope="module")
 def demo_figures(demo_flight):
     """Figures of the demo's log computed here, independently of tools.analysis."""
-    msgs = _messages(demo_flight.log)
+    msgs = log_messages(demo_flight.log)
     traj = Trajectory.from_dict(msgs["/plan/trajectory"][0][2])
     ex = msgs["/plan/execution"][0][2]
     t0, (off_n, off_e) = ex["t0_vehicle_s"], ex["offset_ne_m"]
@@ -291,7 +282,7 @@ def test_plots_csv_and_report_are_written(demo_flight, tmp_path):
                      "link.png", "path.png", "position.png"]
     for p in plots.glob("*.png"):
         _png_ok(p)
-    msgs = _messages(demo_flight.log)
+    msgs = log_messages(demo_flight.log)
     with open(csvs / "mavlink_in_SIM_STATE.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == len(msgs["/mavlink/in/SIM_STATE"])

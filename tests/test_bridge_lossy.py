@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import pytest
+from log_messages import log_messages
 from lossy_relay import LossyRelay
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -59,18 +60,6 @@ def _fly(mission, log, lossy: bool, speedup: float = 2.0) -> tuple[dict, LossyRe
     return json.loads(proc.stdout), relay
 
 
-def _topics(path) -> dict[str, list[tuple[float, dict]]]:
-    """Topic -> [(publish time s, payload)] of the vehicle heartbeats and bridge events."""
-    from mcap.reader import make_reader
-
-    out: dict[str, list] = {}
-    with open(path, "rb") as f:
-        for _, ch, msg in make_reader(f).iter_messages(
-                topics=["/mavlink/in/HEARTBEAT", "/bridge/events"]):
-            out.setdefault(ch.topic, []).append((msg.publish_time / 1e9, json.loads(msg.data)))
-    return out
-
-
 def test_lossy_link(tmp_path):
     mission = tmp_path / "short.toml"
     mission.write_text(SHORT_MISSION)
@@ -85,10 +74,11 @@ def test_lossy_link(tmp_path):
     # (the vehicle's heartbeats say MAV_STATE_CRITICAL while one is active; STATUSTEXTs
     # may be lost, heartbeats come every second). The landing took its 2.5 m / 0.7 m/s
     # plus detection and COM_DISARM_LAND, by the bridge's own event stamps.
-    log = _topics(tmp_path / "lossy.mcap")
-    states = [d["system_status"] for _, d in log["/mavlink/in/HEARTBEAT"] if d["_src"] == [1, 1]]
+    log = log_messages(tmp_path / "lossy.mcap", ["/mavlink/in/HEARTBEAT", "/bridge/events"])
+    states = [d["system_status"] for _, _, d in log["/mavlink/in/HEARTBEAT"]
+              if d["_src"] == [1, 1]]
     assert len(states) > 40 and mavlink2.MAV_STATE_CRITICAL not in states
-    events = {d["message"]: t for t, d in log["/bridge/events"]}
+    events = {d["message"]: pub / 1e9 for _, pub, d in log["/bridge/events"]}
     assert events["landed and disarmed"] - events["LAND: accepted"] < 10.0
     # mintime analyze sees the relay's loss in the vehicle's sequence numbers.
     from tools.analysis.summary import analyze

@@ -104,16 +104,9 @@ def run(args) -> int:
 
 
 def _side_by_side(analyses, labels) -> str:
-    from tools.analysis.summary import HEADLINE, fmt
+    from tools.analysis.summary import headline_rows
 
-    table = []
-    for label, key, unit, scale, digits in HEADLINE:
-        cells = []
-        for a in analyses:
-            v = a.result.get(key)
-            cells.append(fmt(v) if isinstance(v, (str, bool)) or key == "complete"
-                         else fmt(v, unit, scale, digits))
-        table.append((label, cells))
+    table = headline_rows([a.result for a in analyses])
     width = max(12, *(len(label) for label in labels),
                 *(len(c) for _, cells in table for c in cells))
     lines = [f"{'':30s}" + "".join(f"{label:>{width + 2}s}" for label in labels)]

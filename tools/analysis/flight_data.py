@@ -95,6 +95,11 @@ class FlightData:
         lim = self.trajectory.metadata.get("limits", {})
         return {k: float(v) for k, v in lim.items() if isinstance(v, (int, float))}
 
+    @property
+    def plan_is_2d(self) -> bool:
+        """A 2D plan (fixed altitude, θ = 0): it has no pitch to fly or check."""
+        return self.trajectory is not None and self.trajectory.metadata.get("dim", 3) == 2
+
     def plan_t(self, t_vehicle: np.ndarray) -> np.ndarray:
         return t_vehicle - self.execution.t0_vehicle_s
 

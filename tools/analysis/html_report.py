@@ -14,7 +14,7 @@ import tempfile
 from pathlib import Path
 
 from tools.analysis.plots import write_comparison_plots, write_flight_plots
-from tools.analysis.summary import HEADLINE, Analysis, fmt
+from tools.analysis.summary import Analysis, fmt, headline_rows
 
 STYLE = """
 body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em;
@@ -52,14 +52,7 @@ def _img(path: Path) -> str:
 
 
 def _headline(analyses: list[Analysis], labels: list[str]) -> str:
-    rows = []
-    for label, key, unit, scale, digits in HEADLINE:
-        row = [label]
-        for a in analyses:
-            v = a.result.get(key)
-            row.append(fmt(v) if isinstance(v, (str, bool)) or key == "complete"
-                       else fmt(v, unit, scale, digits))
-        rows.append(row)
+    rows = [[label, *cells] for label, cells in headline_rows([a.result for a in analyses])]
     return _table(["", *labels], rows)
 
 

@@ -259,7 +259,7 @@ def constraints(fd: FlightData, window_s: float = 1.0, tolerance: float = 0.01) 
         "accel_max_m_s2": _abs(_slope(t, speed, window_s)),
     }
     moving = speed >= moving_speed
-    if fd.trajectory.metadata.get("dim", 3) != 2:  # a 2D plan has no pitch (θ = 0)
+    if not fd.plan_is_2d:
         values["pitch_max_deg"] = (t[moving], np.abs(gamma[moving]))
         tg, rate = _slope(t, unwrap(np.radians(gamma)), window_s)
         values["pitch_rate_max_deg_s"] = _moving(tg, np.degrees(np.abs(rate)), t, speed,

@@ -41,6 +41,11 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
+def _time_label(fd: FlightData) -> str:
+    """The x axis: plan time when the plan's start is known, else the vehicle clock."""
+    return "plan time (s)" if fd.plan_window else "vehicle time (s)"
+
+
 def _ref_grid(fd: FlightData, n: int = 2000):
     t0, t1 = fd.plan_window
     t = np.linspace(t0, t1, n)
@@ -164,12 +169,12 @@ def _attitude(fd, truth, t_of, path: Path) -> Path:
         ax.grid(True, alpha=0.3)
         if i == 0:
             ax.legend(fontsize=8)
-    ax.set_xlabel("plan time (s)" if fd.plan_window else "vehicle time (s)")
+    ax.set_xlabel(_time_label(fd))
     return _save(fig, path)
 
 
 def _controls(fd, truth, path: Path) -> Path:
-    dim3 = fd.trajectory.metadata.get("dim", 3) != 2
+    dim3 = not fd.plan_is_2d
     rows = 4 if dim3 else 3
     fig = Figure(figsize=(10, 2.4 * rows))
     tr, s, _ = _ref_grid(fd)
@@ -235,7 +240,7 @@ def _estimation(fd, t_of, path: Path) -> Path:
         ax.grid(True, alpha=0.3)
         if i == 0:
             ax.legend(fontsize=8)
-    ax.set_xlabel("plan time (s)" if fd.plan_window else "vehicle time (s)")
+    ax.set_xlabel(_time_label(fd))
     return _save(fig, path)
 
 
@@ -252,7 +257,7 @@ def _link(fd, t_of, path: Path) -> Path:
             ax.annotate(text.replace("vehicle: ", ""), (t_of(t), top * 0.95), rotation=90,
                         fontsize=7, va="top", ha="right")
     ax.set_ylim(0, top)
-    ax.set_xlabel("plan time (s)" if fd.plan_window else "vehicle time (s)")
+    ax.set_xlabel(_time_label(fd))
     ax.set_ylabel("interval (ms)")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")

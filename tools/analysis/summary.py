@@ -143,15 +143,16 @@ HEADLINE = (
 MAX_TIMELINE_LINES = 20
 
 
+def headline_rows(results: list[dict]) -> list[tuple[str, list[str]]]:
+    """The HEADLINE rows, one formatted cell per result (terminal, comparison, HTML)."""
+    return [(label, [fmt(r.get(key), unit, scale, digits) for r in results])
+            for label, key, unit, scale, digits in HEADLINE]
+
+
 def text_summary(r: dict) -> str:
     lines = [f"{r['log']}: {r['messages']} messages"
              + ("" if r["complete"] else f" recovered; {r['stopped_at']}")]
-    for label, key, unit, scale, digits in HEADLINE:
-        v = r.get(key)
-        if isinstance(v, str) or key == "complete":
-            lines.append(f"  {label:28s} {fmt(v)}")
-        else:
-            lines.append(f"  {label:28s} {fmt(v, unit, scale, digits)}")
+    lines += [f"  {label:28s} {cells[0]}" for label, cells in headline_rows([r])]
     if r["segments"]:
         lines.append("  segments (planned -> flown, miss):")
         for s in r["segments"]:

@@ -15,6 +15,18 @@ import sys
 import time
 from pathlib import Path
 
+#: The vehicle's offboard-loss timeout (``COM_OF_LOSS_T``, PX4's default 1 s) counts
+#: simulated time, so at a speed-up of X a host that deschedules the bridge for 1/X wall
+#: seconds fires it: at 5x, 0.2 s, which a shared 2-core CI machine does now and then.
+#: The demo's own vehicle gets max(1 s, X * HICCUP_WALL_S), which rides out a hiccup of
+#: that much wall time; ``mintime sim`` and ``mintime fly`` keep PX4's default.
+HICCUP_WALL_S = 0.5
+
+
+def offboard_loss_timeout_s(speedup: float) -> float:
+    """``COM_OF_LOSS_T`` (s, simulated) for the demo's vehicle at ``speedup``."""
+    return max(1.0, speedup * HICCUP_WALL_S)
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mission", default="paper_2d",
@@ -62,11 +74,12 @@ def run(args: argparse.Namespace) -> int:
     except Exception as exc:  # noqa: BLE001 - plots are a bonus; the flight still goes
         progress(f"warning: plan plots not written: {exc}")
 
+    loss_t = offboard_loss_timeout_s(args.speedup)
     progress(f"starting the simulated vehicle (speedup {args.speedup:g}x, profile "
-             f"{args.profile}, seed {args.seed})")
+             f"{args.profile}, seed {args.seed}, COM_OF_LOSS_T {loss_t:g} s)")
     try:
         vehicle = start_sitl("--profile", args.profile, "--seed", str(args.seed),
-                             speedup=args.speedup)
+                             "--param", f"COM_OF_LOSS_T={loss_t:g}", speedup=args.speedup)
     except RuntimeError as exc:
         print(f"mintime demo: error: {exc}", file=sys.stderr)
         return 4
@@ -77,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
         result = fly_session(traj, vehicle.url, out / "flight.mcap", config, name, source,
                              text, extra_metadata={"seed": args.seed, "profile": args.profile,
                                                    "speedup": args.speedup,
+                                                   "com_of_loss_t_s": loss_t,
                                                    "vehicle": vehicle.banner})
     finally:
         vehicle.stop()

@@ -18,6 +18,17 @@ def _triple(text: str) -> tuple[float, float, float]:
     return parts[0], parts[1], parts[2]
 
 
+def _param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    try:
+        if not sep or not name.strip():
+            raise ValueError
+        return name.strip().upper(), float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE with a number, got {text!r}")\
+            from None
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--instance", "-i", type=int, default=0,
                         help="PX4 SITL instance N: API link 14580+N -> 14540+N, GCS link "
@@ -42,6 +53,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-gcs", action="store_true", help="serve the API link only")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="stop after S simulated seconds")
+    parser.add_argument("--param", "-p", action="append", default=[], type=_param,
+                        metavar="NAME=VALUE",
+                        help="set a parameter at start-up, as PARAM_SET would (repeatable; "
+                             "e.g. COM_OF_LOSS_T=2.5)")
     parser.add_argument("--quiet", "-q", action="store_true", help="no live status line")
 
 
@@ -73,6 +88,11 @@ def run(args: argparse.Namespace) -> int:
                               gcs_port=args.gcs_port, gcs_remote_port=args.gcs_remote_port,
                               gcs=not args.no_gcs)
         server = VehicleServer(sim, config)
+        for name, value in args.param:
+            refused = server.params.set(name, value)
+            if refused:
+                server.close()
+                raise ValueError(f"--param {name}={value:g}: {refused}")
     except (ValueError, OSError) as exc:
         print(f"mintime sim: error: {exc}", file=sys.stderr)
         return 2
@@ -87,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
                       for lk in server.links)
     print(f"mintime sim: instance {args.instance}, {links}, speedup {args.speedup:g}x, "
           f"seed {args.seed}, profile {args.profile}, airframe {args.airframe}, "
-          f"signing {'on' if key else 'off'}", flush=True)
+          f"signing {'on' if key else 'off'}"
+          + "".join(f", {name}={value:g}" for name, value in args.param), flush=True)
     tty = sys.stderr.isatty()
 
     def status(srv) -> None:

@@ -59,6 +59,11 @@ def test_demo_end_to_end(demo_flight):
     assert summary["estimation_rms_m"] < 0.05
     assert (tmp_path / "plots" / "flight_path.png").read_bytes()[:4] == b"\x89PNG"
 
+    with open(tmp_path / "flight.mcap", "rb") as f:
+        meta = {md.name: md.metadata for md in make_reader(f).iter_metadata()}["mintime"]
+    # the demo's vehicle rides out a 0.5 s wall-clock hiccup at 5x (bridge.demo)
+    assert float(meta["com_of_loss_t_s"]) == 2.5 and "COM_OF_LOSS_T=2.5" in meta["vehicle"]
+
     msgs = _read_complete(tmp_path / "flight.mcap")
     counts = Counter(m[0] for m in msgs)
     for topic in ("/mavlink/in/HEARTBEAT", "/mavlink/in/ATTITUDE", "/mavlink/in/SIM_STATE",

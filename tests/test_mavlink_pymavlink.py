@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import math
 import struct
+import subprocess
+import sys
 import time
 
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as m
-from sitl import start_vehicle
+from sitl import free_udp_port, start_vehicle
 
 HOLD = (4 << 16) | (3 << 24)
 TAKEOFF = (4 << 16) | (2 << 24)
@@ -252,6 +254,39 @@ def test_parameters_read_list_set(client):
     assert text is not None  # the reason comes first, then the value still in force
     pv = client.wait("PARAM_VALUE", 3, lambda p: p.param_id == "MIS_TAKEOFF_ALT")
     assert pv.param_value == 4.0
+
+
+def test_parameters_set_at_start_up():
+    """``mintime sim --param NAME=VALUE``: in force from the first PARAM_VALUE."""
+    v = start_vehicle("--param", "COM_OF_LOSS_T=2.5", "--param", "mis_takeoff_alt=3",
+                      speedup=10.0, gcs=False)
+    try:
+        assert "COM_OF_LOSS_T=2.5" in v.banner
+        c = Client(v.api_client_port)
+        for name, value in (("COM_OF_LOSS_T", 2.5), ("MIS_TAKEOFF_ALT", 3.0)):
+            c.conn.mav.param_request_read_send(1, 1, name.encode(), -1)
+            pv = c.wait("PARAM_VALUE", 3, lambda p, n=name: p.param_id == n)
+            assert pv is not None and pv.param_value == value
+        c.close()
+    finally:
+        v.stop()
+
+
+@pytest.mark.parametrize("arg, words", [
+    ("NO_SUCH_PARAM=1", "unknown parameter NO_SUCH_PARAM"),
+    ("COM_OF_LOSS_T=1000", "outside"),
+    ("COM_OF_LOSS_T=nan", "outside"),
+    ("SYS_AUTOSTART=4001", "read-only"),
+    ("COM_OF_LOSS_T", "expected NAME=VALUE"),
+    ("COM_OF_LOSS_T=fast", "expected NAME=VALUE"),
+])
+def test_a_bad_start_up_parameter_is_refused(arg, words):
+    proc = subprocess.run([sys.executable, "-m", "tools.cli", "sim", "--no-gcs", "--api-port",
+                           "0", "--api-remote-port", str(free_udp_port()), "--param", arg],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert words in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr
 
 
 def test_failsafe_over_udp(client):

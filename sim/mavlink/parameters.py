@@ -68,16 +68,19 @@ class ParamTable:
     def set_from_wire(self, name: str, wire_value: float, wire_type: int) -> str | None:
         """Apply a PARAM_SET; None on success, else the reason it was refused."""
         i = self._index.get(name)
+        if i is not None and self.specs[i].kind == MAV_PARAM_TYPE_INT32 \
+                and wire_type == MAV_PARAM_TYPE_INT32:
+            return self.set(name, float(wire_to_int(wire_value)))
+        return self.set(name, wire_value)
+
+    def set(self, name: str, value: float) -> str | None:
+        """Set ``name`` to ``value`` (its own units); None on success, else why not."""
+        i = self._index.get(name)
         if i is None:
             return f"unknown parameter {name}"
         spec = self.specs[i]
         if spec.set is None:
             return f"{name} is read-only"
-        if spec.kind == MAV_PARAM_TYPE_INT32:
-            value = float(wire_to_int(wire_value)) if wire_type == MAV_PARAM_TYPE_INT32 \
-                else wire_value
-        else:
-            value = wire_value
         if not math.isfinite(value) or not spec.lo <= value <= spec.hi:
             return f"{name}: {value} outside [{spec.lo}, {spec.hi}]"
         spec.set(value)

@@ -145,6 +145,11 @@ class UdpLink:
         self._pending_len += len(buf)
         self.sent += 1
 
+    @property
+    def pending(self) -> bool:
+        """Whether ``send`` queued anything not yet on the wire."""
+        return bool(self._pending)
+
     def flush(self) -> None:
         """Send what ``send`` queued, in as few datagrams as fit."""
         if not self._pending:

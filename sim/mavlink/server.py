@@ -35,6 +35,12 @@ SYSTEM_ID = 1
 COMPONENT_ID = 1  # MAV_COMP_ID_AUTOPILOT1: MAVSDK only accepts an autopilot on 1
 API_BIND, API_REMOTE, GCS_BIND, GCS_REMOTE = 14580, 14540, 18570, 14550
 MAX_BATCH_S = 0.01         # simulated seconds stepped between two input polls (setpoint latency)
+#: Longest wall time a queued message waits for more to share its datagram. A sendto
+#: that wakes a client blocked in select costs ~70 us here (most of it the wake-up, on
+#: a 2-core VM); the vehicle at 50x made 60 datagrams a simulated second. The hold is
+#: never slept through: a loop about to sleep past it flushes first, so below ~2x, where
+#: one tick takes longer, everything still leaves in the loop pass that made it.
+OUTPUT_HOLD_WALL_S = 0.001
 SEVERITY = {"critical": m.MAV_SEVERITY_CRITICAL, "warning": m.MAV_SEVERITY_WARNING,
             "info": m.MAV_SEVERITY_INFO}
 FTP_NAK, FTP_ACK, FTP_FILE_NOT_FOUND = 129, 128, 10
@@ -403,6 +409,7 @@ class VehicleServer:
         next_status = time.monotonic() + status_every_s
         busy = 0.0
         window0 = time.monotonic()
+        hold_until: float | None = None  # wall time by which the queued output must leave
         self.running = True
         try:
             while not should_stop():
@@ -418,14 +425,11 @@ class VehicleServer:
                 t_busy = time.monotonic()
                 for _ in range(min(max_batch, max(0, target - self.sim.tick))):
                     self.step()
-                # Every batch goes out at once. (Holding telemetry back for up to 20 ms of
-                # simulated time when behind saved sendto calls, but it delays the stamps a
-                # client's clock estimate is built from; with it, one loaded run of the
-                # demo at 5x lost 14 % of its setpoint slots, so it was taken out.)
-                self.flush()
                 self._poll()
-                self.flush()
-                busy += time.monotonic() - t_busy
+                now = time.monotonic()
+                if hold_until is None and any(lk.pending for lk in self.links):
+                    hold_until = now + OUTPUT_HOLD_WALL_S
+                busy += now - t_busy
                 if end_tick is not None and self.sim.tick >= end_tick:
                     break
                 if on_status and time.monotonic() >= next_status:
@@ -433,10 +437,17 @@ class VehicleServer:
                     busy, window0 = 0.0, time.monotonic()
                     on_status(self)
                     next_status += status_every_s
-                # Sleep until the next tick is due, waking at once on input.
+                # Sleep until the next tick is due, waking at once on input; what is
+                # queued goes out once it has waited its hold, or before a longer sleep.
                 due = wall0 + (self.sim.tick + 1 - tick0) / (speed * rate)
-                wait = due - time.monotonic()
-                if wait > 0 and self.sim.tick >= target:
+                now = time.monotonic()
+                wait = due - now
+                sleeping = wait > 0 and self.sim.tick >= target
+                if hold_until is not None and (now >= hold_until
+                                               or (sleeping and due >= hold_until)):
+                    self.flush()
+                    hold_until = None
+                if sleeping:
                     select.select([lk.sock for lk in self.links], [], [], min(wait, 0.05))
         finally:
             self.flush()

@@ -94,6 +94,9 @@ class VehicleServer:
                                GCS_REMOTE if cfg.gcs_remote_port is None else cfg.gcs_remote_port,
                                SYSTEM_ID, COMPONENT_ID, cfg.signing_key)
             self.links.append(self.gcs)
+        self._poller = select.poll()
+        for link in self.links:
+            self._poller.register(link.sock, select.POLLIN)
         self.streams = {link.name: {mid: _Stream(b, api_hz if link.name == "api" else gcs_hz)
                                     for mid, (b, api_hz, gcs_hz) in telemetry.STREAMS.items()}
                         for link in self.links}
@@ -240,7 +243,15 @@ class VehicleServer:
     # -- receiving ----------------------------------------------------------------------
 
     def _poll(self) -> None:
+        # Which sockets have input, in one poll(2): most loop passes have none, and a
+        # recvfrom that fails with EAGAIN costs a raised exception per link.
+        ready = self._poller.poll(0)
+        if not ready:
+            return
+        fds = {fd for fd, _ in ready}
         for link in self.links:
+            if link.sock.fileno() not in fds:
+                continue
             for msg, _addr in link.receive():
                 self._pending_replies = []
                 try:

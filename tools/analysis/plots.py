@@ -34,6 +34,14 @@ TRUTH = {"color": "tab:blue", "linewidth": 1.3, "label": "flown (truth)"}
 EST = {"color": "tab:orange", "linewidth": 0.8, "label": "estimate"}
 
 
+def _style_row(ax, ylabel: str, legend: bool) -> None:
+    """One row of a stacked figure: its label, the grid, the legend on the first row."""
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    if legend:
+        ax.legend(fontsize=8)
+
+
 def _save(fig: Figure, path: Path) -> Path:
     FigureCanvasAgg(fig)
     fig.tight_layout()
@@ -165,10 +173,7 @@ def _attitude(fd, truth, t_of, path: Path) -> Path:
             if fd.plan_window:
                 att = att.window(*fd.plan_window)
             ax.plot(t_of(att.t_s), np.degrees(att["att"][:, k]), **EST)
-        ax.set_ylabel(name)
-        ax.grid(True, alpha=0.3)
-        if i == 0:
-            ax.legend(fontsize=8)
+        _style_row(ax, name, legend=i == 0)
     ax.set_xlabel(_time_label(fd))
     return _save(fig, path)
 
@@ -200,10 +205,7 @@ def _controls(fd, truth, path: Path) -> Path:
         if b:
             for sgn in (1, -1):
                 ax.axhline(sgn * b, color="tab:red", linewidth=0.8, linestyle=":")
-        ax.set_ylabel(name)
-        ax.grid(True, alpha=0.3)
-        if i == 0:
-            ax.legend(fontsize=8)
+        _style_row(ax, name, legend=i == 0)
     ax = fig.add_subplot(rows, 1, rows)
     ax.plot(fd.plan_t(t), -truth["specific_force"][:, 2], **{**TRUTH, "label": "u/m"})
     ax.axhline(9.80665, color="0.5", linewidth=0.8, linestyle=":", label="g")
@@ -236,10 +238,7 @@ def _estimation(fd, t_of, path: Path) -> Path:
                                     label="±2σ with the truth's 1e-7° rounding")
                 ax.fill_between(t_of(t), -2 * s, 2 * s, color="tab:green", alpha=0.35,
                                 zorder=3, label="EKF ±2σ")
-        ax.set_ylabel(f"{name} (cm)")
-        ax.grid(True, alpha=0.3)
-        if i == 0:
-            ax.legend(fontsize=8)
+        _style_row(ax, f"{name} (cm)", legend=i == 0)
     ax.set_xlabel(_time_label(fd))
     return _save(fig, path)
 

@@ -2,7 +2,8 @@
 
 One thread, one loop: step the simulation to where the wall clock × ``speedup`` says
 it should be, send the telemetry that fell due on the simulation clock, read and
-handle whatever arrived, sleep in ``select`` until the next tick. Clients can neither
+handle whatever arrived, sleep in ``select`` until the next tick (or a little longer
+at high speed-ups, ``MIN_SLEEP_WALL_S``). Clients can neither
 block nor slow it: sockets are non-blocking, input per poll is bounded, and a handler
 that fails on a strange message drops that message, never the loop.
 
@@ -41,6 +42,12 @@ MAX_BATCH_S = 0.01         # simulated seconds stepped between two input polls (
 #: never slept through: a loop about to sleep past it flushes first, so below ~2x, where
 #: one tick takes longer, everything still leaves in the loop pass that made it.
 OUTPUT_HOLD_WALL_S = 0.001
+#: Shortest sleep of a loop that is ahead of the clock, in wall time. Above ~4x a tick
+#: falls due every few tens of µs, and a loop that slept until the next one woke up to
+#: 500 times a simulated second, each wake-up costing CPU (a timer, a context switch,
+#: cold caches on this VM). Never longer than one input batch (MAX_BATCH_S of simulated
+#: time), so a sleep puts the simulation at most one batch behind, which it steps at once.
+MIN_SLEEP_WALL_S = 0.0005
 SEVERITY = {"critical": m.MAV_SEVERITY_CRITICAL, "warning": m.MAV_SEVERITY_WARNING,
             "info": m.MAV_SEVERITY_INFO}
 FTP_NAK, FTP_ACK, FTP_FILE_NOT_FOUND = 129, 128, 10
@@ -417,6 +424,7 @@ class VehicleServer:
         tick0 = self.sim.tick
         end_tick = None if duration_s is None else tick0 + round(duration_s * rate)
         max_batch = max(1, round(MAX_BATCH_S * rate))
+        min_sleep = min(MIN_SLEEP_WALL_S, MAX_BATCH_S / speed)
         next_status = time.monotonic() + status_every_s
         busy = 0.0
         window0 = time.monotonic()
@@ -459,7 +467,8 @@ class VehicleServer:
                     self.flush()
                     hold_until = None
                 if sleeping:
-                    select.select([lk.sock for lk in self.links], [], [], min(wait, 0.05))
+                    select.select([lk.sock for lk in self.links], [], [],
+                                  min(max(wait, min_sleep), 0.05))
         finally:
             self.flush()
             self.running = False

@@ -906,7 +906,9 @@ class Ekf:
             R = np.diag(r_diag)
             if len(self._r_cache) < 64:
                 self._r_cache[key] = R
-        s_list = (H @ kf.P @ H.T + R).tolist()
+        PHT = kf.P @ H.T
+        S = H @ PHT + R
+        s_list = S.tolist()
         rejected: list[int] = []  # rows of the observations the gate rejects
         fixes = []
         i0 = 0
@@ -953,13 +955,33 @@ class Ekf:
         if len(rejected) < n:
             if rejected:
                 keep = [i for i in range(n) if i not in rejected]
-                H = H[keep]
-                R = R[np.ix_(keep, keep)]
+                H, PHT = H[keep], PHT[:, keep]
+                both = np.ix_(keep, keep)
+                R, S = R[both], S[both]
                 y = [y[i] for i in keep]
-            kf.update(np.array(y).reshape(len(y), 1), R=R, H=H)
+            self._kalman_update(np.array(y).reshape(len(y), 1), H, R, PHT, S)
             self._inject()
         for ok, (fix, tau) in fixes:
             self._after_fix(ok, fix, tau)
+
+    def _kalman_update(self, y: np.ndarray, H: np.ndarray, R: np.ndarray, PHT: np.ndarray,
+                       S: np.ndarray) -> None:
+        """filterpy's ``KalmanFilter.update`` (Joseph form), given the P Hᵀ and S the gates
+        already computed: ``update`` would compute both again, a third of its time.
+
+        The error state is zero before an update, so the innovation is ``y = z``. It sets
+        the engine's fields as ``update`` does: ``y``, ``S``, ``SI``, ``K``, ``x``, ``P``,
+        ``z``, ``x_post`` and ``P_post``.
+        """
+        kf = self.kf
+        SI = _inv_small(S)
+        K = PHT @ SI
+        kf.y, kf.z, kf.S, kf.SI, kf.K = y, y, S, SI, K
+        kf.x = kf.x + K @ y
+        I_KH = kf._I - K @ H
+        kf.P = I_KH @ kf.P @ I_KH.T + K @ R @ K.T
+        kf.x_post = kf.x.copy()
+        kf.P_post = kf.P.copy()
 
     def _inject(self) -> None:
         """Nominal ← nominal ⊕ error state; error state ← 0."""

@@ -42,12 +42,13 @@ MAX_BATCH_S = 0.01         # simulated seconds stepped between two input polls (
 #: never slept through: a loop about to sleep past it flushes first, so below ~2x, where
 #: one tick takes longer, everything still leaves in the loop pass that made it.
 OUTPUT_HOLD_WALL_S = 0.001
-#: Shortest sleep of a loop that is ahead of the clock, in wall time. Above ~4x a tick
-#: falls due every few tens of µs, and a loop that slept until the next one woke up to
-#: 500 times a simulated second, each wake-up costing CPU (a timer, a context switch,
-#: cold caches on this VM). Never longer than one input batch (MAX_BATCH_S of simulated
-#: time), so a sleep puts the simulation at most one batch behind, which it steps at once.
-MIN_SLEEP_WALL_S = 0.0005
+#: Shortest sleep of a loop that is ahead of the clock, in wall time. Above 1x a tick
+#: falls due every few hundred µs or less, and a loop that slept until the next one woke
+#: up to 500 times a simulated second, each wake-up costing ~30 µs of CPU here (a timer,
+#: a context switch, cold caches on this VM). Never longer than one input batch
+#: (MAX_BATCH_S of simulated time), so a sleep puts the simulation at most one batch
+#: behind, which it then steps at once; input still wakes the loop at once.
+MIN_SLEEP_WALL_S = 0.002
 SEVERITY = {"critical": m.MAV_SEVERITY_CRITICAL, "warning": m.MAV_SEVERITY_WARNING,
             "info": m.MAV_SEVERITY_INFO}
 FTP_NAK, FTP_ACK, FTP_FILE_NOT_FOUND = 129, 128, 10
@@ -113,7 +114,7 @@ class VehicleServer:
         self.lag_s = 0.0
         self.running = False
         self._events_sent = 0
-        self._next_due_us = 0
+        self._next_due_tick = 0  # first tick at which a telemetry stream can be due
         self._pending_replies: list = []
         self.telemetry_errors = DropCounters()
 
@@ -183,9 +184,9 @@ class VehicleServer:
                             m.MAV_SEVERITY_WARNING)
 
     def _telemetry_due(self) -> None:
-        now = self.sim.time_us
-        if now < self._next_due_us:
+        if self.sim.tick < self._next_due_tick:
             return
+        now = self.sim.time_us
         nxt = now + 1_000_000
         for link in self.links:
             for stream in self.streams[link.name].values():
@@ -196,7 +197,9 @@ class VehicleServer:
                     # Keep the phase, but never send a burst to catch up.
                     stream.next_us = max(stream.next_us + stream.interval_us, now + 1)
                 nxt = min(nxt, stream.next_us)
-        self._next_due_us = nxt
+        # The first tick whose time_us (tick·10⁶ // rate) reaches nxt.
+        rate = self.sim.config.physics_rate_hz
+        self._next_due_tick = -(-nxt * rate // 1_000_000)
 
     def _send_built(self, link: UdpLink, builder) -> None:
         """Build one telemetry message and send it; a failing builder is reported once."""
@@ -232,7 +235,7 @@ class VehicleServer:
         else:
             stream.interval_us = max(1000, int(interval_us))  # at most 1 kHz
         stream.next_us = self.sim.time_us
-        self._next_due_us = 0
+        self._next_due_tick = 0
         return m.MAV_RESULT_ACCEPTED, ""
 
     def request_message(self, link: UdpLink, msg_id: float):
@@ -418,7 +421,10 @@ class VehicleServer:
             on_status: Callable[[VehicleServer], None] | None = None,
             status_every_s: float = 1.0) -> None:
         """Serve until ``should_stop()`` (checked every poll) or ``duration_s`` of sim time."""
-        rate = self.sim.config.physics_rate_hz
+        sim = self.sim
+        sim_step, events = sim.step, sim.vehicle.events
+        socks = [lk.sock for lk in self.links]
+        rate = sim.config.physics_rate_hz
         speed = self.config.speedup
         wall0 = time.monotonic()
         tick0 = self.sim.tick
@@ -436,39 +442,45 @@ class VehicleServer:
                 target = tick0 + int((now - wall0) * speed * rate)
                 if end_tick is not None:
                     target = min(target, end_tick)
-                behind = (target - self.sim.tick) / rate
+                behind = (target - sim.tick) / rate
                 if behind > 1.0:   # cannot keep up: slip the clock rather than burst
                     self.lag_s += behind - 1.0
                     wall0 += (behind - 1.0) / (speed)
-                    target = self.sim.tick + rate
+                    target = sim.tick + rate
                 t_busy = time.monotonic()
-                for _ in range(min(max_batch, max(0, target - self.sim.tick))):
-                    self.step()
+                # step(), written out: this runs at every tick.
+                for _ in range(min(max_batch, max(0, target - sim.tick))):
+                    sim_step()
+                    if sim.tick >= self._next_due_tick:
+                        self._telemetry_due()
+                    if self._events_sent < len(events):
+                        self._flush_events()
                 self._poll()
                 now = time.monotonic()
                 if hold_until is None and any(lk.pending for lk in self.links):
                     hold_until = now + OUTPUT_HOLD_WALL_S
                 busy += now - t_busy
-                if end_tick is not None and self.sim.tick >= end_tick:
+                if end_tick is not None and sim.tick >= end_tick:
                     break
                 if on_status and time.monotonic() >= next_status:
                     self.load = busy / max(1e-9, time.monotonic() - window0)
                     busy, window0 = 0.0, time.monotonic()
                     on_status(self)
                     next_status += status_every_s
-                # Sleep until the next tick is due, waking at once on input; what is
-                # queued goes out once it has waited its hold, or before a longer sleep.
-                due = wall0 + (self.sim.tick + 1 - tick0) / (speed * rate)
+                # Sleep until the next tick is due (min_sleep at least), waking at once on
+                # input; what is queued goes out once it has waited its hold, or before a
+                # sleep that would end past it.
+                due = wall0 + (sim.tick + 1 - tick0) / (speed * rate)
                 now = time.monotonic()
                 wait = due - now
-                sleeping = wait > 0 and self.sim.tick >= target
+                sleeping = wait > 0 and sim.tick >= target
+                sleep_s = min(max(wait, min_sleep), 0.05)
                 if hold_until is not None and (now >= hold_until
-                                               or (sleeping and due >= hold_until)):
+                                               or (sleeping and now + sleep_s >= hold_until)):
                     self.flush()
                     hold_until = None
                 if sleeping:
-                    select.select([lk.sock for lk in self.links], [], [],
-                                  min(max(wait, min_sleep), 0.05))
+                    select.select(socks, [], [], sleep_s)
         finally:
             self.flush()
             self.running = False

@@ -29,10 +29,9 @@ A speedup *holds* if, over the window,
 
 Choices:
 
-* Rates are counted with a plain socket, not pymavlink: the server sends one frame per
-  ``sendto``, so the message id is read from the MAVLink 2 header (bytes 7..9) and
-  counted; a datagram holding several frames back to back (as PX4 packs them) is walked
-  frame by frame, so the counter survives the server batching its sends. pymavlink
+* Rates are counted with a plain socket, not pymavlink: the message id is read from each
+  MAVLink 2 header (bytes 7..9) and counted; the server packs several frames back to back
+  into one datagram, as PX4 does, so each datagram is walked frame by frame. pymavlink
   (``mavutil``) does the handshake and decodes the few messages the set-up waits for.
   The client is Python too, so it must not be the bottleneck: its socket gets a 4 MB
   receive buffer, and each line reports the client's CPU share, the datagrams the

@@ -49,9 +49,32 @@ OUTPUT_HOLD_WALL_S = 0.001
 #: (MAX_BATCH_S of simulated time), so a sleep puts the simulation at most one batch
 #: behind, which it then steps at once; input still wakes the loop at once.
 MIN_SLEEP_WALL_S = 0.002
+MAX_SLEEP_WALL_S = 0.05    # longest sleep between two looks at should_stop()
 SEVERITY = {"critical": m.MAV_SEVERITY_CRITICAL, "warning": m.MAV_SEVERITY_WARNING,
             "info": m.MAV_SEVERITY_INFO}
 FTP_NAK, FTP_ACK, FTP_FILE_NOT_FOUND = 129, 128, 10
+
+
+def min_sleep_s(speedup: float) -> float:
+    """The loop's shortest sleep at ``speedup`` (wall s): ``MIN_SLEEP_WALL_S``, or less if
+    that would owe the simulation more than one input batch (``MAX_BATCH_S`` simulated)."""
+    return min(MIN_SLEEP_WALL_S, MAX_BATCH_S / speedup)
+
+
+def sleep_plan(now: float, due: float, caught_up: bool, hold_until: float | None,
+               min_sleep: float) -> tuple[float | None, bool]:
+    """What the loop does between two passes: ``(sleep_s, flush_first)``, in wall seconds.
+
+    It sleeps (``sleep_s``; None: it goes on at once) only when it has stepped every tick
+    due (``caught_up``) and the next one falls ``due`` after ``now``: until then, but at
+    least ``min_sleep`` and at most ``MAX_SLEEP_WALL_S``. The queued output leaves first
+    once it has waited its hold (``hold_until``) or if the sleep would end past it.
+    """
+    wait = due - now
+    sleep_s = min(max(wait, min_sleep), MAX_SLEEP_WALL_S) if caught_up and wait > 0 else None
+    flush = hold_until is not None and (
+        now >= hold_until or (sleep_s is not None and now + sleep_s >= hold_until))
+    return sleep_s, flush
 
 
 @dataclass(frozen=True)
@@ -430,7 +453,7 @@ class VehicleServer:
         tick0 = self.sim.tick
         end_tick = None if duration_s is None else tick0 + round(duration_s * rate)
         max_batch = max(1, round(MAX_BATCH_S * rate))
-        min_sleep = min(MIN_SLEEP_WALL_S, MAX_BATCH_S / speed)
+        min_sleep = min_sleep_s(speed)
         next_status = time.monotonic() + status_every_s
         busy = 0.0
         window0 = time.monotonic()
@@ -467,19 +490,14 @@ class VehicleServer:
                     busy, window0 = 0.0, time.monotonic()
                     on_status(self)
                     next_status += status_every_s
-                # Sleep until the next tick is due (min_sleep at least), waking at once on
-                # input; what is queued goes out once it has waited its hold, or before a
-                # sleep that would end past it.
+                # Sleep until the next tick is due, waking at once on input (sleep_plan).
                 due = wall0 + (sim.tick + 1 - tick0) / (speed * rate)
-                now = time.monotonic()
-                wait = due - now
-                sleeping = wait > 0 and sim.tick >= target
-                sleep_s = min(max(wait, min_sleep), 0.05)
-                if hold_until is not None and (now >= hold_until
-                                               or (sleeping and now + sleep_s >= hold_until)):
+                sleep_s, flush = sleep_plan(time.monotonic(), due, sim.tick >= target,
+                                            hold_until, min_sleep)
+                if flush:
                     self.flush()
                     hold_until = None
-                if sleeping:
+                if sleep_s is not None:
                     select.select(socks, [], [], sleep_s)
         finally:
             self.flush()

@@ -136,9 +136,14 @@ class VehicleLink:
 
     def poll(self, timeout_s: float = 0.0, max_messages: int = 10) -> int:
         """Read up to ``max_messages`` waiting messages, waiting up to ``timeout_s`` for
-        the first. Bounded so that a telemetry flood (a simulator at 20x sends ~5000
-        messages a wall second) never holds up the setpoint stream between two reads."""
+        the first, and reading for no longer than that (at least one message).
+
+        Bounded both ways so that telemetry never holds up the setpoint stream: a
+        simulator at 10x sends ~2700 messages a wall second, each costing the bridge
+        ~0.15 ms (decoding and logging), while a setpoint falls due every 2 ms of wall
+        time; callers pass the time left until their next setpoint."""
         self.heartbeat_if_due()
+        deadline = time.monotonic() + timeout_s
         if timeout_s > 0:
             try:
                 select.select([self.conn.fd], [], [], timeout_s)
@@ -154,6 +159,8 @@ class VehicleLink:
                 break
             self._handle(msg)
             n += 1
+            if time.monotonic() >= deadline:
+                break
         return n
 
     def _handle(self, msg) -> None:

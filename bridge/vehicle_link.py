@@ -99,6 +99,7 @@ class VehicleLink:
         self._timesync_sent_ns = 0
         self._last_timesync = -math.inf
         self.interrupt = None   # optional threading.Event: waits end with KeyboardInterrupt
+        self._unread = False    # the last poll stopped before it found nothing to read
 
     # -- time ---------------------------------------------------------------------------
 
@@ -144,18 +145,24 @@ class VehicleLink:
         time; callers pass the time left until their next setpoint."""
         self.heartbeat_if_due()
         deadline = time.monotonic() + timeout_s
-        if timeout_s > 0:
+        # select() sees the socket only: frames of a datagram already read wait in
+        # pymavlink's parser buffer (the vehicle packs ~12 to a datagram), so a poll that
+        # stopped early reads on at once rather than waiting for the next datagram.
+        if timeout_s > 0 and not self._unread:
             try:
                 select.select([self.conn.fd], [], [], timeout_s)
             except (OSError, ValueError):
                 time.sleep(min(timeout_s, 0.01))  # no pollable descriptor on this kind
         n = 0
+        self._unread = True   # until a read finds nothing
         while n < max_messages:
             try:
                 msg = self.conn.recv_match(blocking=False)
             except (OSError, ConnectionError):
+                self._unread = False
                 break  # e.g. ICMP "refused" on udpout before the vehicle is up
             if msg is None:
+                self._unread = False
                 break
             self._handle(msg)
             n += 1

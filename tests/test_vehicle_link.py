@@ -8,20 +8,24 @@ from __future__ import annotations
 
 import select
 import socket
+import types
 
 from pymavlink.dialects.v20 import common as m
 
+import bridge.vehicle_link as vehicle_link
 from bridge.sitl_process import free_udp_port
 from bridge.vehicle_link import VehicleLink
 
 
-def _queue_attitudes(port: int, n: int, link: VehicleLink) -> None:
-    """Send ``n`` ATTITUDE datagrams from system 1/1 and wait until they are readable."""
+def _queue_attitudes(port: int, n: int, link: VehicleLink, per_datagram: int = 1) -> None:
+    """Send ``n`` ATTITUDE frames from system 1/1, ``per_datagram`` to a datagram (as the
+    vehicle packs them), and wait until they are readable."""
     mav = m.MAVLink(None, srcSystem=1, srcComponent=1)
+    frames = [m.MAVLink_attitude_message(1000 + k, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).pack(mav)
+              for k in range(n)]
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        for k in range(n):
-            s.sendto(m.MAVLink_attitude_message(1000 + k, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-                     .pack(mav), ("127.0.0.1", port))
+        for i in range(0, n, per_datagram):
+            s.sendto(b"".join(frames[i:i + per_datagram]), ("127.0.0.1", port))
     assert select.select([link.conn.fd], [], [], 5.0)[0], "nothing arrived"
 
 
@@ -34,6 +38,28 @@ def test_a_poll_with_no_time_left_reads_one_message_and_returns():
         assert link.poll(5.0, max_messages=4) == 4   # time left: up to max_messages
         assert link.poll(5.0) == 5           # the rest, without waiting for more
         assert link.received == 10
+        assert link.clock.last_stamp_s == 1.009
+    finally:
+        link.conn.close()
+
+
+def test_frames_left_in_a_read_datagram_are_read_without_waiting(monkeypatch):
+    port = free_udp_port()
+    link = VehicleLink(f"udpin:127.0.0.1:{port}")
+    waits = []
+
+    def spy_select(rlist, wlist, xlist, timeout):
+        waits.append(timeout)
+        return select.select(rlist, wlist, xlist, timeout)
+
+    monkeypatch.setattr(vehicle_link, "select", types.SimpleNamespace(select=spy_select))
+    try:
+        _queue_attitudes(port, 10, link, per_datagram=10)   # one datagram, ten frames
+        assert link.poll(0.0) == 1
+        # The other nine wait in pymavlink's buffer, where select() cannot see them: the
+        # next poll reads them at once instead of waiting for another datagram.
+        assert link.poll(5.0) == 9 and waits == []
+        assert link.poll(0.01) == 0 and waits == [0.01]   # all read: now it waits
         assert link.clock.last_stamp_s == 1.009
     finally:
         link.conn.close()

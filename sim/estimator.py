@@ -10,9 +10,12 @@ kinematics for the error-state Kalman filter" (2017), built on filterpy:
   error is *global*, a small rotation in NED axes: ``R_true = Exp(dtheta) · R_est``. Its
   first two components are the tilt about north and east, the third the heading error;
   :func:`attitude_error_ned` computes it from two rotations (for NEES and log analysis).
-- **Covariance and updates**: ``filterpy.kalman.KalmanFilter(dim_x=15)`` is the engine;
-  ``ekf.kf.P``, ``x_prior``, ``P_prior``, ``y``, ``S``, ``SI``, ``K`` are its plain public
-  fields after each step. Its ``x`` is the error state: zero between updates, the correction
+- **Covariance and updates**: ``filterpy.kalman.KalmanFilter(dim_x=15)`` is the engine:
+  its ``predict`` propagates P and its ``update`` conditions the alignment; the fusion
+  update is filterpy's Joseph form written out (``Ekf._kalman_update``) to reuse the
+  innovation covariance the gates computed, and sets the same fields. ``ekf.kf.P``,
+  ``x_prior``, ``P_prior``, ``y``, ``S``, ``SI``, ``K`` are its plain public fields after
+  each step. Its ``x`` is the error state: zero between updates, the correction
   ``K y`` right after one (also kept in ``x_post``), injected into the nominal state and
   reset to zero. The ESKF reset Jacobian ``I + [dtheta/2]x`` is dropped, as in EKF2:
   corrections are milliradians, so it changes P by a part in a thousand of one step.
@@ -40,8 +43,8 @@ N are the IMU white-noise densities and K the bias random-walk densities of the
 is what makes its covariance consistent; ``R N Rᵀ = N`` for isotropic noise, so Q needs no
 rotation.
 
-**Corrections.** The measurements waiting for an update are stacked into one filterpy
-``update`` (the same posterior as fusing them in turn, their noises being independent, at
+**Corrections.** The measurements waiting for an update are stacked into one Kalman
+update (the same posterior as fusing them in turn, their noises being independent, at
 the cost of one update instead of several: the 15x15 covariance algebra is most of the
 EKF's time). Each waited up to one update interval, so each is compared with the state at
 its own instant of validity ``t_valid``, ``tau = t_state - t_valid`` earlier. Each is gated
@@ -412,6 +415,7 @@ def _block_idx(r0: int, c0: int) -> list[int]:
 _F_IDX = np.array(_block_idx(3, 6) + _block_idx(3, 12) + _block_idx(6, 9)
                   + [15 * i + i + 3 for i in range(3)]
                   + _block_idx(0, 6) + _block_idx(0, 12) + _block_idx(3, 9))
+_I15 = np.eye(15)  # read only
 # Below this delay the attitude and accel-bias terms of a fix's H are < 1e-5 of the rest.
 _TAU_FULL_H_S = 0.05
 
@@ -889,7 +893,7 @@ class Ekf:
         return ubx * m[0] + uby * m[1] + ubz * m[2]
 
     def _fuse(self, batch: list[_Obs], H: np.ndarray) -> None:
-        """Gate each observation, fuse the accepted ones in one filterpy ``update``.
+        """Gate each observation, fuse the accepted ones in one Kalman update.
 
         ``H`` holds the batch's stacked rows, in order.
         """
@@ -978,7 +982,7 @@ class Ekf:
         K = PHT @ SI
         kf.y, kf.z, kf.S, kf.SI, kf.K = y, y, S, SI, K
         kf.x = kf.x + K @ y
-        I_KH = kf._I - K @ H
+        I_KH = _I15 - K @ H
         kf.P = I_KH @ kf.P @ I_KH.T + K @ R @ K.T
         kf.x_post = kf.x.copy()
         kf.P_post = kf.P.copy()

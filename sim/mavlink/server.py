@@ -424,9 +424,11 @@ class VehicleServer:
     def step(self) -> None:
         """One physics tick plus the telemetry and events it makes due (queued: see
         ``flush``)."""
-        self.sim.step()
-        self._telemetry_due()
-        if self._events_sent < len(self.sim.vehicle.events):
+        sim = self.sim
+        sim.step()
+        if sim.tick >= self._next_due_tick:
+            self._telemetry_due()
+        if self._events_sent < len(sim.vehicle.events):
             self._flush_events()
 
     def flush(self) -> None:
@@ -445,12 +447,11 @@ class VehicleServer:
             status_every_s: float = 1.0) -> None:
         """Serve until ``should_stop()`` (checked every poll) or ``duration_s`` of sim time."""
         sim = self.sim
-        sim_step, events = sim.step, sim.vehicle.events
         socks = [lk.sock for lk in self.links]
         rate = sim.config.physics_rate_hz
         speed = self.config.speedup
         wall0 = time.monotonic()
-        tick0 = self.sim.tick
+        tick0 = sim.tick
         end_tick = None if duration_s is None else tick0 + round(duration_s * rate)
         max_batch = max(1, round(MAX_BATCH_S * rate))
         min_sleep = min_sleep_s(speed)
@@ -471,13 +472,8 @@ class VehicleServer:
                     wall0 += (behind - 1.0) / (speed)
                     target = sim.tick + rate
                 t_busy = time.monotonic()
-                # step(), written out: this runs at every tick.
                 for _ in range(min(max_batch, max(0, target - sim.tick))):
-                    sim_step()
-                    if sim.tick >= self._next_due_tick:
-                        self._telemetry_due()
-                    if self._events_sent < len(events):
-                        self._flush_events()
+                    self.step()
                 self._poll()
                 now = time.monotonic()
                 if hold_until is None and any(lk.pending for lk in self.links):

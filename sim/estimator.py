@@ -971,7 +971,7 @@ class Ekf:
     def _kalman_update(self, y: np.ndarray, H: np.ndarray, R: np.ndarray, PHT: np.ndarray,
                        S: np.ndarray) -> None:
         """filterpy's ``KalmanFilter.update`` (Joseph form), given the P Hᵀ and S the gates
-        already computed: ``update`` would compute both again, a third of its time.
+        already computed (``update`` would compute both again).
 
         The error state is zero before an update, so the innovation is ``y = z``. It sets
         the engine's fields as ``update`` does: ``y``, ``S``, ``SI``, ``K``, ``x``, ``P``,

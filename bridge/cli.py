@@ -2,9 +2,11 @@
 
 Connects to the vehicle (default PX4's offboard API port, ``udpin:127.0.0.1:14540``),
 streams SET_POSITION_TARGET_LOCAL_NED setpoints on the vehicle's clock, and logs
-everything to an MCAP file. Exit status: 0 flown, 2 refused or bad input, 3 the vehicle
-left OFFBOARD, 4 the vehicle was lost or never found, 5/6 a command or wait timed out,
-130 interrupted (the vehicle is left in HOLD, or LAND with ``--on-interrupt land``).
+everything to an MCAP file. Exit status: ``bridge.exit_codes.ExitCode`` (0 flown, 2
+refused or bad input, 3 the vehicle left OFFBOARD, 4 the vehicle was lost or never found,
+5/6 a command or wait timed out, 7 the flight could not be flown correctly (tracking or
+timing past the live limits; the vehicle is left in HOLD), 130 interrupted (the vehicle
+is left in HOLD, or LAND with ``--on-interrupt land``).
 """
 
 from __future__ import annotations
@@ -36,8 +38,43 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--on-interrupt", choices=("hold", "land"), default="hold")
     parser.add_argument("--connect-timeout", type=float, default=20.0, metavar="S",
                         help="give up if no vehicle heartbeat within S wall seconds")
+    add_monitor_arguments(parser)
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress lines")
+
+
+def add_monitor_arguments(parser: argparse.ArgumentParser) -> None:
+    """The live checks' limits (``bridge.flight_monitor``), shared by fly and demo."""
+    from bridge.exit_codes import describe
+    from bridge.flight_monitor import MonitorLimits
+
+    d = MonitorLimits()
+    parser.add_argument("--max-tracking-error", type=float, default=d.tracking_abort_m,
+                        metavar="M", help="end the flight in HOLD (exit 7) when the "
+                        "vehicle's estimate stays farther than M metres from the plan for "
+                        f"{d.sustain_s:g} s (default {d.tracking_abort_m:g}; warns past "
+                        f"{d.tracking_warn_m:g})")
+    parser.add_argument("--max-timing-error", type=float, default=None, metavar="S",
+                        help="end the flight in HOLD (exit 7) when the clock lead or "
+                        "setpoint gaps stay above S vehicle seconds for "
+                        f"{d.sustain_s:g} s (default: the time in which the plan moves the "
+                        "--max-tracking-error, within 0.1..5 s; warns at a quarter of it)")
+    parser.add_argument("--no-startup-check", action="store_true",
+                        help="fly even when the start-up check finds this machine cannot "
+                             "hold the pace (it then only warns)")
+    parser.epilog = f"exit status: {describe()}"
+
+
+def monitor_limits(args: argparse.Namespace):
+    """``MonitorLimits`` from the command line (ValueError on a bad value)."""
+    from bridge.flight_monitor import MonitorLimits
+
+    d = MonitorLimits()
+    timing = args.max_timing_error
+    return MonitorLimits(tracking_warn_m=min(d.tracking_warn_m, args.max_tracking_error),
+                         tracking_abort_m=args.max_tracking_error,
+                         timing_warn_s=None if timing is None else timing / 4,
+                         timing_abort_s=timing)
 
 
 def load_plan(spec: str, method: str, progress):
@@ -70,8 +107,9 @@ def parse_key(text: str | None) -> bytes | None:
 
 
 def print_summary(result, as_json: bool) -> None:
-    summary = {"exit_code": result.code, "message": result.message,
-               "log": str(result.log_path), **result.stats.summary()}
+    summary = {"exit_code": int(result.code), "message": result.message,
+               "log": str(result.log_path), **result.stats.summary(),
+               "live_checks": result.monitor, "startup_check": result.startup}
     if as_json:
         print(json.dumps(summary, indent=2, allow_nan=True))
         return
@@ -84,6 +122,12 @@ def print_summary(result, as_json: bool) -> None:
               f"cm, max {100 * s['tracking_max_m']:.2f} cm; vertical RMS "
               f"{100 * s['vertical_rms_m']:.2f} cm")
         print(f"  estimation (EKF vs truth): RMS {100 * s['estimation_rms_m']:.2f} cm")
+    live = result.monitor
+    if live:
+        print(f"  live checks: tracking worst {100 * live['tracking_worst_m']:.1f} cm, timing "
+              f"worst {1000 * live['timing_worst_s']:.0f} ms, telemetry backlog worst "
+              f"{1000 * live['backlog_worst_s']:.0f} ms (vehicle time); "
+              f"{live['warnings']} warning(s)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -98,6 +142,11 @@ def run(args: argparse.Namespace) -> int:
     if not (0.5 <= args.rate <= 1000.0):
         print("mintime fly: error: --rate must be in 0.5..1000 Hz", file=sys.stderr)
         return 2
+    try:
+        limits = monitor_limits(args)
+    except ValueError as exc:
+        print(f"mintime fly: error: {exc}", file=sys.stderr)
+        return 2
     url = f"udpin:127.0.0.1:{14540 + args.instance}" if args.instance is not None else args.url
     try:
         traj, name, source, text, _ = load_plan(args.plan, args.method, progress)
@@ -106,7 +155,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     config = FlyConfig(rate_hz=args.rate, relative=args.relative, land=not args.no_land,
                        on_interrupt=args.on_interrupt, progress=progress,
-                       connect_timeout_wall_s=args.connect_timeout)
+                       connect_timeout_wall_s=args.connect_timeout, limits=limits,
+                       startup_check=not args.no_startup_check)
     result = fly_session(traj, url, args.log, config, name, source, text,
                          parse_key(args.signing_key))
     if result.code not in (0, 130):

@@ -5,6 +5,12 @@ plans the mission (Table II by default), flies it through the bridge over UDP at
 speed-up, writes ``flight.mcap`` and the plots into ``--out``, prints the summary
 (flight time against the planned time, tracking RMS and max, estimation RMS), and
 stops the vehicle.
+
+The speed-up is one this machine holds: by default (``--speedup auto``) the demo asks
+for 10x, and when the flight's start-up check (``Flight.startup_check``: the bridge's
+and the vehicle's load and the vehicle's clock, measured over the pre-arm stream) finds
+the machine cannot hold it, the vehicle is restarted at the speed-up the check
+measured. A speed-up given explicitly is refused, not lowered (exit 7).
 """
 
 from __future__ import annotations
@@ -14,6 +20,8 @@ import math
 import sys
 import time
 from pathlib import Path
+
+from bridge.cli import add_monitor_arguments
 
 #: The vehicle's offboard-loss timeout (``COM_OF_LOSS_T``, PX4's default 1 s) counts
 #: simulated time, so at a speed-up of X a host that deschedules the bridge for 1/X wall
@@ -28,35 +36,54 @@ def offboard_loss_timeout_s(speedup: float) -> float:
     return max(1.0, speedup * HICCUP_WALL_S)
 
 
+AUTO_SPEEDUP = 10.0   # what --speedup auto asks for first
+AUTO_TRIES = 3
+
+
+def _speedup(text: str) -> float | None:
+    """``--speedup``: a number in 0.1..200, or ``auto`` (None)."""
+    if text == "auto":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number or 'auto': {text!r}") from None
+    if not (math.isfinite(value) and 0.1 <= value <= 200):
+        raise argparse.ArgumentTypeError("must be in 0.1..200, or auto")
+    return value
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mission", default="paper_2d",
                         help="mission file or shipped name (default paper_2d, Table II)")
     parser.add_argument("--method", choices=("accurate", "paper"), default="accurate")
-    parser.add_argument("--speedup", type=float, default=10.0,
-                        help="simulated seconds per wall second (default 10: the 351 s "
-                             "mission takes ~40 s)")
+    parser.add_argument("--speedup", type=_speedup, default=None, metavar="X|auto",
+                        help="simulated seconds per wall second, or auto (default): 10x, "
+                             "or what the start-up check finds this machine holds (the "
+                             "351 s mission takes ~40 s at 10x)")
     parser.add_argument("--profile", default="mocap", help="sensor profile: mocap or gnss")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--rate", type=float, default=50.0, help="setpoint rate (Hz)")
     parser.add_argument("--out", type=Path, default=Path("."),
                         help="output folder for flight.mcap and plots (default .)")
+    add_monitor_arguments(parser)
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
 def run(args: argparse.Namespace) -> int:
-    from bridge.cli import load_plan, print_summary
-    from bridge.flight import FlyConfig
+    from bridge.cli import load_plan, monitor_limits, print_summary
+    from bridge.exit_codes import ExitCode
     from bridge.flight_plot import write_flight_plots
-    from bridge.session import fly_session
-    from bridge.sitl_process import start_sitl
     from planner import PlannerError
 
     def progress(msg: str) -> None:
         print(f"[demo] {msg}", file=sys.stderr, flush=True)
 
-    if not (math.isfinite(args.speedup) and 0.1 <= args.speedup <= 200):
-        print("mintime demo: error: --speedup must be in 0.1..200", file=sys.stderr)
-        return 2
+    try:
+        limits = monitor_limits(args)
+    except ValueError as exc:
+        print(f"mintime demo: error: {exc}", file=sys.stderr)
+        return ExitCode.REFUSED
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     progress(f"planning {args.mission} ({args.method})")
@@ -64,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
         traj, name, source, text, plan = load_plan(args.mission, args.method, None)
     except (PlannerError, OSError) as exc:
         print(f"mintime demo: error: {exc}", file=sys.stderr)
-        return 2
+        return ExitCode.REFUSED
     progress(f"planned {traj.duration_s:.1f} s in {len(traj.segments)} segments")
     try:
         from planner.plots import write_plan_plots
@@ -74,38 +101,63 @@ def run(args: argparse.Namespace) -> int:
     except Exception as exc:  # noqa: BLE001 - plots are a bonus; the flight still goes
         progress(f"warning: plan plots not written: {exc}")
 
-    loss_t = offboard_loss_timeout_s(args.speedup)
-    progress(f"starting the simulated vehicle (speedup {args.speedup:g}x, profile "
-             f"{args.profile}, seed {args.seed}, COM_OF_LOSS_T {loss_t:g} s)")
-    try:
-        vehicle = start_sitl("--profile", args.profile, "--seed", str(args.seed),
-                             "--param", f"COM_OF_LOSS_T={loss_t:g}", speedup=args.speedup)
-    except RuntimeError as exc:
-        print(f"mintime demo: error: {exc}", file=sys.stderr)
-        return 4
+    auto = args.speedup is None
+    speedup = AUTO_SPEEDUP if auto else args.speedup
     t0 = time.monotonic()
-    try:
-        progress(f"vehicle up ({vehicle.banner}); flying over {vehicle.url}")
-        config = FlyConfig(rate_hz=args.rate, progress=progress)
-        result = fly_session(traj, vehicle.url, out / "flight.mcap", config, name, source,
-                             text, extra_metadata={"seed": args.seed, "profile": args.profile,
-                                                   "speedup": args.speedup,
-                                                   "com_of_loss_t_s": loss_t,
-                                                   "vehicle": vehicle.banner})
-    finally:
-        vehicle.stop()
+    for attempt in range(AUTO_TRIES if auto else 1):
+        result = _fly(args, traj, name, source, text, speedup, limits, progress)
+        if result is None:
+            return ExitCode.VEHICLE_LOST
+        holdable = result.startup.get("holdable_speedup")
+        if not (auto and result.code == ExitCode.DEGRADED and result.phase == "pre-stream"
+                and holdable and holdable < speedup and attempt + 1 < AUTO_TRIES):
+            break
+        progress(f"{result.message}: flying at {holdable:g}x instead")
+        speedup = holdable
     wall = time.monotonic() - t0
+    if result.code == ExitCode.DEGRADED and result.phase == "pre-stream" and not auto:
+        result.message += f" (run with --speedup auto, or --speedup {holdable:g})" \
+            if holdable else ""
     try:
         files = write_flight_plots(traj, result.stats, out / "plots", name)
         progress(f"{len(files)} flight plots written to {out / 'plots'}")
     except Exception as exc:  # noqa: BLE001
         progress(f"warning: flight plots not written: {exc}")
-    if result.code not in (0,):
+    if result.code != ExitCode.OK:
         print(f"mintime demo: error: {result.message}", file=sys.stderr)
     print_summary(result, args.json)
     if not args.json:
         print(f"  wall time {wall:.1f} s for {traj.duration_s:.0f} s of plan at "
-              f"{args.speedup:g}x")
+              f"{speedup:g}x")
         print(f"  the whole analysis: mintime analyze {out / 'flight.mcap'} --report "
               f"{out / 'report.html'}")
     return result.code
+
+
+def _fly(args, traj, name, source, text, speedup: float, limits, progress):
+    """One vehicle, one flight at ``speedup``: the SessionResult, or None when the
+    vehicle did not start."""
+    from bridge.flight import FlyConfig
+    from bridge.session import fly_session
+    from bridge.sitl_process import start_sitl
+
+    loss_t = offboard_loss_timeout_s(speedup)
+    progress(f"starting the simulated vehicle (speedup {speedup:g}x, profile "
+             f"{args.profile}, seed {args.seed}, COM_OF_LOSS_T {loss_t:g} s)")
+    try:
+        vehicle = start_sitl("--profile", args.profile, "--seed", str(args.seed),
+                             "--param", f"COM_OF_LOSS_T={loss_t:g}", speedup=speedup)
+    except RuntimeError as exc:
+        print(f"mintime demo: error: {exc}", file=sys.stderr)
+        return None
+    try:
+        progress(f"vehicle up ({vehicle.banner}); flying over {vehicle.url}")
+        config = FlyConfig(rate_hz=args.rate, progress=progress, limits=limits,
+                           startup_check=not args.no_startup_check)
+        return fly_session(traj, vehicle.url, args.out / "flight.mcap", config, name, source,
+                           text, extra_metadata={"seed": args.seed, "profile": args.profile,
+                                                 "speedup": speedup,
+                                                 "com_of_loss_t_s": loss_t,
+                                                 "vehicle": vehicle.banner})
+    finally:
+        vehicle.stop()

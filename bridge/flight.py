@@ -2,15 +2,24 @@
 
 Sequence (``fly``): wait for the vehicle → pre-flight checks (ready to arm, position
 valid, the plan starts where the vehicle is, the plan within the vehicle's limits) →
-stream setpoints at the start pose for at least 1 s → arm → OFFBOARD → climb to and
-settle at the start pose (a 2D plan is flown at its altitude) → fly the plan on the
+stream setpoints at the start pose for at least 1 s (vehicle) and 1.5 s (wall), and
+check that this machine holds the pace (``startup_check``) → arm → OFFBOARD → climb to
+and settle at the start pose (a 2D plan is flown at its altitude) → fly the plan on the
 vehicle's clock → HOLD → LAND → disarmed.
+
+Holding a pose (the start, the end) streams the pose at rest: the plan's position and
+yaw with zero velocity, acceleration and yaw rate (``at_rest``). The plan's own t = 0
+sample carries the acceleration and yaw-rate feed-forward of its first instant, which
+at a real vehicle's limits (2 m/s²) pushed the vehicle off the very pose it was asked
+to settle at (issue #16). The plan then starts from that rest state: position and yaw
+continuous, velocity within the plan's start speed.
 
 Setpoints go out at ``rate_hz`` of *vehicle* time, each indexed by the vehicle's
 clock (``bridge.vehicle_clock``), so the flight is right at any simulator speed-up.
 Watching: leaving OFFBOARD (a failsafe, a GCS taking over) stops the stream; a lost
-heartbeat ends the flight; both are reported and raise FlightError with an exit code.
-Ctrl-C sends HOLD (or LAND) and re-raises.
+heartbeat ends the flight; tracking or timing past the limits of
+``bridge.flight_monitor`` end it in HOLD; each is reported and raises FlightError with
+an ``ExitCode``. Ctrl-C sends HOLD (or LAND) and re-raises.
 """
 
 from __future__ import annotations
@@ -25,6 +34,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as m
 
+from bridge.exit_codes import ExitCode
+from bridge.flight_monitor import FlightMonitor, MonitorLimits
 from bridge.setpoints import setpoint_message
 from bridge.vehicle_link import (
     HOLD_MODE,
@@ -50,9 +61,27 @@ EXECUTION_SCHEMA = {
 class FlightError(Exception):
     """The flight could not go on; ``code`` is the process exit status to use."""
 
-    def __init__(self, message: str, code: int = 1) -> None:
+    def __init__(self, message: str, code: int = ExitCode.FAILED) -> None:
         super().__init__(message)
-        self.code = code
+        self.code = ExitCode(code)
+
+
+class _Degraded(Exception):
+    """The monitor's verdict inside the flight loop: end in HOLD (``Flight.run``)."""
+
+
+def plan_speed_m_s(trajectory) -> float:
+    """The plan's top speed (m/s), sampled at 10 Hz."""
+    t = np.linspace(0.0, trajectory.duration_s, max(2, int(trajectory.duration_s * 10)))
+    return float(np.max(np.linalg.norm(trajectory.sample(t).vel_ned_m_s, axis=1)))
+
+
+def at_rest(sample):
+    """``sample``'s pose at rest: its position and yaw, zero velocity, acceleration and
+    yaw rate (what holding a pose streams)."""
+    zero = np.zeros(3)
+    return dataclasses.replace(sample, vel_m_s=zero, acc_m_s2=zero, yaw_rate_rad_s=0.0,
+                               pitch_rate_rad_s=0.0, speed_m_s=0.0, accel_m_s2=0.0)
 
 
 @dataclass
@@ -71,6 +100,13 @@ class FlyConfig:
     connect_timeout_wall_s: float = 20.0
     ready_timeout_wall_s: float = 60.0
     max_start_offset_m: float = 1.0
+    #: wall seconds the pre-arm stream lasts at least: the start-up check's window
+    startup_window_wall_s: float = 1.5
+    #: refuse to fly when the start-up window shows this machine cannot hold the pace
+    startup_check: bool = True
+    #: the bridge's own share of one core above which the start-up check refuses
+    startup_bridge_load_max: float = 0.85
+    limits: MonitorLimits = field(default_factory=MonitorLimits)
     relative: bool = False
     on_interrupt: str = "hold"
     progress: Callable[[str], None] | None = None
@@ -123,6 +159,10 @@ class Flight:
         self.traj = trajectory
         self.cfg = config or FlyConfig()
         self.stats = FlightStats(planned_s=trajectory.duration_s)
+        self.monitor = FlightMonitor(self.cfg.limits, plan_speed_m_s(trajectory))
+        #: what the start-up check measured (bridge load, vehicle load and clock rate)
+        self.startup: dict = {}
+        self._next_watch = -math.inf
         self.offset_ne = (0.0, 0.0)
         self.phase = "connecting"
         self._t0_vehicle: float | None = None
@@ -160,7 +200,29 @@ class Flight:
             raise KeyboardInterrupt
         if self.link.heartbeat_age_s() > self.cfg.heartbeat_timeout_wall_s:
             raise FlightError(f"lost the vehicle: no heartbeat for "
-                              f"{self.link.heartbeat_age_s():.1f} s (during {self.phase})", 4)
+                              f"{self.link.heartbeat_age_s():.1f} s (during {self.phase})",
+                              ExitCode.VEHICLE_LOST)
+
+    def _watch(self) -> None:
+        """The monitor's timing sample and verdict, every 20 ms of wall time at most."""
+        now_wall = time.monotonic()
+        if now_wall < self._next_watch:
+            return
+        self._next_watch = now_wall + 0.02
+        link, mon = self.link, self.monitor
+        clock = link.clock
+        t = clock.now()
+        mon.link_timing(t, link.max_backlog_s, link.max_clock_lead_s, clock.rate)
+        link.max_backlog_s = link.max_clock_lead_s = 0.0
+        for line in mon.warnings_due():
+            self.event(f"{line} during {self.phase}", "warning")
+        if clock.rate_fitted:
+            pace = mon.vehicle_pace(clock.rate, link.state.load)
+            if pace:
+                self.event(pace, "warning")
+        reason = mon.abort_reason(t)
+        if reason:
+            raise _Degraded(reason)
 
     def _check_offboard(self) -> None:
         st = self.link.state
@@ -168,7 +230,8 @@ class Flight:
             texts = "; ".join(t for _, _, t in list(st.statustexts)[-3:])
             raise FlightError(f"the vehicle left OFFBOARD (now {st.mode_name}) during "
                               f"{self.phase}; setpoint stream stopped"
-                              + (f" (vehicle says: {texts})" if texts else ""), 3)
+                              + (f" (vehicle says: {texts})" if texts else ""),
+                              ExitCode.LEFT_OFFBOARD)
 
     def _vehicle_state(self) -> str:
         """What the vehicle last said of itself, for an error message."""
@@ -197,21 +260,23 @@ class Flight:
             result, reason = self.link.command(command, *params,
                                                while_waiting=self._keepalive)
         except LinkError as exc:
-            raise FlightError(f"{what}: {exc}", 5) from None
+            raise FlightError(f"{what}: {exc}", ExitCode.COMMAND_TIMEOUT) from None
         if result != m.MAV_RESULT_ACCEPTED:
             raise FlightError(f"{what} refused by the vehicle: {RESULT_NAMES.get(result, result)}"
-                              + (f" ({reason})" if reason else ""), 2)
+                              + (f" ({reason})" if reason else ""), ExitCode.REFUSED)
         self.event(f"{what}: accepted")
 
     # -- the sequence -------------------------------------------------------------------
 
     def _start_sample(self):
-        return self.traj.sample(0.0)
+        """The start pose at rest: what the vehicle holds before the plan starts."""
+        return at_rest(self.traj.sample(0.0))
 
     def _send(self, sample, t_vehicle: float) -> None:
         self.link.send(setpoint_message(sample, int(t_vehicle * 1000), self.offset_ne,
                                         self.link.target))
         self.stats.setpoints += 1
+        self.monitor.setpoint_sent(t_vehicle, 1.0 / self.cfg.rate_hz)
 
     def _stream_hold(self, sample, until: Callable[[], bool], timeout_s: float,
                      what: str, watch_offboard: bool = True) -> None:
@@ -223,7 +288,7 @@ class Flight:
             now = link.clock.now()
             if now > t_end:
                 raise FlightError(f"timed out after {timeout_s:g} s (vehicle time) "
-                                  f"waiting for {what}", 6)
+                                  f"waiting for {what}", ExitCode.WAIT_TIMEOUT)
             if now >= next_t:
                 self._send(sample, now)
                 next_t += period
@@ -232,6 +297,7 @@ class Flight:
             self._check_link()
             if watch_offboard:
                 self._check_offboard()
+            self._watch()
             link.poll(max(0.0, min(0.02, link.clock.wall_delay(next_t - link.clock.now()))))
 
     def preflight(self) -> None:
@@ -251,9 +317,13 @@ class Flight:
             link.wait_for(lambda: link.state.prearm_ok, cfg.ready_timeout_wall_s,
                           "the vehicle to be ready to arm (SYS_STATUS pre-arm check)")
         except LinkError as exc:
-            raise FlightError(str(exc), 4) from None
+            raise FlightError(str(exc), ExitCode.VEHICLE_LOST) from None
         if link.state.armed:
-            raise FlightError("the vehicle is already armed: refusing to take it over", 2)
+            raise FlightError("the vehicle is already armed: refusing to take it over",
+                              ExitCode.REFUSED)
+        # A simulator announces its speed-up (PX4 SITL's PX4_SIM_SPEED_FACTOR); a real
+        # vehicle has none, and its clock is not compared with one.
+        self.monitor.announced_speedup = link.read_param("SIM_SPEED_FACTOR")
         self._check_limits()
         start = self._start_sample()
         pos = link.state.pos_ned_m
@@ -266,7 +336,8 @@ class Flight:
                 f"the plan starts at N {float(start.pos_ned_m[0]):.2f} E "
                 f"{float(start.pos_ned_m[1]):.2f} m but the vehicle is at N {pos[0]:.2f} E "
                 f"{pos[1]:.2f} m ({math.hypot(*off):.2f} m away, more than "
-                f"{cfg.max_start_offset_m:g} m); move it or fly with --relative", 2)
+                f"{cfg.max_start_offset_m:g} m); move it or fly with --relative",
+                ExitCode.REFUSED)
 
     def _check_limits(self) -> None:
         """The plan's demands within what the vehicle says it can do (tilt, speed)."""
@@ -285,10 +356,11 @@ class Flight:
             return
         if tilt is not None and tilt_needed > tilt:
             raise FlightError(f"the plan needs {math.degrees(tilt_needed):.1f} deg of tilt; "
-                              f"the vehicle allows {math.degrees(tilt):.1f} deg", 2)
+                              f"the vehicle allows {math.degrees(tilt):.1f} deg",
+                              ExitCode.REFUSED)
         if vmax is not None and speed > vmax:
             raise FlightError(f"the plan flies at up to {speed:.2f} m/s; the vehicle allows "
-                              f"{vmax:.2f} m/s (MPC_XY_VEL_MAX)", 2)
+                              f"{vmax:.2f} m/s (MPC_XY_VEL_MAX)", ExitCode.REFUSED)
         self.event(f"limits ok: the plan needs {math.degrees(tilt_needed):.2f} deg of tilt"
                    + (f" (vehicle {math.degrees(tilt):.0f} deg)" if tilt is not None else "")
                    + f", {speed:.2f} m/s")
@@ -297,10 +369,18 @@ class Flight:
         link, cfg = self.link, self.cfg
         start = self._start_sample()
         self.phase = "pre-stream"
-        t_stream = link.clock.now()
-        self._stream_hold(start, lambda: link.clock.now() - t_stream >= cfg.pre_stream_s,
-                          cfg.pre_stream_s + 5.0, "the pre-arm setpoint stream",
-                          watch_offboard=False)
+        t_stream, wall0, cpu0 = link.clock.now(), time.monotonic(), time.process_time()
+        aborted = None
+        try:
+            self._stream_hold(start, lambda: link.clock.now() - t_stream >= cfg.pre_stream_s
+                              and time.monotonic() - wall0 >= cfg.startup_window_wall_s,
+                              cfg.pre_stream_s + 5.0
+                              + cfg.startup_window_wall_s * link.clock.rate,
+                              "the pre-arm setpoint stream", watch_offboard=False)
+        except _Degraded as exc:  # nothing is armed yet: this is the start-up check's
+            aborted = str(exc)
+        self.startup_check((time.process_time() - cpu0) / (time.monotonic() - wall0),
+                           aborted)
         self._holding = start  # PX4 needs a fresh setpoint when OFFBOARD is asked for
         self._command("arm", m.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         self._send(start, link.clock.now())
@@ -308,6 +388,63 @@ class Flight:
         self.phase = "switching to OFFBOARD"
         self._stream_hold(start, lambda: link.state.custom_mode == OFFBOARD_MODE, 3.0,
                           "the heartbeat to show OFFBOARD", watch_offboard=False)
+
+    def startup_check(self, bridge_load: float, aborted: str | None = None) -> None:
+        """Refuse to arm when the pre-arm stream shows this machine cannot hold the pace.
+
+        Measured over the pre-arm stream (at least ``startup_window_wall_s`` of wall time,
+        telemetry in, setpoints out, everything logged, as in flight): the bridge's own
+        CPU share (``bridge_load``, of one core), the vehicle's loop load (SYS_STATUS),
+        its clock rate against the speed-up it announced, and the monitor's timing error.
+        ``aborted``: the monitor's verdict if it ended the window early. Raises
+        FlightError(DEGRADED) naming what is short and a speed-up that would hold.
+        """
+        link, cfg, mon = self.link, self.cfg, self.monitor
+        announced = mon.announced_speedup
+        rate = link.clock.rate if link.clock.rate_fitted else None
+        vehicle_load = link.state.load
+        self.startup = {"bridge_load": bridge_load, "vehicle_load": vehicle_load,
+                        "clock_rate": rate, "announced_speedup": announced,
+                        "timing_worst_s": mon.timing.worst, "backlog_worst_s": mon.backlog.worst}
+        short = [aborted] if aborted else []
+        if bridge_load > cfg.startup_bridge_load_max:
+            short.append(f"the bridge needs {100 * bridge_load:.0f} % of a core")
+        if vehicle_load is not None and vehicle_load > mon.limits.vehicle_load_warn:
+            short.append(f"the vehicle's loop is {100 * vehicle_load:.0f} % busy")
+        if announced and rate is not None and rate < mon.limits.vehicle_rate_warn * announced:
+            short.append(f"the vehicle's clock runs at {rate:.1f}x of {announced:g}x")
+        for fig in (mon.timing, mon.backlog):
+            if fig.worst > fig.warn:
+                short.append(f"{fig.name} {fig.worst:.3f} s (vehicle) already")
+        pace = (f"bridge {100 * bridge_load:.0f} % of a core"
+                + (f", vehicle {100 * vehicle_load:.0f} % busy" if vehicle_load is not None
+                   else "") + (f", vehicle clock {rate:.1f}x" if rate is not None else ""))
+        self.startup["holdable_speedup"] = holdable = self._holdable_speedup()
+        if not short or (not cfg.startup_check and not aborted):
+            self.event(f"start-up check: {pace}" + (f" (would refuse: {'; '.join(short)})"
+                                                     if short else ""),
+                       "warning" if short else "info")
+            return
+        hint = (f"; about {holdable:g}x would hold here" if holdable is not None else "")
+        raise FlightError(f"start-up check: this machine cannot hold the pace of this flight "
+                          f"({'; '.join(short)}){hint}", ExitCode.DEGRADED)
+
+    def _holdable_speedup(self) -> float | None:
+        """The speed-up the start-up figures say this machine holds with margin (75 % of
+        a core for each of the bridge and the vehicle), or None for a real vehicle."""
+        st = self.startup
+        announced = st["announced_speedup"]
+        if not announced:
+            return None
+        scale = [0.75 / st["bridge_load"]] if st["bridge_load"] > 0 else []
+        if st["vehicle_load"]:
+            scale.append(0.75 / st["vehicle_load"])
+        if st["clock_rate"] is not None:
+            scale.append(0.9 * st["clock_rate"] / announced)
+        if not scale:
+            return None
+        x = announced * min(scale)
+        return max(0.5, math.floor(x) if x >= 2 else round(x, 1))
 
     def climb_to_start(self) -> None:
         link, cfg = self.link, self.cfg
@@ -366,6 +503,7 @@ class Flight:
                                   float(ref[1]) + self.offset_ne[1], float(ref[2]))))
                 self._check_link()
                 self._check_offboard()
+                self._watch()
                 link.poll(max(0.0, min(0.02, link.clock.wall_delay(
                     t0 + k * period - link.clock.now()))))
         finally:
@@ -375,10 +513,23 @@ class Flight:
                    f"{self.traj.duration_s:.1f} s)")
 
     def _measure(self, msg, _wall) -> None:
-        """Tracking and estimation errors from SIM_STATE (truth) and the estimate."""
-        if msg.get_type() != "SIM_STATE" or self._t0_vehicle is None:
+        """The live tracking check from the estimate (LOCAL_POSITION_NED, at its stamp);
+        tracking and estimation errors from SIM_STATE (truth) and the estimate."""
+        kind = msg.get_type()
+        if self._t0_vehicle is None:
             return
         st = self.link.state
+        if kind == "LOCAL_POSITION_NED":
+            t_plan = st.pos_stamp_s - self._t0_vehicle
+            if 0.0 <= t_plan <= self.traj.duration_s:
+                ref = self.traj.sample(t_plan).pos_ned_m
+                err = math.dist(st.pos_ned_m, (float(ref[0]) + self.offset_ne[0],
+                                               float(ref[1]) + self.offset_ne[1],
+                                               float(ref[2])))
+                self.monitor.tracking_error(st.pos_stamp_s, err, t_plan)
+            return
+        if kind != "SIM_STATE":
+            return
         truth, stamp = st.truth_ned_m, st.truth_stamp_s
         if truth is None or stamp is None:
             return
@@ -401,23 +552,14 @@ class Flight:
         self.phase = "hold"
         # The stream goes on (the end pose, at rest) until HOLD is acknowledged: a HOLD
         # lost on the link must not leave the vehicle to its offboard-loss failsafe.
-        end = self.traj.sample(self.traj.duration_s)
-        zero = np.zeros(3)
-        self._holding = dataclasses.replace(end, vel_m_s=zero, acc_m_s2=zero,
-                                            yaw_rate_rad_s=0.0)
-        self._keepalive_next = -math.inf
-        try:
-            self._command("HOLD", m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                          4, 3)
-        finally:
-            self._holding = None  # HOLD is the vehicle's own: the stream ends here
+        self._hold(at_rest(self.traj.sample(self.traj.duration_s)))
         t_hold = link.clock.now()
         try:
             link.wait_for(lambda: link.clock.now() - t_hold >= cfg.hold_s and
                           link.state.custom_mode == HOLD_MODE,
                           cfg.hold_s / max(link.clock.rate, 1e-3) + 10.0, "HOLD")
         except LinkError as exc:
-            raise FlightError(str(exc), 6) from None
+            raise FlightError(str(exc), ExitCode.WAIT_TIMEOUT) from None
         if not cfg.land:
             return
         self.phase = "landing"
@@ -426,8 +568,33 @@ class Flight:
             link.wait_for(lambda: not link.state.armed, cfg.land_timeout_s / max(
                 link.clock.rate, 1e-3) + 10.0, "touchdown and disarm")
         except LinkError as exc:
-            raise FlightError(f"{exc} ({self._vehicle_state()})", 6) from None
+            raise FlightError(f"{exc} ({self._vehicle_state()})", ExitCode.WAIT_TIMEOUT) \
+                from None
         self.event("landed and disarmed")
+
+    def _hold(self, pose) -> None:
+        """HOLD, streaming ``pose`` (at rest) until it is acknowledged: a HOLD lost on the
+        link must not leave the vehicle to its offboard-loss failsafe."""
+        self._holding = pose
+        self._keepalive_next = -math.inf
+        try:
+            self._command("HOLD", m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                          4, 3)
+        finally:
+            self._holding = None  # HOLD is the vehicle's own: the stream ends here
+            self.monitor.stream_paused()
+
+    def _end_degraded(self, reason: str) -> None:
+        """The monitor's abort: HOLD where the vehicle is, then FlightError(DEGRADED)."""
+        self.event(f"{reason}: ending the flight in HOLD", "error")
+        self.phase = "hold (flight degraded)"
+        self.link.interrupt = None
+        try:
+            self._command("HOLD", m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                          4, 3)
+        except FlightError as exc:
+            reason += f"; HOLD failed too: {exc}"
+        raise FlightError(reason, ExitCode.DEGRADED)
 
     def run(self) -> FlightStats:
         """The whole sequence; FlightError on anything that stops it."""
@@ -438,6 +605,12 @@ class Flight:
             self.climb_to_start()
             self.fly_plan()
             self.hold_and_land()
+        except _Degraded as exc:
+            try:
+                self._end_degraded(str(exc))
+            except FlightError as err:
+                self.event(str(err), "error")
+                raise
         except KeyboardInterrupt:
             self._interrupted()
             raise

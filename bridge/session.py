@@ -13,11 +13,12 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from bridge.exit_codes import ExitCode
 from bridge.flight import Flight, FlightError, FlightStats, FlyConfig
 from bridge.flight_log import FlightLog
 from bridge.schemas import foxglove_time, pose
@@ -34,10 +35,15 @@ _MISSION_SCHEMA = {"title": "mintime.mission", "type": "object",
 
 @dataclass
 class SessionResult:
-    code: int
+    code: ExitCode
     message: str
     stats: FlightStats
     log_path: Path
+    #: the live checks' figures (``FlightMonitor.summary``) and the start-up check's
+    monitor: dict = field(default_factory=dict)
+    startup: dict = field(default_factory=dict)
+    #: where the flight was when it ended (``Flight.phase``: "pre-stream", "the plan", ...)
+    phase: str = ""
 
 
 def _versions() -> dict[str, str]:
@@ -110,21 +116,30 @@ def fly_session(trajectory, url: str, log_path: str | Path, config: FlyConfig,
         try:
             link = VehicleLink(url, log=log, signing_key=signing_key)
         except LinkError as exc:
-            return SessionResult(2, str(exc), stats, Path(log_path))
+            return SessionResult(ExitCode.REFUSED, str(exc), stats, Path(log_path))
+        flight = Flight(link, trajectory, config)
+        stats = flight.stats
+
+        def result(code: ExitCode, message: str) -> SessionResult:
+            return SessionResult(code, message, stats, Path(log_path),
+                                 flight.monitor.summary(), flight.startup, flight.phase)
+
         try:
-            flight = Flight(link, trajectory, config)
-            stats = flight.stats
-            try:
-                flight.run()
-            except FlightError as exc:
-                return SessionResult(exc.code, str(exc), stats, Path(log_path))
-            except KeyboardInterrupt:
-                return SessionResult(130, f"interrupted: vehicle sent to "
-                                          f"{config.on_interrupt.upper()}", stats,
-                                     Path(log_path))
-            return SessionResult(0, "flight complete", stats, Path(log_path))
+            flight.run()
+        except FlightError as exc:
+            return result(exc.code, str(exc))
+        except KeyboardInterrupt:
+            return result(ExitCode.INTERRUPTED, f"interrupted: vehicle sent to "
+                                                f"{config.on_interrupt.upper()}")
         finally:
             link.close()
+        mon = flight.monitor
+        if mon.warnings:
+            return result(ExitCode.OK, f"flight complete, with {mon.warnings} warning(s): "
+                                       f"tracking worst {mon.tracking.worst:.3f} m, timing "
+                                       f"worst {mon.timing.worst:.3f} s, backlog worst "
+                                       f"{mon.backlog.worst:.3f} s (see the log's events)")
+        return result(ExitCode.OK, "flight complete")
     finally:
         log.close()
         if previous is not None:

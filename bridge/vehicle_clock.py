@@ -37,6 +37,7 @@ class VehicleClock:
         self.window_s = window_s
         self._bins: deque[list[float]] = deque()   # [bin index, wall_s, vehicle_s]
         self.rate = 1.0                            # vehicle seconds per wall second
+        self.rate_fitted = False                   # rate is still the 1.0 guess until then
         self.last_stamp_s: float | None = None
         self._offset = -math.inf                   # max over the bins of v − r·w
 
@@ -46,6 +47,7 @@ class VehicleClock:
         if self.last_stamp_s is not None and vehicle_s + 1.0 < self.last_stamp_s:
             self._bins.clear()  # the vehicle rebooted: its clock restarted
             self._offset = -math.inf
+            self.rate_fitted = False
         self.last_stamp_s = vehicle_s
         bins, r = self._bins, self.rate
         if bins and wall_s < bins[-1][1]:
@@ -80,6 +82,7 @@ class VehicleClock:
                 slope = sum((w - mw) * (v - mv) for w, v in pts) / sww
                 if slope > 0.0:
                     self.rate = slope
+                    self.rate_fitted = True
         r = self.rate
         self._offset = max(v - r * w for _, w, v in bins)
 

@@ -13,6 +13,9 @@ from __future__ import annotations
 import math
 import os
 import select
+import socket
+import struct
+import sys
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -53,6 +56,7 @@ class VehicleState:
     system_status: int = 0
     landed_state: int = 0
     prearm_ok: bool = False
+    load: float | None = None       # SYS_STATUS.load: share of the vehicle's loop busy
     pos_ned_m: tuple[float, float, float] | None = None
     vel_ned_m_s: tuple[float, float, float] | None = None
     pos_stamp_s: float | None = None
@@ -99,7 +103,16 @@ class VehicleLink:
         self._timesync_sent_ns = 0
         self._last_timesync = -math.inf
         self.interrupt = None   # optional threading.Event: waits end with KeyboardInterrupt
-        self._unread = False    # the last poll stopped before it found nothing to read
+        #: messages read but not yet handled, with their arrival times (monotonic s)
+        self._inbox: deque = deque()
+        #: the kernel stamps datagrams on arrival (UDP on Linux); None: stamped when read
+        self._timestamps = _enable_timestamps(self.conn)
+        #: the worst, since the caller last reset them: wall seconds a message waited
+        #: between its arrival and its handling (the bridge's backlog), and vehicle
+        #: seconds the clock estimate stood ahead of a stamp at its arrival
+        self.max_backlog_s = 0.0
+        self.max_clock_lead_s = 0.0
+        self._last_stamp_s: float | None = None   # of the last vehicle message handled
 
     # -- time ---------------------------------------------------------------------------
 
@@ -109,7 +122,7 @@ class VehicleLink:
             stamp = _stamp_s(msg)
             if stamp is not None:
                 return int(stamp * 1e9)
-        last = self.clock.last_stamp_s
+        last = self._last_stamp_s
         return int(last * 1e9) if last is not None else 0
 
     # -- sending ------------------------------------------------------------------------
@@ -136,44 +149,110 @@ class VehicleLink:
     # -- receiving ----------------------------------------------------------------------
 
     def poll(self, timeout_s: float = 0.0, max_messages: int = 10) -> int:
-        """Read up to ``max_messages`` waiting messages, waiting up to ``timeout_s`` for
+        """Handle up to ``max_messages`` waiting messages, waiting up to ``timeout_s`` for
         the first, and reading for no longer than that (at least one message).
 
-        Bounded both ways so that telemetry never holds up the setpoint stream: a
-        simulator at 10x sends ~2700 messages a wall second, each costing the bridge
-        ~0.15 ms (decoding and logging), while a setpoint falls due every 2 ms of wall
-        time; callers pass the time left until their next setpoint."""
+        Bounded both ways so that telemetry never holds up the setpoint stream: at a
+        high speed-up the vehicle sends thousands of messages a wall second, each costing
+        the bridge its decoding and logging, while a setpoint falls due every few wall
+        milliseconds; callers pass the time left until their next setpoint. What is not
+        handled waits in the socket, and its arrival time is the kernel's
+        (``_read_datagram``), so a backlog never makes the vehicle's clock look late."""
         self.heartbeat_if_due()
         deadline = time.monotonic() + timeout_s
-        # select() sees the socket only: frames of a datagram already read wait in
-        # pymavlink's parser buffer (the vehicle packs ~12 to a datagram), so a poll that
-        # stopped early reads on at once rather than waiting for the next datagram.
-        if timeout_s > 0 and not self._unread:
+        # select() sees the socket only: frames of a datagram already read wait in the
+        # inbox (the vehicle packs a dozen to a datagram), so a poll that stopped early
+        # handles them at once rather than waiting for the next datagram.
+        if timeout_s > 0 and not self._inbox:
             try:
                 select.select([self.conn.fd], [], [], timeout_s)
             except (OSError, ValueError):
                 time.sleep(min(timeout_s, 0.01))  # no pollable descriptor on this kind
         n = 0
-        self._unread = True   # until a read finds nothing
+        inbox = self._inbox
         while n < max_messages:
-            try:
-                msg = self.conn.recv_match(blocking=False)
-            except (OSError, ConnectionError):
-                self._unread = False
-                break  # e.g. ICMP "refused" on udpout before the vehicle is up
-            if msg is None:
-                self._unread = False
+            if not inbox and not self._read_datagram():
                 break
-            self._handle(msg)
+            msg, arrival = inbox.popleft()
+            self._handle(msg, arrival)
             n += 1
             if time.monotonic() >= deadline:
                 break
         return n
 
-    def _handle(self, msg) -> None:
+    def _read_datagram(self) -> bool:
+        """Read what one datagram holds into the inbox, each message with its arrival
+        time (monotonic s); False when nothing is waiting.
+
+        On UDP the arrival is the kernel's receive stamp (SO_TIMESTAMPNS), not the time
+        Python got round to reading: a bridge that falls behind the vehicle's telemetry
+        reads old messages, and stamped with the time of reading they would tell the
+        vehicle clock (``VehicleClock``) that the vehicle is as far behind. That lag, up
+        to a second of wall time, was why Table III diverged at 20x (issue #15): every
+        setpoint was indexed ~20 vehicle seconds late. Other link kinds (TCP, serial)
+        are read through pymavlink, stamped when read."""
+        conn = self.conn
+        if self._timestamps is None:
+            try:
+                msg = conn.recv_match(blocking=False)
+            except (OSError, ConnectionError):
+                return False  # e.g. ICMP "refused" on udpout before the vehicle is up
+            if msg is None:
+                return False
+            self._arrived([msg], time.monotonic())
+            return True
+        while True:
+            try:
+                data, ancillary, _flags, addr = conn.port.recvmsg(65535, _CMSG_SPACE)
+            except (BlockingIOError, InterruptedError):
+                return False
+            except OSError:
+                return False  # ICMP "refused" on udpout before the vehicle is up
+            arrival = None
+            for level, kind, value in ancillary:
+                if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(value) >= 16:
+                    sec, nsec = _TIMESPEC.unpack_from(value)
+                    # the kernel's stamp is CLOCK_REALTIME; the link's clock is monotonic
+                    arrival = sec + nsec * 1e-9 - (time.time() - time.monotonic())
+            if arrival is None:
+                arrival = time.monotonic()
+            if conn.udp_server:  # pymavlink's udpin answers whoever spoke (its write())
+                conn.clients.add(addr)
+                conn.clients_last_alive[addr] = time.time()
+            try:
+                msgs = conn.mav.parse_buffer(data) or []
+            except Exception:  # noqa: BLE001 - pymavlink raises bare errors on odd input
+                msgs = []
+            if msgs:
+                self._arrived(msgs, arrival)
+                return True
+
+    def _arrived(self, msgs: list, arrival: float) -> None:
+        """Messages of one datagram: their stamps to the clock at their arrival, then to
+        the inbox. The clock lead is measured on the datagram's freshest stamp: the
+        vehicle packs what one loop pass made, older stamps first."""
+        clock, newest = self.clock, None
+        for msg in msgs:
+            if msg.get_srcSystem() == self.target and \
+                    msg.get_srcComponent() == AUTOPILOT_COMPONENT:
+                stamp = _stamp_s(msg)
+                if stamp is not None:
+                    clock.observe(stamp, arrival)
+                    if newest is None or stamp > newest:
+                        newest = stamp
+        if newest is not None:
+            lead = clock.now(arrival) - newest
+            if lead > self.max_clock_lead_s:
+                self.max_clock_lead_s = lead
+        self._inbox.extend((msg, arrival) for msg in msgs)
+
+    def _handle(self, msg, arrival: float) -> None:
         if msg.get_type() == "BAD_DATA":
             return
         wall = time.monotonic()
+        backlog = wall - arrival
+        if backlog > self.max_backlog_s:
+            self.max_backlog_s = backlog
         self.received += 1
         from_vehicle = (msg.get_srcSystem() == self.target
                         and msg.get_srcComponent() == AUTOPILOT_COMPONENT)
@@ -181,7 +260,7 @@ class VehicleLink:
             self._track_loss(msg.get_seq())
             stamp = _stamp_s(msg)
             if stamp is not None:
-                self.clock.observe(stamp, wall)
+                self._last_stamp_s = stamp
             self._update_state(msg, wall)
         if self.log is not None:
             self.log.mavlink(msg, "in", time.time_ns(), self.publish_ns(msg))
@@ -215,13 +294,14 @@ class VehicleLink:
         elif kind == "SYS_STATUS":
             st.prearm_ok = bool(msg.onboard_control_sensors_health
                                 & m.MAV_SYS_STATUS_PREARM_CHECK)
+            st.load = msg.load / 1000.0
         elif kind == "HOME_POSITION":
             st.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
         elif kind == "SIM_STATE" and st.home is not None:
             lat = msg.lat_int * 1e-7 if msg.lat_int else msg.lat
             lon = msg.lon_int * 1e-7 if msg.lon_int else msg.lon
             st.truth_ned_m = global_to_ned(lat, lon, msg.alt, *st.home)
-            st.truth_stamp_s = self.clock.last_stamp_s  # sent in the same tick as its stamps
+            st.truth_stamp_s = self._last_stamp_s  # sent in the same tick as its stamps
         elif kind == "STATUSTEXT":
             text = msg.text if isinstance(msg.text, str) else msg.text.decode("ascii", "replace")
             st.statustexts.append((wall, msg.severity, text))
@@ -325,6 +405,24 @@ class VehicleLink:
 
     def close(self) -> None:
         self.conn.close()
+
+
+#: Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS), which Python's socket module does not name
+_SO_TIMESTAMPNS = 35
+_TIMESPEC = struct.Struct("@qq")
+_CMSG_SPACE = socket.CMSG_SPACE(_TIMESPEC.size) if hasattr(socket, "CMSG_SPACE") else 0
+
+
+def _enable_timestamps(conn) -> bool | None:
+    """Ask the kernel to stamp each UDP datagram on arrival; None where it cannot."""
+    if not sys.platform.startswith("linux") or not isinstance(conn, mavutil.mavudp) \
+            or not _CMSG_SPACE:
+        return None
+    try:
+        conn.port.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+    except OSError:
+        return None
+    return True
 
 
 def _stamp_s(msg) -> float | None:

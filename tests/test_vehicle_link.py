@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import select
 import socket
+import time
 import types
 
 from pymavlink.dialects.v20 import common as m
@@ -61,5 +62,32 @@ def test_frames_left_in_a_read_datagram_are_read_without_waiting(monkeypatch):
         assert link.poll(5.0) == 9 and waits == []
         assert link.poll(0.01) == 0 and waits == [0.01]   # all read: now it waits
         assert link.clock.last_stamp_s == 1.009
+    finally:
+        link.conn.close()
+
+
+def test_telemetry_read_late_is_timed_by_its_arrival_not_its_reading():
+    """Issue #15: a bridge short of CPU reads telemetry late. Stamped with the time of
+    reading, every stamp looked as late as the backlog, and the vehicle clock estimate
+    (and every setpoint indexed by it) fell ~20 vehicle seconds behind at 20x. The
+    kernel's arrival stamp keeps the clock right, and the backlog is measured."""
+    port = free_udp_port()
+    link = VehicleLink(f"udpin:127.0.0.1:{port}")
+    mav = m.MAVLink(None, srcSystem=1, srcComponent=1)
+    try:
+        assert link._timestamps, "no kernel receive stamps on this platform"
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            t0 = time.monotonic()
+            for k in range(20):   # a 1x vehicle whose clock reads 100 s + wall since t0
+                stamp_ms = int(1000 * (100.0 + time.monotonic() - t0))
+                s.sendto(m.MAVLink_attitude_message(stamp_ms, 0, 0, 0, 0, 0, 0).pack(mav),
+                         ("127.0.0.1", port))
+        time.sleep(0.3)   # the bridge descheduled: the frames wait in the socket
+        while link.poll(0.0, max_messages=100):
+            pass
+        truth = 100.0 + time.monotonic() - t0
+        assert link.received == 20
+        assert abs(link.clock.now() - truth) < 0.005, link.clock.now() - truth
+        assert link.max_backlog_s >= 0.3
     finally:
         link.conn.close()

@@ -50,6 +50,8 @@ OUTPUT_HOLD_WALL_S = 0.001
 #: behind, which it then steps at once; input still wakes the loop at once.
 MIN_SLEEP_WALL_S = 0.002
 MAX_SLEEP_WALL_S = 0.05    # longest sleep between two looks at should_stop()
+LOAD_WINDOW_WALL_S = 1.0   # the loop's busy share (SYS_STATUS.load) is measured over this
+LAG_REPORT_WALL_S = 5.0    # at most one "behind real time" STATUSTEXT per this much wall time
 SEVERITY = {"critical": m.MAV_SEVERITY_CRITICAL, "warning": m.MAV_SEVERITY_WARNING,
             "info": m.MAV_SEVERITY_INFO}
 FTP_NAK, FTP_ACK, FTP_FILE_NOT_FOUND = 129, 128, 10
@@ -459,6 +461,7 @@ class VehicleServer:
         busy = 0.0
         window0 = time.monotonic()
         hold_until: float | None = None  # wall time by which the queued output must leave
+        next_lag_report = -math.inf
         self.running = True
         try:
             while not should_stop():
@@ -471,6 +474,10 @@ class VehicleServer:
                     self.lag_s += behind - 1.0
                     wall0 += (behind - 1.0) / (speed)
                     target = sim.tick + rate
+                    if now >= next_lag_report:  # say so, as PX4 SITL's console does
+                        next_lag_report = now + LAG_REPORT_WALL_S
+                        self.statustext(f"sim behind real time: {self.lag_s:.1f} s lost "
+                                        f"at {speed:g}x", m.MAV_SEVERITY_WARNING)
                 t_busy = time.monotonic()
                 for _ in range(min(max_batch, max(0, target - sim.tick))):
                     self.step()
@@ -481,9 +488,10 @@ class VehicleServer:
                 busy += now - t_busy
                 if end_tick is not None and sim.tick >= end_tick:
                     break
-                if on_status and time.monotonic() >= next_status:
-                    self.load = busy / max(1e-9, time.monotonic() - window0)
-                    busy, window0 = 0.0, time.monotonic()
+                if now - window0 >= LOAD_WINDOW_WALL_S:  # SYS_STATUS.load
+                    self.load = busy / (now - window0)
+                    busy, window0 = 0.0, now
+                if on_status and now >= next_status:
                     on_status(self)
                     next_status += status_every_s
                 # Sleep until the next tick is due, waking at once on input (sleep_plan).

@@ -6,7 +6,7 @@ PX4 names where PX4 has the same parameter (``COM_OF_LOSS_T``, ``MIS_TAKEOFF_ALT
 and saturation bounds as ``MT_<GAIN>`` (``MT_K_PHI1``, ``MT_M_THETA2``; ranges from
 ``sim.autopilot.PARAMS``), and the sensor profile's figures as read-only ``SIM_*``
 values (``SensorProfile.parameters``; they describe the running simulation: change them
-with ``--profile``).
+with ``--profile``), and ``SIM_SPEED_FACTOR``, the speed-up it runs at (read-only).
 """
 
 from __future__ import annotations
@@ -46,6 +46,10 @@ def build_param_table(server) -> ParamTable:
         _const("MAV_SYS_ID", 1, MAV_PARAM_TYPE_INT32, "MAVLink system id"),
         _const("MAV_TYPE", 2, MAV_PARAM_TYPE_INT32, "MAV_TYPE_QUADROTOR"),
         _const("SYS_AUTOSTART", 10015, MAV_PARAM_TYPE_INT32, "airframe (PX4 Iris SITL)"),
+        # The speed-up the vehicle was started with (PX4 SITL's PX4_SIM_SPEED_FACTOR): a
+        # companion compares the clock rate it sees with it (bridge.flight_monitor).
+        _const("SIM_SPEED_FACTOR", float(server.config.speedup), MAV_PARAM_TYPE_REAL32,
+               "simulated seconds per wall second (--speedup)"),
     ]
     for name, (lo, hi, doc) in _VEHICLE.items():
         specs.append(_attr_spec(name, sim.vehicle.params, name, lo, hi, doc))

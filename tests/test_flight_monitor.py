@@ -1,0 +1,111 @@
+"""The bridge's live checks (bridge.flight_monitor), fed explicit vehicle and wall times so
+every verdict here is exact and machine-independent (issue #15)."""
+
+from __future__ import annotations
+
+import pytest
+
+from bridge.flight_monitor import TIMING_RANGE_S, FlightMonitor, MonitorLimits
+
+
+class FakeWall:
+    def __init__(self) -> None:
+        self.t = 1000.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _monitor(speed_m_s: float = 0.2, **limits) -> tuple[FlightMonitor, FakeWall]:
+    wall = FakeWall()
+    return FlightMonitor(MonitorLimits(**limits), speed_m_s, wall=wall), wall
+
+
+def test_timing_thresholds_follow_the_plan_speed():
+    # a reference late by dt stands V*dt off: the thresholds are the tracking ones over V
+    assert MonitorLimits().timing_limits(0.2) == (2.5, TIMING_RANGE_S[1])   # 0.5/0.2, 2/0.2 capped
+    warn, abort = MonitorLimits().timing_limits(3.0)
+    assert warn == pytest.approx(0.5 / 3.0) and abort == pytest.approx(2.0 / 3.0)
+    assert MonitorLimits().timing_limits(50.0) == (TIMING_RANGE_S[0], TIMING_RANGE_S[0])
+    assert MonitorLimits(timing_warn_s=0.2, timing_abort_s=0.3).timing_limits(0.2) == (0.2, 0.3)
+
+
+def test_bad_limits_are_refused():
+    with pytest.raises(ValueError, match="tracking_abort_m"):
+        MonitorLimits(tracking_abort_m=float("nan"))
+    with pytest.raises(ValueError, match="warn threshold"):
+        MonitorLimits(tracking_warn_m=3.0, tracking_abort_m=2.0)
+
+
+def test_tracking_past_abort_ends_the_flight_only_when_sustained_in_vehicle_and_wall_time():
+    mon, wall = _monitor()
+    t = 100.0
+    # 0.6 s of vehicle time past 2 m: not yet
+    for _ in range(7):
+        mon.tracking_error(t, 2.5, t - 90.0)
+        t += 0.1
+        wall.t += 0.1
+    assert mon.abort_reason(t) is None
+    # one sample back under the threshold resets it
+    mon.tracking_error(t, 1.0, t - 90.0)
+    for _ in range(12):                  # 1.1 s of vehicle and wall time: it ends
+        t += 0.1
+        wall.t += 0.1
+        mon.tracking_error(t, 2.5, t - 90.0)
+    reason = mon.abort_reason(t)
+    assert reason is not None and "tracking error past 2 m" in reason
+    assert mon.tracking.worst == 2.5
+
+
+def test_a_host_hiccup_at_a_high_speed_up_is_ridden_out():
+    """At 20x a vehicle descheduled for 60 ms of wall time is 1.2 s of vehicle time off
+    schedule: that warns, but ends nothing unless it lasts 0.5 s of wall time too."""
+    mon, wall = _monitor(speed_m_s=3.0)   # timing abort 0.67 s
+    t = 50.0
+    for _ in range(3):                     # 3 samples, 20 ms of wall apart: 1.2 s vehicle
+        mon.link_timing(t, 0.0, 1.2, 20.0)
+        t += 0.4
+        wall.t += 0.02
+    assert mon.abort_reason(t) is None
+    assert any("timing error 1.2 s" in w for w in mon.warnings_due())
+    for _ in range(30):                    # the same, for 0.6 s of wall time: it ends
+        mon.link_timing(t, 0.0, 1.2, 20.0)
+        t += 0.4
+        wall.t += 0.02
+    assert "timing error past" in (mon.abort_reason(t) or "")
+
+
+def test_setpoint_gaps_and_backlog_are_measured_in_vehicle_time():
+    mon, wall = _monitor()
+    period = 0.02
+    mon.setpoint_sent(10.00, period)
+    mon.setpoint_sent(10.02, period)
+    mon.setpoint_sent(10.30, period)      # 0.26 s late
+    mon.link_timing(10.3, 0.004, 0.0, 10.0)  # 4 ms of wall backlog at 10x: 0.04 s
+    assert mon.timing.worst == pytest.approx(0.26)
+    assert mon.backlog.worst == pytest.approx(0.04)
+    mon.stream_paused()                   # a command wait: the next gap is not late
+    mon.setpoint_sent(20.0, period)
+    mon.link_timing(20.0, 0.0, 0.0, 10.0)
+    assert mon.timing.worst == pytest.approx(0.26)
+
+
+def test_warnings_are_rate_limited_and_counted():
+    mon, wall = _monitor()
+    mon.tracking_error(1.0, 0.8, 1.0)
+    first = mon.warnings_due()
+    assert len(first) == 1 and "tracking error 0.8 m" in first[0] and "plan time 1.0 s" in first[0]
+    mon.tracking_error(1.1, 0.9, 1.1)
+    assert mon.warnings_due() == []       # within report_every_s
+    wall.t += 5.0
+    assert "0.9 m" in mon.warnings_due()[0]
+    assert mon.warnings == 2 and mon.summary()["tracking_warnings"] == 2
+
+
+def test_a_vehicle_slower_than_announced_only_warns():
+    mon, wall = _monitor()
+    mon.announced_speedup = 20.0
+    assert mon.vehicle_pace(19.5, 0.5) is None
+    line = mon.vehicle_pace(13.6, 0.97)
+    assert "13.6x of the 20x" in line and "97 % busy" in line
+    assert mon.abort_reason(100.0) is None

@@ -18,7 +18,7 @@ feed-forward through Eq. 30 (ÿ = g tan φ, ẍ = −g tan θ), which the paper 
 
 Gains come from pole placement on the linearised loops (``closed_loop_poles``): each
 lateral channel is the chain y⁗ + K3 y‴ + K4 ÿ + g K1 ẏ + g K2 y = 0. The defaults
-place the lateral poles at −1.6, −2.2, −9, −11 rad/s, altitude and yaw critically
+place the lateral poles at −3, −4, −9, −11 rad/s, altitude and yaw critically
 damped at 2.5 and 4 rad/s: stable and without overshoot in the linear range. The
 saturation bounds cap the tilt the position and velocity terms may ask for well below
 what the angle and rate terms can oppose, so large errors cannot tip the vehicle over.
@@ -54,13 +54,17 @@ def _lateral_gains(poles: tuple[float, float, float, float]) -> tuple[float, ...
     return e3 / GRAVITY_M_S2, e4 / GRAVITY_M_S2, e1, e2
 
 
-_K1, _K2, _K3, _K4 = _lateral_gains((-1.6, -2.2, -9.0, -11.0))
+# The two slow poles were −1.6, −2.2: without an integrator the simulated drag
+# (0.1 N per m/s) then left a lag of K4·c/(m·g·K2) = 34 ms × speed (10 cm at 3 m/s),
+# and the jerk the tilt feed-forward cannot carry an error ∝ K3/(g·K2) = 0.068 s²;
+# −3, −4 cut them to 14 ms and 0.023 s² (issue 16: fast_2d 16 → 8 cm RMS on mocap).
+_K1, _K2, _K3, _K4 = _lateral_gains((-3.0, -4.0, -9.0, -11.0))
 # Saturation bounds, as the tilt (rad) each term alone may ask for (bound = K4 · tilt).
 # A sum of saturations behaves only if each inner term dominates the ones outside it
 # (Teel's nested-saturation condition): the position term may ask for 0.20 rad, the
 # velocity term 0.30 rad (so it can always brake what the position term started), and
 # the angle term can push back with up to 0.7 rad (40°), beyond what both together ask.
-# A large position error is then flown at a bounded speed (σ_2 / K1 ≈ 0.78 m/s) instead
+# A large position error is then flown at a bounded speed (σ_2 / K1 ≈ 0.53 m/s) instead
 # of tipping the vehicle over.
 _VEL_TILT_RAD = 0.30
 _POS_TILT_RAD = 0.20
@@ -181,6 +185,7 @@ class Autopilot:
     def __init__(self, af: Airframe, gains: AutopilotGains | None = None) -> None:
         self.af = af
         self.gains = gains or AutopilotGains()
+        self._drag_per_kg = af.drag_n_per_m_s / af.mass_kg
 
     def update(self, sp: Setpoint, est: AutopilotInput) -> AutopilotOutput:
         """Thrust and torques for the setpoint ``sp`` from the estimate ``est``."""
@@ -211,6 +216,12 @@ class Autopilot:
         if vref:
             vn, ve, vd = vn - vref[0], ve - vref[1], vd - vref[2]
         an, ae, ad = aref or (0.0, 0.0, 0.0)
+        if aref and vref:
+            # Drag feed-forward: holding the reference velocity against the airframe's
+            # linear drag (F = −c v, still air) takes c/m · v_ref more acceleration;
+            # without it the loops, which have no integrator, lag by K4·c/(m·g·K2) × speed.
+            kd = self._drag_per_kg
+            an, ae, ad = an + kd * vref[0], ae + kd * vref[1], ad + kd * vref[2]
 
         # Altitude, Eq. 27-28 (h = −d, so the signs of the down errors flip).
         r_bar = (-g.k_z1 * (-vd) - g.k_z2 * (-epd)) * m + m * (GRAVITY_M_S2 - ad)

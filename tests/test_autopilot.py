@@ -86,7 +86,7 @@ def test_large_step_is_bounded_by_the_saturations():
     assert abs(north[-1] - 20.0) < 0.05
     assert max(north) < 20.2
     assert max(tilt) < math.radians(40.0)
-    assert max(speed) < 1.2  # cruise near σ_2 / K1 ≈ 0.78 m/s (plus drag, coupling)
+    assert max(speed) < 1.2  # cruise near σ_2 / K1 ≈ 0.53 m/s (plus drag, coupling)
     assert abs(log[-1][2] + 5.0) < 0.05
 
 

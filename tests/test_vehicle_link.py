@@ -78,7 +78,7 @@ def test_telemetry_read_late_is_timed_by_its_arrival_not_its_reading():
         assert link._timestamps, "no kernel receive stamps on this platform"
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             t0 = time.monotonic()
-            for k in range(20):   # a 1x vehicle whose clock reads 100 s + wall since t0
+            for _ in range(20):   # a 1x vehicle whose clock reads 100 s + wall since t0
                 stamp_ms = int(1000 * (100.0 + time.monotonic() - t0))
                 s.sendto(m.MAVLink_attitude_message(stamp_ms, 0, 0, 0, 0, 0, 0).pack(mav),
                          ("127.0.0.1", port))

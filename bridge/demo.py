@@ -7,7 +7,7 @@ speed-up, writes ``flight.mcap`` and the plots into ``--out``, prints the summar
 stops the vehicle.
 
 The speed-up is one this machine holds: by default (``--speedup auto``) the demo asks
-for 10x, and when the flight's start-up check (``Flight.startup_check``: the bridge's
+for 10x (``max``: 20x), and when the flight's start-up check (``Flight.startup_check``: the bridge's
 and the vehicle's load and the vehicle's clock, measured over the pre-arm stream) finds
 the machine cannot hold it, the vehicle is restarted at the speed-up the check
 measured. A speed-up given explicitly is refused, not lowered (exit 7).
@@ -36,20 +36,21 @@ def offboard_loss_timeout_s(speedup: float) -> float:
     return max(1.0, speedup * HICCUP_WALL_S)
 
 
-AUTO_SPEEDUP = 10.0   # what --speedup auto asks for first
+#: what ``--speedup auto`` and ``--speedup max`` ask for first
+AUTO_SPEEDUP = {"auto": 10.0, "max": 20.0}
 AUTO_TRIES = 3
 
 
-def _speedup(text: str) -> float | None:
-    """``--speedup``: a number in 0.1..200, or ``auto`` (None)."""
-    if text == "auto":
-        return None
+def _speedup(text: str) -> float | str:
+    """``--speedup``: a number in 0.1..200, ``auto`` or ``max``."""
+    if text in AUTO_SPEEDUP:
+        return text
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number or 'auto': {text!r}") from None
     if not (math.isfinite(value) and 0.1 <= value <= 200):
-        raise argparse.ArgumentTypeError("must be in 0.1..200, or auto")
+        raise argparse.ArgumentTypeError("must be in 0.1..200, auto or max")
     return value
 
 
@@ -57,10 +58,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mission", default="paper_2d",
                         help="mission file or shipped name (default paper_2d, Table II)")
     parser.add_argument("--method", choices=("accurate", "paper"), default="accurate")
-    parser.add_argument("--speedup", type=_speedup, default=None, metavar="X|auto",
-                        help="simulated seconds per wall second, or auto (default): 10x, "
-                             "or what the start-up check finds this machine holds (the "
-                             "351 s mission takes ~40 s at 10x)")
+    parser.add_argument("--speedup", type=_speedup, default="auto", metavar="X|auto|max",
+                        help="simulated seconds per wall second; auto (default): 10x, or "
+                             "what the start-up check finds this machine holds if less "
+                             "(the 351 s mission takes ~40 s at 10x); max: the same from "
+                             "20x")
     parser.add_argument("--profile", default="mocap", help="sensor profile: mocap or gnss")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--rate", type=float, default=50.0, help="setpoint rate (Hz)")
@@ -101,8 +103,8 @@ def run(args: argparse.Namespace) -> int:
     except Exception as exc:  # noqa: BLE001 - plots are a bonus; the flight still goes
         progress(f"warning: plan plots not written: {exc}")
 
-    auto = args.speedup is None
-    speedup = AUTO_SPEEDUP if auto else args.speedup
+    auto = isinstance(args.speedup, str)
+    speedup = AUTO_SPEEDUP[args.speedup] if auto else args.speedup
     t0 = time.monotonic()
     for attempt in range(AUTO_TRIES if auto else 1):
         result = _fly(args, traj, name, source, text, speedup, limits, progress)

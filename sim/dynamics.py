@@ -15,7 +15,8 @@ t + h, where the attitude is known exactly. All state is plain floats: the step 
 simulator's hot loop.
 
 Ground: the ground is the plane d = 0 (home altitude). A body on it cannot sink,
-and while its thrust is below its weight it rests: no velocity, level, not rotating.
+and while its thrust is below its weight it rests: no velocity, not spinning, and
+levelled by its landing gear with the time constant ``LEVEL_TIME_CONSTANT_S``.
 """
 
 from __future__ import annotations
@@ -27,6 +28,10 @@ from sim.airframe import Airframe
 from sim.attitude import Mat3, body_rates_from_trig, rotation_from_trig
 from sim.motors import MotorState, forces
 from sim.truth import GRAVITY_M_S2, KinematicTruth
+
+#: how fast a body resting on the ground is brought level (s): a touchdown's tilt goes
+#: in a few of these, at rates the gyroscope measures
+LEVEL_TIME_CONSTANT_S = 0.05
 
 Vec3 = tuple[float, float, float]
 
@@ -207,7 +212,7 @@ class RigidBody:
         # Keyed on the integrated state: if ground contact changes it, the key misses.
         self._a_end_key = (k1, psi1, th1, ph1)
         self._a_end = a1
-        self._ground_contact(u1)
+        self._ground_contact(u1, h)
 
     def _cache_step(self, h: float) -> None:
         """Per-step constants: exact motor lag and angular integration, RK4 coefficients."""
@@ -222,7 +227,7 @@ class RigidBody:
         self._rk4_coef = _rk4_drag_coefficients(self.af.drag_n_per_m_s / self.af.mass_kg, h)
         self._consts_key = (h, self.af)
 
-    def _ground_contact(self, thrust: float) -> None:
+    def _ground_contact(self, thrust: float, h: float) -> None:
         s = self.state
         if s.d < 0.0:
             s.on_ground = False
@@ -233,12 +238,20 @@ class RigidBody:
             s.vd = min(s.vd, 0.0) if lifting else 0.0
             s.ad = min(s.ad, 0.0) if lifting else 0.0
         if not lifting:
-            # Resting on the ground: held level, no sliding, no spinning.
+            # Resting on the ground: no sliding, no spinning, and brought level by the
+            # landing gear within a few LEVEL_TIME_CONSTANT_S, at rates the gyroscope sees.
+            # (Snapped level in one step, the attitude jumped where no sensor could see it:
+            # an estimate that had followed the gyro into a tilt kept it, read gravity as
+            # acceleration and diverged, when a 3D plan starting on the ground hovered at
+            # the weight and touched down tick after tick: issue #15, Table III at 20x.)
             s.on_ground = True
             s.vn = s.ve = s.vd = 0.0
             s.an = s.ae = s.ad = 0.0
-            s.theta = s.phi = 0.0
-            s.theta_dot = s.phi_dot = s.psi_dot = 0.0
+            keep = math.exp(-h / LEVEL_TIME_CONSTANT_S)
+            theta1, phi1 = s.theta * keep, s.phi * keep
+            s.theta_dot, s.phi_dot = (theta1 - s.theta) / h, (phi1 - s.phi) / h
+            s.theta, s.phi = theta1, phi1
+            s.psi_dot = 0.0
         else:
             s.on_ground = False
 

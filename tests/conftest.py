@@ -49,11 +49,11 @@ class DemoFlight:
 
 @pytest.fixture(scope="session")
 def demo_flight(tmp_path_factory) -> DemoFlight:
-    """`mintime demo` run once, as a user runs it: the paper's 2D mission at 5x."""
+    """`mintime demo` run once, as a user runs it: the paper's 2D mission at the speed-up
+    it picks (10x where the machine holds it)."""
     out = tmp_path_factory.mktemp("demo")
     proc = subprocess.run([sys.executable, "-m", "tools.cli", "demo", "--out", str(out),
-                           "--speedup", "5", "--json"], capture_output=True, text=True,
-                          timeout=400)
+                           "--json"], capture_output=True, text=True, timeout=400)
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads(proc.stdout[proc.stdout.index("{"):proc.stdout.rindex("}") + 1])
     return DemoFlight(out, out / "flight.mcap", summary, proc.stdout)

@@ -61,8 +61,12 @@ def test_demo_end_to_end(demo_flight):
 
     with open(tmp_path / "flight.mcap", "rb") as f:
         meta = {md.name: md.metadata for md in make_reader(f).iter_metadata()}["mintime"]
-    # the demo's vehicle rides out a 0.5 s wall-clock hiccup at 5x (bridge.demo)
-    assert float(meta["com_of_loss_t_s"]) == 2.5 and "COM_OF_LOSS_T=2.5" in meta["vehicle"]
+    # the demo's vehicle rides out a 0.5 s wall-clock hiccup at its speed-up (bridge.demo)
+    speedup = float(meta["speedup"])
+    assert speedup > 1.0 and summary["exit_code"] == 0
+    loss_t = max(1.0, 0.5 * speedup)
+    assert float(meta["com_of_loss_t_s"]) == loss_t
+    assert f"COM_OF_LOSS_T={loss_t:g}" in meta["vehicle"]
 
     msgs = _read_complete(tmp_path / "flight.mcap")
     counts = Counter(m[0] for m in msgs)

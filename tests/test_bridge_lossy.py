@@ -37,7 +37,7 @@ speed_m_s = 0.1
 """
 
 
-def _fly(mission, log, lossy: bool, speedup: float = 2.0) -> tuple[dict, LossyRelay | None]:
+def _fly(mission, log, lossy: bool, speedup: float = 4.0) -> tuple[dict, LossyRelay | None]:
     companion = free_udp_port()
     relay = None
     if lossy:

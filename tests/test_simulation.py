@@ -68,8 +68,12 @@ def _fly_plan(sim: Simulation, trajectory, rate_hz: float = 50.0):
         return Setpoint(tuple(s.pos_ned_m), tuple(s.vel_ned_m_s), tuple(s.acc_ned_m_s2),
                         float(s.yaw_rad), float(s.yaw_rate_rad_s))
 
-    # Go to the start pose first, then fly the plan on the simulation clock.
-    sp0 = setpoint(0.0)
+    # Hold the start pose at rest first (its position and yaw, zero velocity, acceleration
+    # and yaw rate: the t = 0 sample's feed-forward would push the vehicle off it), then
+    # fly the plan on the simulation clock.
+    s0 = trajectory.sample(0.0)
+    sp0 = Setpoint(tuple(s0.pos_ned_m), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), float(s0.yaw_rad),
+                   0.0)
     sim.vehicle.set_offboard_setpoint(sp0, sim.t_s)
     assert sim.vehicle.set_mode(FlightMode.OFFBOARD).accepted
     for _ in range(int(10 * rate_hz)):
@@ -109,6 +113,28 @@ def test_paper_2d_mission_is_tracked(paper_2d_trajectory, profile, rms_bound, ma
     assert rms <= rms_bound
     if max_bound is not None:
         assert horiz.max() <= max_bound
+
+
+@pytest.mark.parametrize("mission, profile, rms_bound, max_bound", [
+    # Measured (seeds 1-3): mocap 5.8-5.9 cm RMS, 13.6-15.9 cm max; gnss 12-16 cm RMS,
+    # 22-31 cm max, where the estimate itself is 9-15 cm off (GNSS noise): the bounds
+    # leave ~1.7x. The issue's target at 3 m/s is 10 cm RMS on mocap.
+    ("fast_2d", "mocap", 0.10, 0.25), ("fast_2d", "gnss", 0.25, 0.50),
+    ("survey_3d", "mocap", 0.10, 0.25), ("survey_3d", "gnss", 0.25, 0.50)])
+def test_missions_at_real_vehicle_speeds_are_tracked(mission, profile, rms_bound, max_bound):
+    """Issue #16: 3 m/s (fast_2d) and 5 m/s with climbs (survey_3d), 2 m/s², 30-60 deg/s."""
+    from planner import load_mission
+
+    trajectory = plan_mission(load_mission(mission)).trajectory
+    sim = _airborne(profile, seed=3)
+    horiz, vert = _fly_plan(sim, trajectory)
+    rms = float(np.sqrt(np.mean(horiz ** 2)))
+    print(f"{mission} on {profile}: horizontal RMS {rms * 100:.2f} cm, max "
+          f"{horiz.max() * 100:.2f} cm, vertical max {vert.max() * 100:.2f} cm")
+    assert rms <= rms_bound and horiz.max() <= max_bound
+    assert vert.max() <= 0.10
+    # the hold hands over at rest: the worst error is not at the start
+    assert horiz[:5].max() < 0.5 * max_bound
 
 
 def test_same_seed_same_run_bit_for_bit():

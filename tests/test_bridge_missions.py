@@ -1,0 +1,60 @@
+"""Every shipped mission beyond Table II flown as a user flies it: `mintime demo` over UDP at
+the speed-up it picks (issues #15 and #16), the figures read from its JSON summary.
+
+Table III (`paper_3d_v02`) is the flight that diverged at 20x while reporting "flight
+complete"; fast_2d (3 m/s) and survey_3d (5 m/s, climbs) are the missions at a real
+vehicle's limits, flown with both sensor profiles. Bounds are the measured figures with
+margin (the numbers measured are in each case's comment).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from mcap.reader import make_reader
+
+pytestmark = pytest.mark.slow
+
+
+def _demo(tmp_path, mission: str, profile: str, *extra: str) -> dict:
+    proc = subprocess.run([sys.executable, "-m", "tools.cli", "demo", "--mission", mission,
+                           "--profile", profile, "--out", str(tmp_path), "--json", *extra],
+                          capture_output=True, text=True, timeout=480)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout[proc.stdout.index("{"):proc.stdout.rindex("}") + 1])
+
+
+@pytest.mark.parametrize("mission, profile, rms_bound, max_bound", [
+    # over UDP at 10x (RMS / max): fast_2d 5.8 / 14.4 cm on mocap, 14.0 / 26.4 cm on gnss;
+    # survey_3d 5.9 / 16.8 cm on mocap, 11.9 / 23.1 cm on gnss. Each mission and each
+    # profile flies here once; all four pairs fly headless (tests/test_simulation.py),
+    # where the figures are the same within a centimetre.
+    ("fast_2d", "mocap", 0.10, 0.25), ("survey_3d", "gnss", 0.25, 0.50)])
+def test_missions_at_real_vehicle_speeds_over_mavlink(tmp_path, mission, profile, rms_bound,
+                                                      max_bound):
+    s = _demo(tmp_path, mission, profile)
+    print({k: s[k] for k in ("flown_time_s", "tracking_rms_m", "tracking_max_m",
+                             "vertical_rms_m", "estimation_rms_m")})
+    assert s["message"].startswith("flight complete")
+    assert abs(s["flown_time_s"] - s["planned_time_s"]) < 0.1
+    assert s["tracking_rms_m"] <= rms_bound and s["tracking_max_m"] <= max_bound
+    assert s["vertical_rms_m"] <= 0.05
+
+
+def test_table_iii_over_mavlink_is_tracked_at_a_speed_up(tmp_path):
+    """Issue #15: the flight of Table III's 1044 s over UDP, at the speed-up the demo
+    picks (10x where the machine holds it), within 5 cm RMS and 15 cm max on mocap.
+    Measured at 10x: 1.3 cm RMS, 3.9 cm max (it was 356 cm RMS at 20x on an overloaded
+    machine, reported as complete)."""
+    s = _demo(tmp_path, "paper_3d_v02", "mocap")
+    print({k: s[k] for k in ("flown_time_s", "setpoint_rate_hz", "tracking_rms_m",
+                             "tracking_max_m", "live_checks")})
+    assert s["message"].startswith("flight complete")
+    assert abs(s["flown_time_s"] - s["planned_time_s"]) < 0.5
+    assert s["tracking_rms_m"] <= 0.05 and s["tracking_max_m"] <= 0.15
+    with open(tmp_path / "flight.mcap", "rb") as f:
+        meta = {md.name: md.metadata for md in make_reader(f).iter_metadata()}["mintime"]
+    assert float(meta["speedup"]) > 1.0

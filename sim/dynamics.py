@@ -212,7 +212,7 @@ class RigidBody:
         # Keyed on the integrated state: if ground contact changes it, the key misses.
         self._a_end_key = (k1, psi1, th1, ph1)
         self._a_end = a1
-        self._ground_contact(u1, h)
+        self._ground_contact(u1, h, theta, phi)
 
     def _cache_step(self, h: float) -> None:
         """Per-step constants: exact motor lag and angular integration, RK4 coefficients."""
@@ -227,7 +227,9 @@ class RigidBody:
         self._rk4_coef = _rk4_drag_coefficients(self.af.drag_n_per_m_s / self.af.mass_kg, h)
         self._consts_key = (h, self.af)
 
-    def _ground_contact(self, thrust: float, h: float) -> None:
+    def _ground_contact(self, thrust: float, h: float, theta0: float, phi0: float) -> None:
+        """The ground's constraint after a step of ``h`` that began at pitch ``theta0`` and
+        roll ``phi0``."""
         s = self.state
         if s.d < 0.0:
             s.on_ground = False
@@ -248,8 +250,8 @@ class RigidBody:
             s.vn = s.ve = s.vd = 0.0
             s.an = s.ae = s.ad = 0.0
             keep = math.exp(-h / LEVEL_TIME_CONSTANT_S)
-            theta1, phi1 = s.theta * keep, s.phi * keep
-            s.theta_dot, s.phi_dot = (theta1 - s.theta) / h, (phi1 - s.phi) / h
+            theta1, phi1 = theta0 * keep, phi0 * keep
+            s.theta_dot, s.phi_dot = (theta1 - theta0) / h, (phi1 - phi0) / h
             s.theta, s.phi = theta1, phi1
             s.psi_dot = 0.0
         else:

@@ -133,3 +133,21 @@ def test_truth_sample_is_consistent():
     assert truth.t_s == 1.25 and truth.pos_ned_m == (0.0, 0.0, -3.0)
     p, q, r = truth.omega_body_rad_s
     assert (p, q, r) == pytest.approx(body_rates_from_euler_rates(0.1, 0.05, 0.2, 0, 0))
+
+
+def test_a_tilted_touchdown_is_levelled_at_rates_the_gyro_sees():
+    """Issue #15: snapped level in one step, the attitude jumped where no sensor could see
+    it, and an estimate that had followed the gyro into the tilt diverged. The rates the
+    truth reports must account for the whole levelling."""
+    body = RigidBody(AF, RigidBodyState(theta=0.06, phi=-0.04))
+    h, theta, phi = 1.0 / 500, 0.0, 0.0
+    seen_theta, seen_phi = 0.06, -0.04
+    for _ in range(250):   # 0.5 s resting on the ground, motors off
+        body.step((0.0, 0.0, 0.0, 0.0), h)
+        seen_theta += body.state.theta_dot * h
+        seen_phi += body.state.phi_dot * h
+        theta, phi = body.state.theta, body.state.phi
+    assert abs(theta) < 1e-4 and abs(phi) < 1e-4          # level after ten time constants
+    assert seen_theta == pytest.approx(theta, abs=1e-9)   # ... and every radian was seen
+    assert seen_phi == pytest.approx(phi, abs=1e-9)
+    assert body.state.on_ground and body.state.vn == body.state.ve == 0.0

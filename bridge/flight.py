@@ -2,7 +2,7 @@
 
 Sequence (``fly``): wait for the vehicle → pre-flight checks (ready to arm, position
 valid, the plan starts where the vehicle is, the plan within the vehicle's limits) →
-stream setpoints at the start pose for at least 1 s (vehicle) and 1.5 s (wall), and
+stream setpoints at the start pose for at least 1 s (vehicle) and 1 s (wall), and
 check that this machine holds the pace (``startup_check``) → arm → OFFBOARD → climb to
 and settle at the start pose (a 2D plan is flown at its altitude) → fly the plan on the
 vehicle's clock → HOLD → LAND → disarmed.
@@ -58,6 +58,10 @@ EXECUTION_SCHEMA = {
         "duration_s": {"type": "number", "description": "planned flight time"}}}
 
 
+#: a plan may use at most this share of a vehicle limit (tilt, thrust) it is checked on
+LIMIT_MARGIN = 0.8
+
+
 class FlightError(Exception):
     """The flight could not go on; ``code`` is the process exit status to use."""
 
@@ -101,11 +105,13 @@ class FlyConfig:
     ready_timeout_wall_s: float = 60.0
     max_start_offset_m: float = 1.0
     #: wall seconds the pre-arm stream lasts at least: the start-up check's window
-    startup_window_wall_s: float = 1.5
+    startup_window_wall_s: float = 1.0
     #: refuse to fly when the start-up window shows this machine cannot hold the pace
     startup_check: bool = True
-    #: the bridge's own share of one core above which the start-up check refuses
-    startup_bridge_load_max: float = 0.85
+    #: the share of one core the bridge, and of its loop the vehicle, may be busy at the
+    #: start-up check: above it the check refuses, and the speed-up it names would bring
+    #: both down to it
+    startup_load_max: float = 0.75
     limits: MonitorLimits = field(default_factory=MonitorLimits)
     relative: bool = False
     on_interrupt: str = "hold"
@@ -321,9 +327,6 @@ class Flight:
         if link.state.armed:
             raise FlightError("the vehicle is already armed: refusing to take it over",
                               ExitCode.REFUSED)
-        # A simulator announces its speed-up (PX4 SITL's PX4_SIM_SPEED_FACTOR); a real
-        # vehicle has none, and its clock is not compared with one.
-        self.monitor.announced_speedup = link.read_param("SIM_SPEED_FACTOR")
         self._check_limits()
         start = self._start_sample()
         pos = link.state.pos_ned_m
@@ -340,30 +343,52 @@ class Flight:
                 ExitCode.REFUSED)
 
     def _check_limits(self) -> None:
-        """The plan's demands within what the vehicle says it can do (tilt, speed)."""
+        """The plan's demands within what the vehicle says it can do, each with margin
+        ``LIMIT_MARGIN``: the tilt its horizontal acceleration needs, atan(a_h / g), against
+        ``MT_TILT_MAX_RAD`` (or PX4's ``MPC_TILTMAX_AIR``); the collective thrust it needs,
+        ``MPC_THR_HOVER`` × |a − g| / g, against ``MPC_THR_MAX``; its speed against
+        ``MPC_XY_VEL_MAX``. A limit the vehicle does not report is not checked, and said."""
         t = np.linspace(0.0, self.traj.duration_s, max(2, int(self.traj.duration_s * 10)))
         s = self.traj.sample(t)
-        acc_h = float(np.max(np.hypot(s.acc_ned_m_s2[:, 0], s.acc_ned_m_s2[:, 1])))
+        acc = s.acc_ned_m_s2
+        acc_h = float(np.max(np.hypot(acc[:, 0], acc[:, 1])))
+        g = 9.80665
+        specific = float(np.max(np.linalg.norm(acc - np.array([0.0, 0.0, g]), axis=1)))
         speed = float(np.max(np.linalg.norm(s.vel_ned_m_s, axis=1)))
-        tilt_needed = math.atan2(acc_h, 9.80665)
-        tilt = self.link.read_param("MT_TILT_MAX_RAD")
-        if tilt is None:
-            deg = self.link.read_param("MPC_TILTMAX_AIR")  # PX4, degrees
-            tilt = None if deg is None else math.radians(deg)
-        vmax = self.link.read_param("MPC_XY_VEL_MAX")
-        if tilt is None and vmax is None:
-            self.event("the vehicle reports no tilt or speed limit: not checked", "warning")
-            return
-        if tilt is not None and tilt_needed > tilt:
+        tilt_needed = math.atan2(acc_h, g)
+        p = self.link.read_params(["MT_TILT_MAX_RAD", "MPC_TILTMAX_AIR", "MPC_XY_VEL_MAX",
+                                   "MPC_THR_HOVER", "MPC_THR_MAX", "SIM_SPEED_FACTOR"])
+        # ours in radians, else PX4's in degrees
+        tilt = p["MT_TILT_MAX_RAD"] if p["MT_TILT_MAX_RAD"] is not None else \
+            None if p["MPC_TILTMAX_AIR"] is None else math.radians(p["MPC_TILTMAX_AIR"])
+        vmax, hover, thr_max = p["MPC_XY_VEL_MAX"], p["MPC_THR_HOVER"], p["MPC_THR_MAX"]
+        # A simulator announces its speed-up (PX4 SITL's PX4_SIM_SPEED_FACTOR); a real
+        # vehicle has none, and its clock is not compared with one.
+        self.monitor.announced_speedup = p["SIM_SPEED_FACTOR"]
+        thrust_needed = None if hover is None else hover * specific / g
+        margin = LIMIT_MARGIN
+        if tilt is not None and tilt_needed > margin * tilt:
             raise FlightError(f"the plan needs {math.degrees(tilt_needed):.1f} deg of tilt; "
-                              f"the vehicle allows {math.degrees(tilt):.1f} deg",
-                              ExitCode.REFUSED)
+                              f"the vehicle allows {math.degrees(tilt):.1f} deg (flown with "
+                              f"{100 * (1 - margin):.0f} % margin)", ExitCode.REFUSED)
+        if thrust_needed is not None and thr_max is not None and \
+                thrust_needed > margin * thr_max:
+            raise FlightError(f"the plan needs {100 * thrust_needed:.0f} % of full thrust; "
+                              f"the vehicle allows {100 * thr_max:.0f} % (MPC_THR_MAX, flown "
+                              f"with {100 * (1 - margin):.0f} % margin)", ExitCode.REFUSED)
         if vmax is not None and speed > vmax:
             raise FlightError(f"the plan flies at up to {speed:.2f} m/s; the vehicle allows "
                               f"{vmax:.2f} m/s (MPC_XY_VEL_MAX)", ExitCode.REFUSED)
+        unchecked = [name for name, value in (("tilt", tilt), ("thrust", thr_max),
+                                              ("speed", vmax)) if value is None]
         self.event(f"limits ok: the plan needs {math.degrees(tilt_needed):.2f} deg of tilt"
                    + (f" (vehicle {math.degrees(tilt):.0f} deg)" if tilt is not None else "")
-                   + f", {speed:.2f} m/s")
+                   + (f", {100 * thrust_needed:.0f} % of full thrust (vehicle "
+                      f"{100 * thr_max:.0f} %)" if thrust_needed is not None
+                      and thr_max is not None else "")
+                   + f", {speed:.2f} m/s" + (f"; not reported by the vehicle, not checked: "
+                                            f"{', '.join(unchecked)}" if unchecked else ""),
+                   "warning" if len(unchecked) == 3 else "info")
 
     def arm_and_offboard(self) -> None:
         link, cfg = self.link, self.cfg
@@ -407,10 +432,13 @@ class Flight:
                         "clock_rate": rate, "announced_speedup": announced,
                         "timing_worst_s": mon.timing.worst, "backlog_worst_s": mon.backlog.worst}
         short = [aborted] if aborted else []
-        if bridge_load > cfg.startup_bridge_load_max:
-            short.append(f"the bridge needs {100 * bridge_load:.0f} % of a core")
-        if vehicle_load is not None and vehicle_load > mon.limits.vehicle_load_warn:
-            short.append(f"the vehicle's loop is {100 * vehicle_load:.0f} % busy")
+        limit = cfg.startup_load_max
+        if bridge_load > limit:
+            short.append(f"the bridge needs {100 * bridge_load:.0f} % of a core (more than "
+                         f"{100 * limit:.0f} %)")
+        if vehicle_load is not None and vehicle_load > limit:
+            short.append(f"the vehicle's loop is {100 * vehicle_load:.0f} % busy (more than "
+                         f"{100 * limit:.0f} %)")
         if announced and rate is not None and rate < mon.limits.vehicle_rate_warn * announced:
             short.append(f"the vehicle's clock runs at {rate:.1f}x of {announced:g}x")
         for fig in (mon.timing, mon.backlog):
@@ -430,15 +458,16 @@ class Flight:
                           f"({'; '.join(short)}){hint}", ExitCode.DEGRADED)
 
     def _holdable_speedup(self) -> float | None:
-        """The speed-up the start-up figures say this machine holds with margin (75 % of
-        a core for each of the bridge and the vehicle), or None for a real vehicle."""
-        st = self.startup
+        """The speed-up the start-up figures say this machine holds with margin (each of
+        the bridge and the vehicle at most ``startup_load_max`` busy), or None for a real
+        vehicle."""
+        st, limit = self.startup, self.cfg.startup_load_max
         announced = st["announced_speedup"]
         if not announced:
             return None
-        scale = [0.75 / st["bridge_load"]] if st["bridge_load"] > 0 else []
+        scale = [limit / st["bridge_load"]] if st["bridge_load"] > 0 else []
         if st["vehicle_load"]:
-            scale.append(0.75 / st["vehicle_load"])
+            scale.append(limit / st["vehicle_load"])
         if st["clock_rate"] is not None:
             scale.append(0.9 * st["clock_rate"] / announced)
         if not scale:

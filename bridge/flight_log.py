@@ -28,6 +28,7 @@ import json
 import time
 from pathlib import Path
 
+import orjson
 from mcap.writer import CompressionType, Writer
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -101,7 +102,7 @@ class FlightLog:
     def foxglove(self, topic: str, schema: str, payload: dict, log_ns: int,
                  publish_ns: int) -> None:
         cid = self._channel(topic, schema, json.dumps(FOXGLOVE[schema]).encode())
-        self._write(cid, json.dumps(payload, separators=(",", ":")).encode(), log_ns,
+        self._write(cid, orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY), log_ns,
                     publish_ns)
 
     def pose(self, topic: str, n: float, e: float, d: float, q_wxyz, log_ns: int,

@@ -12,6 +12,8 @@ from __future__ import annotations
 import json
 import math
 
+import orjson
+
 _INT_TYPES = {"int8_t", "uint8_t", "int16_t", "uint16_t", "int32_t", "uint32_t", "int64_t",
               "uint64_t", "uint8_t_mavlink_version"}
 _FLOAT_TYPES = {"float", "double"}
@@ -60,7 +62,6 @@ def clean(value):
     return value
 
 
-_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
 
 
 def mavlink_json(msg) -> bytes:
@@ -77,7 +78,7 @@ def mavlink_json(msg) -> bytes:
             d[name] = clean(v)
     d["_src"] = [msg.get_srcSystem(), msg.get_srcComponent()]
     d["_seq"] = msg.get_seq()
-    return _ENCODER.encode(d).encode()
+    return orjson.dumps(d)
 
 
 _TIME = {"type": "object", "title": "time",

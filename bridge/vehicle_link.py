@@ -351,21 +351,36 @@ class VehicleLink:
 
     def read_param(self, name: str, timeout_s: float = 1.0) -> float | None:
         """A parameter's value (REAL32 as is, INT32 decoded bytewise), or None."""
-        self.params.pop(name, None)
+        return self.read_params([name], timeout_s)[name]
+
+    def read_params(self, names: list[str], timeout_s: float = 1.0) -> dict[str, float | None]:
+        """Several parameters at once, each asked for up to three times within
+        ``timeout_s`` (wall); None for a name the vehicle does not answer (PX4 answers
+        nothing for an unknown name)."""
+        for name in names:
+            self.params.pop(name, None)
         for _ in range(3):
-            self.send(m.MAVLink_param_request_read_message(self.target, AUTOPILOT_COMPONENT,
-                                                           name.encode("ascii"), -1))
+            missing = [n for n in names if n not in self.params]
+            if not missing:
+                break
+            for name in missing:
+                self.send(m.MAVLink_param_request_read_message(
+                    self.target, AUTOPILOT_COMPONENT, name.encode("ascii"), -1))
             try:
-                self.wait_for(lambda: name in self.params, timeout_s / 3, f"parameter {name}")
+                self.wait_for(lambda: all(n in self.params for n in names), timeout_s / 3,
+                              f"parameters {', '.join(missing)}")
             except LinkError:
+                continue
+        out: dict[str, float | None] = {}
+        for name in names:
+            if name not in self.params:
+                out[name] = None
                 continue
             value, kind = self.params[name]
             if kind == m.MAV_PARAM_TYPE_INT32:
-                import struct
-
-                return float(struct.unpack("<i", struct.pack("<f", value))[0])
-            return float(value)
-        return None
+                value = struct.unpack("<i", struct.pack("<f", value))[0]
+            out[name] = float(value)
+        return out
 
     def command(self, command: int, *params: float, timeout_s: float = 0.5,
                 attempts: int = 8, while_waiting=None) -> tuple[int, str]:

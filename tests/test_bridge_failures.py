@@ -12,6 +12,8 @@ from mcap.reader import make_reader
 
 from bridge.sitl_process import free_udp_port
 
+pytestmark = pytest.mark.slow  # each starts a process (a vehicle or mintime fly)
+
 
 @pytest.fixture(scope="module")
 def traj_file(tmp_path_factory, plan_2d_accurate):
@@ -60,8 +62,11 @@ def test_misbehaving_vehicle(tmp_path, traj_file, behaviour, code, words):
 
 
 def test_plan_beyond_the_vehicles_limits_is_refused(tmp_path, traj_file):
-    """PX4 reports MPC_TILTMAX_AIR (deg) and MPC_XY_VEL_MAX (m/s): the plan must fit."""
+    """PX4 reports MPC_TILTMAX_AIR (deg), MPC_THR_HOVER and MPC_THR_MAX (fractions of full
+    thrust) and MPC_XY_VEL_MAX (m/s): the plan must fit, tilt and thrust with margin."""
     for params, words in (({"MPC_TILTMAX_AIR": 0.05}, "deg of tilt; the vehicle allows 0.1"),
+                          ({"MPC_THR_HOVER": 0.9, "MPC_THR_MAX": 1.0},
+                           "the plan needs 90 % of full thrust; the vehicle allows 100 %"),
                           ({"MPC_XY_VEL_MAX": 0.1}, "the vehicle allows 0.10 m/s")):
         port = free_udp_port()
         vehicle = FakeVehicle(port, params=params)

@@ -13,8 +13,7 @@ from collections import Counter
 import pytest
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
-from sitl import read_until
-from test_mavlink_pymavlink import HOLD, Client
+from sitl import HOLD, Client, read_until
 
 from bridge.sitl_process import start_sitl
 

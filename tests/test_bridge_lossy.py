@@ -1,5 +1,10 @@
 """The mission completes over a lossy link (20 % loss, up to 50 ms delay) and tracks
-within twice the clean figure (issue #5)."""
+within twice the clean figure (issue #5).
+
+The mission is Table II's first turn, shortened to 4 m x 2 m (34.7 s): the loss and
+the delay act on every setpoint and every command alike, and 2x keeps the relay's 50 ms
+of wall-clock delay to 0.1 s of vehicle time (at 4x the lossy flight tracked 2.4x the
+clean figure, from the delay alone)."""
 
 from __future__ import annotations
 
@@ -18,7 +23,7 @@ pytestmark = pytest.mark.slow
 
 SHORT_MISSION = """
 [mission]
-name = "table_ii_first_segment"
+name = "table_ii_first_turn"
 model = "2d"
 altitude_m = 2.5
 nodes_per_segment = 84
@@ -30,14 +35,14 @@ heading_deg = 0.0
 speed_m_s = 0.01
 [[configurations]]
 name = "q1"
-x_m = 10.0
-y_m = 5.0
+x_m = 4.0
+y_m = 2.0
 heading_deg = 90.0
 speed_m_s = 0.1
 """
 
 
-def _fly(mission, log, lossy: bool, speedup: float = 4.0) -> tuple[dict, LossyRelay | None]:
+def _fly(mission, log, lossy: bool, speedup: float = 2.0) -> tuple[dict, LossyRelay | None]:
     companion = free_udp_port()
     relay = None
     if lossy:

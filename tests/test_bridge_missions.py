@@ -42,13 +42,31 @@ def test_missions_at_real_vehicle_speeds_over_mavlink(tmp_path, mission, profile
     assert abs(s["flown_time_s"] - s["planned_time_s"]) < 0.1
     assert s["tracking_rms_m"] <= rms_bound and s["tracking_max_m"] <= max_bound
     assert s["vertical_rms_m"] <= 0.05
+    # Issue #16: the start pose was held at rest (no velocity, acceleration or yaw-rate
+    # feed-forward) until the plan began; the plan's own setpoints then carry them.
+    setpoints, t0 = [], None
+    with open(tmp_path / "flight.mcap", "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(
+                topics=["/mavlink/out/SET_POSITION_TARGET_LOCAL_NED", "/plan/execution"]):
+            doc = json.loads(message.data)
+            if channel.topic == "/plan/execution":
+                t0 = doc["t0_vehicle_s"]
+            else:
+                setpoints.append(doc)
+    before = [d for d in setpoints if d["time_boot_ms"] / 1000 < t0 - 0.01]
+    during = [d for d in setpoints if d["time_boot_ms"] / 1000 > t0 + 1.0]
+    assert len(before) > 50 and during
+    rest_fields = ("vx", "vy", "vz", "afx", "afy", "afz", "yaw_rate")
+    assert all(d[k] == 0.0 for d in before for k in rest_fields)
+    assert max(abs(d["afx"]) + abs(d["afy"]) for d in during) > 1.0   # 2 m/s² plans
 
 
 def test_table_iii_over_mavlink_is_tracked_at_a_speed_up(tmp_path):
     """Issue #15: the flight of Table III's 1044 s over UDP, at the speed-up the demo
     picks (10x where the machine holds it), within 5 cm RMS and 15 cm max on mocap.
-    Measured at 10x: 1.3 cm RMS, 3.9 cm max (it was 356 cm RMS at 20x on an overloaded
-    machine, reported as complete)."""
+    Measured: 1.3 cm RMS, 3.9 cm max at 10x (it was 356 cm RMS at 20x on an overloaded
+    machine, reported as complete). At 18-20x (``--speedup max``) this machine is at its
+    edge: 1.4-1.7 cm RMS but 13-16 cm max, from host hiccups of tens of milliseconds."""
     s = _demo(tmp_path, "paper_3d_v02", "mocap")
     print({k: s[k] for k in ("flown_time_s", "setpoint_rate_hz", "tracking_rms_m",
                              "tracking_max_m", "live_checks")})

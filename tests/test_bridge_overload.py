@@ -18,14 +18,12 @@ import time
 import pytest
 from mcap.reader import make_reader
 from pymavlink import mavutil
-from sitl import read_until
+from sitl import HOLD, read_until
 
 from bridge.exit_codes import ExitCode
 from bridge.sitl_process import start_sitl
 
 pytestmark = pytest.mark.slow
-
-HOLD = (4 << 16) | (3 << 24)
 
 
 class Starver(threading.Thread):

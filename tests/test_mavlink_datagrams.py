@@ -54,6 +54,7 @@ def _datagrams(port: int, n: int, timeout_s: float) -> list[list]:
     return out
 
 
+@pytest.mark.slow
 def test_at_real_time_each_datagram_is_one_loop_pass():
     v = start_vehicle(speedup=1.0, gcs=False)
     try:

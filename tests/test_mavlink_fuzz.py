@@ -9,8 +9,7 @@ import struct
 
 import pytest
 from pymavlink.dialects.v20 import common as m
-from sitl import start_vehicle
-from test_mavlink_pymavlink import HOLD, Client, _ready
+from sitl import HOLD, Client, start_vehicle, wait_ready
 
 
 def _frames(n: int) -> list[bytes]:
@@ -96,7 +95,7 @@ def test_malformed_input_is_dropped_counted_and_survived():
         assert st.errors_count2 >= 400       # unknown message ids
         assert st.errors_count4 == must_reject  # setpoints with non-finite used fields
         # ... and it still flies: arm, take off, hold at the takeoff altitude.
-        _ready(client)
+        wait_ready(client)
         assert client.command(m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == m.MAV_RESULT_ACCEPTED
         assert client.command(m.MAV_CMD_NAV_TAKEOFF).result == m.MAV_RESULT_ACCEPTED
         assert client.mode(30, want=HOLD) is not None

@@ -99,6 +99,7 @@ def test_unreadable_and_non_utf8_files(tmp_path):
     ("[mission\nname=1", "not valid TOML"),
     (GOOD_2D.replace("x_m = 5.0", "x_m = nan"), "x_m must be finite"),
 ])
+@pytest.mark.slow
 def test_cli_reports_bad_files_without_traceback(tmp_path, content, expected):
     path = tmp_path / "bad.toml"
     path.write_text(content)
@@ -109,6 +110,7 @@ def test_cli_reports_bad_files_without_traceback(tmp_path, content, expected):
     assert "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_cli_rejects_table_iii_as_printed():
     proc = subprocess.run([sys.executable, "-m", "tools.cli", "plan", "paper_3d"],
                           capture_output=True, text=True, timeout=120)

@@ -108,6 +108,7 @@ def test_broken_trajectory_files(tmp_path, plan_2d_accurate, mutate, message):
         Trajectory.load(path)
 
 
+@pytest.mark.slow
 def test_cli_json_and_out(tmp_path):
     out = tmp_path / "plan.json"
     proc = subprocess.run([sys.executable, "-m", "tools.cli", "plan", "paper_2d", "--json",
@@ -128,6 +129,7 @@ def test_cli_json_and_out(tmp_path):
     assert traj.duration_s == pytest.approx(summary["total_time_s"])
 
 
+@pytest.mark.slow
 def test_cli_plots_are_png_images(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "tools.cli", "plan", "paper_3d_v02", "-q",
                            "--plots", str(tmp_path / "plots")],

@@ -50,6 +50,12 @@ def build_param_table(server) -> ParamTable:
         # companion compares the clock rate it sees with it (bridge.flight_monitor).
         _const("SIM_SPEED_FACTOR", float(server.config.speedup), MAV_PARAM_TYPE_REAL32,
                "simulated seconds per wall second (--speedup)"),
+        # PX4's thrust figures (fractions of full thrust): what a companion compares a
+        # plan's acceleration with before flying it (bridge.flight._check_limits).
+        _const("MPC_THR_HOVER", sim.airframe.hover_thrust_n / sim.airframe.thrust_max_n,
+               MAV_PARAM_TYPE_REAL32, "hover thrust (fraction of full thrust, read-only)"),
+        _const("MPC_THR_MAX", 1.0, MAV_PARAM_TYPE_REAL32,
+               "largest collective thrust (fraction of full thrust, read-only)"),
     ]
     for name, (lo, hi, doc) in _VEHICLE.items():
         specs.append(_attr_spec(name, sim.vehicle.params, name, lo, hi, doc))

@@ -13,11 +13,11 @@ so a 400 000-message log costs only what its analysis reads.
 
 from __future__ import annotations
 
-import json
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import orjson
 from mcap.exceptions import McapError
 from mcap.records import Channel, DataEnd, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
@@ -50,7 +50,7 @@ class Topic:
         """The payloads as dicts (JSON channels); a payload that is not JSON becomes {}."""
         if self._decoded is None:
             out = []
-            loads = json.loads
+            loads = orjson.loads
             for data in self.raw:
                 try:
                     value = loads(data)

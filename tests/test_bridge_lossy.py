@@ -42,7 +42,8 @@ speed_m_s = 0.1
 """
 
 
-def _fly(mission, log, lossy: bool, speedup: float = 2.0) -> tuple[dict, LossyRelay | None]:
+def _start(mission, log, lossy: bool, speedup: float = 2.0):
+    """A vehicle (behind the lossy relay if ``lossy``) and `mintime fly` on it, started."""
     companion = free_udp_port()
     relay = None
     if lossy:
@@ -53,23 +54,45 @@ def _fly(mission, log, lossy: bool, speedup: float = 2.0) -> tuple[dict, LossyRe
     else:
         vehicle = start_sitl(speedup=speedup)
         companion = vehicle.api_client_port
+    proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "fly", str(mission), "--url",
+                             f"udpin:127.0.0.1:{companion}", "--log", str(log), "--json",
+                             "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    return vehicle, relay, proc
+
+
+def _finish(vehicle, relay, proc) -> dict:
     try:
-        proc = subprocess.run([sys.executable, "-m", "tools.cli", "fly", str(mission), "--url",
-                               f"udpin:127.0.0.1:{companion}", "--log", str(log), "--json",
-                               "--quiet"], capture_output=True, text=True, timeout=300)
+        out, err = proc.communicate(timeout=300)
     finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=10)
         vehicle.stop()
         if relay is not None:
             relay.stop()
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return json.loads(proc.stdout), relay
+    assert proc.returncode == 0, err[-3000:]
+    return json.loads(out)
 
 
 def test_lossy_link(tmp_path):
     mission = tmp_path / "short.toml"
     mission.write_text(SHORT_MISSION)
-    clean, _ = _fly(mission, tmp_path / "clean.mcap", lossy=False)
-    lossy, relay = _fly(mission, tmp_path / "lossy.mcap", lossy=True)
+    # Both flights at once (each needs a tenth of a core at 2x), on their own vehicles.
+    flights = [_start(mission, tmp_path / "clean.mcap", lossy=False)]
+    try:
+        flights.append(_start(mission, tmp_path / "lossy.mcap", lossy=True))
+    finally:
+        results, errors = [], []
+        for flight in flights:   # every vehicle and process is stopped, whatever failed
+            try:
+                results.append(_finish(*flight))
+            except (AssertionError, subprocess.TimeoutExpired) as exc:
+                errors.append(exc)
+        if errors:
+            raise errors[0]
+    clean, lossy = results
+    relay = flights[1][1]
     share = relay.dropped / max(1, relay.dropped + relay.forwarded)
     print(f"clean: RMS {100 * clean['tracking_rms_m']:.2f} cm, max "
           f"{100 * clean['tracking_max_m']:.2f} cm; lossy ({100 * share:.1f} % dropped): RMS "

@@ -61,13 +61,15 @@ def test_missions_at_real_vehicle_speeds_over_mavlink(tmp_path, mission, profile
     assert max(abs(d["afx"]) + abs(d["afy"]) for d in during) > 1.0   # 2 m/s² plans
 
 
-def test_table_iii_over_mavlink_is_tracked_at_a_speed_up(tmp_path):
+def test_table_iii_over_mavlink_is_tracked_at_a_speed_up(tmp_path, plan_3d_accurate):
     """Issue #15: the flight of Table III's 1044 s over UDP, at the speed-up the demo
     picks (10x where the machine holds it), within 5 cm RMS and 15 cm max on mocap.
     Measured: 1.3 cm RMS, 3.9 cm max at 10x (it was 356 cm RMS at 20x on an overloaded
     machine, reported as complete). At 18-20x (``--speedup max``) this machine is at its
     edge: 1.4-1.7 cm RMS but 13-16 cm max, from host hiccups of tens of milliseconds."""
-    s = _demo(tmp_path, "paper_3d_v02", "mocap")
+    stored = tmp_path / "paper_3d_v02.json"   # the session's plan, as `mintime plan --out`
+    plan_3d_accurate.trajectory.save(stored)
+    s = _demo(tmp_path, str(stored), "mocap")
     print({k: s[k] for k in ("flown_time_s", "setpoint_rate_hz", "tracking_rms_m",
                              "tracking_max_m", "live_checks")})
     assert s["message"].startswith("flight complete")

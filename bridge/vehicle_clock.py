@@ -16,9 +16,12 @@ the offset is the largest over the window::
 
 A backlog of delayed stamps, as after the bridge was descheduled for a while and then
 reads what queued up, therefore never pulls the estimate back: the stamps read before
-the stall are still in the window. Only a vehicle reboot (its clock restarting) resets
-it. A vehicle that slows down (a simulator that cannot keep its speed-up) is followed
-within one window, as the old envelope stamps leave it.
+the stall are still in the window. (On UDP the link passes the kernel's arrival time
+as ``w``, so a backlog does not delay the stamps at all; the envelope still takes out
+the vehicle's own output jitter, and serves links read without arrival times.) Only a
+vehicle reboot (its clock restarting) resets it. A vehicle that slows down (a simulator
+that cannot keep its speed-up) is followed within one window, as the old envelope stamps
+leave it.
 """
 
 from __future__ import annotations

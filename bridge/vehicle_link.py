@@ -233,8 +233,7 @@ class VehicleLink:
         vehicle packs what one loop pass made, older stamps first."""
         clock, newest = self.clock, None
         for msg in msgs:
-            if msg.get_srcSystem() == self.target and \
-                    msg.get_srcComponent() == AUTOPILOT_COMPONENT:
+            if self._from_vehicle(msg):
                 stamp = _stamp_s(msg)
                 if stamp is not None:
                     clock.observe(stamp, arrival)
@@ -246,6 +245,11 @@ class VehicleLink:
                 self.max_clock_lead_s = lead
         self._inbox.extend((msg, arrival) for msg in msgs)
 
+    def _from_vehicle(self, msg) -> bool:
+        """Sent by the vehicle's autopilot (system ``target``, component 1)."""
+        return msg.get_srcSystem() == self.target and \
+            msg.get_srcComponent() == AUTOPILOT_COMPONENT
+
     def _handle(self, msg, arrival: float) -> None:
         if msg.get_type() == "BAD_DATA":
             return
@@ -254,8 +258,7 @@ class VehicleLink:
         if backlog > self.max_backlog_s:
             self.max_backlog_s = backlog
         self.received += 1
-        from_vehicle = (msg.get_srcSystem() == self.target
-                        and msg.get_srcComponent() == AUTOPILOT_COMPONENT)
+        from_vehicle = self._from_vehicle(msg)
         if from_vehicle:
             self._track_loss(msg.get_seq())
             stamp = _stamp_s(msg)

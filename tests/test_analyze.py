@@ -193,6 +193,7 @@ def test_without_truth_or_reference_it_says_what_it_cannot_compute(demo_flight, 
     assert r["setpoint_rate_hz"] is not None
 
 
+@pytest.mark.slow
 def test_files_that_are_not_logs_get_a_clear_error(tmp_path):
     empty = tmp_path / "empty.mcap"
     empty.write_bytes(b"")
@@ -208,6 +209,7 @@ def test_files_that_are_not_logs_get_a_clear_error(tmp_path):
         assert needle in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
 
 
+@pytest.mark.slow
 def test_payloads_of_the_wrong_shape_are_reported_not_fatal(tmp_path):
     """A log with our topic names but anything in them (another tool's, a hand-edited
     one): the analysis says what it cannot compute and writes every output."""

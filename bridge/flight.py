@@ -36,14 +36,9 @@ from pymavlink.dialects.v20 import common as m
 
 from bridge.exit_codes import ExitCode
 from bridge.flight_monitor import FlightMonitor, MonitorLimits
+from bridge.px4_modes import HOLD, OFFBOARD, set_mode_params
 from bridge.setpoints import setpoint_message
-from bridge.vehicle_link import (
-    HOLD_MODE,
-    OFFBOARD_MODE,
-    RESULT_NAMES,
-    LinkError,
-    VehicleLink,
-)
+from bridge.vehicle_link import RESULT_NAMES, LinkError, VehicleLink
 
 #: ``/plan/execution``: where the plan was flown in the vehicle's frame and clock, so a
 #: log's reader can put the reference beside the telemetry (``mintime analyze``).
@@ -232,7 +227,7 @@ class Flight:
 
     def _check_offboard(self) -> None:
         st = self.link.state
-        if st.custom_mode != OFFBOARD_MODE:
+        if st.custom_mode != OFFBOARD:
             texts = "; ".join(t for _, _, t in list(st.statustexts)[-3:])
             raise FlightError(f"the vehicle left OFFBOARD (now {st.mode_name}) during "
                               f"{self.phase}; setpoint stream stopped"
@@ -409,9 +404,9 @@ class Flight:
         self._holding = start  # PX4 needs a fresh setpoint when OFFBOARD is asked for
         self._command("arm", m.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         self._send(start, link.clock.now())
-        self._command("OFFBOARD", m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
+        self._command("OFFBOARD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("OFFBOARD"))
         self.phase = "switching to OFFBOARD"
-        self._stream_hold(start, lambda: link.state.custom_mode == OFFBOARD_MODE, 3.0,
+        self._stream_hold(start, lambda: link.state.custom_mode == OFFBOARD, 3.0,
                           "the heartbeat to show OFFBOARD", watch_offboard=False)
 
     def startup_check(self, bridge_load: float, aborted: str | None = None) -> None:
@@ -585,7 +580,7 @@ class Flight:
         t_hold = link.clock.now()
         try:
             link.wait_for(lambda: link.clock.now() - t_hold >= cfg.hold_s and
-                          link.state.custom_mode == HOLD_MODE,
+                          link.state.custom_mode == HOLD,
                           cfg.hold_s / max(link.clock.rate, 1e-3) + 10.0, "HOLD")
         except LinkError as exc:
             raise FlightError(str(exc), ExitCode.WAIT_TIMEOUT) from None
@@ -607,8 +602,7 @@ class Flight:
         self._holding = pose
         self._keepalive_next = -math.inf
         try:
-            self._command("HOLD", m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                          4, 3)
+            self._command("HOLD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("LOITER"))
         finally:
             self._holding = None  # HOLD is the vehicle's own: the stream ends here
             self.monitor.stream_paused()
@@ -619,8 +613,7 @@ class Flight:
         self.phase = "hold (flight degraded)"
         self.link.interrupt = None
         try:
-            self._command("HOLD", m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                          4, 3)
+            self._command("HOLD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("LOITER"))
         except FlightError as exc:
             reason += f"; HOLD failed too: {exc}"
         raise FlightError(reason, ExitCode.DEGRADED)
@@ -657,6 +650,6 @@ class Flight:
             if what == "land":
                 self.link.command(m.MAV_CMD_NAV_LAND)
             else:
-                self.link.command(m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3)
+                self.link.command(m.MAV_CMD_DO_SET_MODE, *set_mode_params("LOITER"))
         except LinkError as exc:
             self.event(f"could not send {what.upper()}: {exc}", "error")

@@ -6,8 +6,8 @@ Channels (JSON encoding, JSON-schema schemas):
   schema generated from pymavlink's field definitions (``bridge.schemas``);
 - ``/mavlink/out/<MSG>``: every message the bridge sent (setpoints, commands);
 - ``/vehicle/pose`` (``foxglove.PoseInFrame``, estimate), ``/vehicle/truth_pose`` (from
-  SIM_STATE when the vehicle is a simulator), ``/plan/path`` (``foxglove.PosesInFrame``),
-  ``/plan/reference_pose``: what Foxglove's 3D panel shows, in frame ``ned``;
+  SIM_STATE when the vehicle is a simulator), ``/plan/path`` (``foxglove.PosesInFrame``):
+  what Foxglove's 3D panel shows, in frame ``ned``;
 - ``/plan/trajectory`` (the stored plan, ``mintime.trajectory`` JSON), ``/plan/execution``
   (the plan's start on the vehicle clock and its N/E offset), ``/plan/mission``
   (the mission file's text), ``/bridge/events`` (``foxglove.Log``).

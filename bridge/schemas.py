@@ -96,11 +96,6 @@ FOXGLOVE = {
         "title": "foxglove.PosesInFrame", "type": "object",
         "properties": {"timestamp": _TIME, "frame_id": {"type": "string"},
                        "poses": {"type": "array", "items": _POSE}}},
-    "foxglove.FrameTransform": {
-        "title": "foxglove.FrameTransform", "type": "object",
-        "properties": {"timestamp": _TIME, "parent_frame_id": {"type": "string"},
-                       "child_frame_id": {"type": "string"}, "translation": _VEC3,
-                       "rotation": _QUAT}},
     "foxglove.Log": {
         "title": "foxglove.Log", "type": "object",
         "properties": {"timestamp": _TIME, "level": {"type": "integer",

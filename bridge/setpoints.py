@@ -12,7 +12,6 @@ import math
 from pymavlink.dialects.v20 import common as m
 
 TYPE_MASK_FULL = 0          # x y z vx vy vz afx afy afz yaw yaw_rate all used
-TYPE_MASK_POSITION_YAW = 0b100111111000   # 2552, MAVSDK's set_position_ned
 
 
 def wrap_pi(angle: float) -> float:

@@ -27,15 +27,10 @@ from pymavlink.dialects.v20 import common as m  # noqa: E402
 
 from bridge.flight_log import FlightLog  # noqa: E402
 from bridge.geo import global_to_ned  # noqa: E402
+from bridge.px4_modes import mode_name  # noqa: E402
 from bridge.vehicle_clock import VehicleClock  # noqa: E402
 
 AUTOPILOT_COMPONENT = 1
-OFFBOARD_MODE = 6 << 16
-HOLD_MODE = (4 << 16) | (3 << 24)
-LAND_MODE = (4 << 16) | (6 << 24)
-MODE_NAMES = {393216: "OFFBOARD", 50593792: "HOLD", 100925440: "LAND", 33816576: "TAKEOFF",
-              196608: "POSCTL", 65536: "MANUAL", 131072: "ALTCTL", 67371008: "MISSION",
-              84148224: "RTL", 17039360: "READY"}
 RESULT_NAMES = {m.MAV_RESULT_ACCEPTED: "ACCEPTED",
                 m.MAV_RESULT_TEMPORARILY_REJECTED: "TEMPORARILY_REJECTED",
                 m.MAV_RESULT_DENIED: "DENIED", m.MAV_RESULT_UNSUPPORTED: "UNSUPPORTED",
@@ -68,7 +63,7 @@ class VehicleState:
 
     @property
     def mode_name(self) -> str:
-        return MODE_NAMES.get(self.custom_mode, f"custom_mode {self.custom_mode}")
+        return mode_name(self.custom_mode)
 
 
 class VehicleLink:

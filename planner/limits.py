@@ -7,7 +7,7 @@ their units (``pitch_max_rad``, ``accel_max_m_s2``).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 
 
 @dataclass(frozen=True)
@@ -62,9 +62,6 @@ class Limits:
             value = getattr(self, field_name)
             out[key] = math.degrees(value) if conv is math.radians else value
         return out
-
-    def as_dict(self) -> dict[str, float]:
-        return asdict(self)
 
 
 TABLE_I = Limits()

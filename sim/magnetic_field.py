@@ -35,11 +35,6 @@ class MagneticField:
         return (h * math.cos(self.declination_rad), h * math.sin(self.declination_rad),
                 self.strength_gauss * math.sin(self.inclination_rad))
 
-    @property
-    def horizontal_gauss(self) -> float:
-        """|B_h|, the horizontal intensity (gauss) that carries the heading information."""
-        return self.strength_gauss * math.cos(self.inclination_rad)
-
 
 #: Default field: 0.5 G, 60 deg dip, no declination (a mid-latitude site).
 EARTH_FIELD = MagneticField()

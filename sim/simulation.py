@@ -20,7 +20,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.airframe import Airframe, airframe
-from sim.attitude import zyx_from_rotation
 from sim.autopilot import Autopilot, AutopilotGains, AutopilotOutput
 from sim.dynamics import RigidBody
 from sim.estimator import Ekf, EkfTuning, Estimate
@@ -183,7 +182,3 @@ class Simulation:
     @property
     def latest_position_fix(self):
         return self.latest.get("PositionFix")
-
-    def attitude_zyx(self) -> tuple[float, float, float]:
-        """Estimated (roll, pitch, yaw) in the aerospace Z-Y-X convention (MAVLink)."""
-        return zyx_from_rotation(self.ekf.estimate().rotation)

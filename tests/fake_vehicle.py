@@ -14,8 +14,7 @@ import time
 
 from pymavlink.dialects.v20 import common as m
 
-HOLD = (4 << 16) | (3 << 24)
-OFFBOARD = 6 << 16
+from bridge.px4_modes import HOLD, OFFBOARD
 
 
 class FakeVehicle(threading.Thread):

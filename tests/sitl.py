@@ -13,6 +13,7 @@ import time
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as m
 
+from bridge.px4_modes import HOLD, LAND, OFFBOARD, TAKEOFF  # the modes' one source
 from bridge.sitl_process import SitlProcess, free_udp_port, start_sitl
 
 Vehicle = SitlProcess
@@ -41,11 +42,6 @@ def read_until(stream, needle: str, timeout_s: float, lines: list[str] | None = 
     return False
 
 
-#: PX4 custom modes (main mode << 16 | sub mode << 24), as the vehicle reports them
-HOLD = (4 << 16) | (3 << 24)
-TAKEOFF = (4 << 16) | (2 << 24)
-LAND = (4 << 16) | (6 << 24)
-OFFBOARD = 6 << 16
 
 
 class Client:

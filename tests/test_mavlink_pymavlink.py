@@ -12,6 +12,8 @@ import pytest
 from pymavlink.dialects.v20 import common as m
 from sitl import HOLD, LAND, OFFBOARD, TAKEOFF, Client, free_udp_port, start_vehicle, wait_ready
 
+from bridge.px4_modes import set_mode_params
+
 pytestmark = pytest.mark.slow  # each starts a process (a vehicle or mintime fly)
 
 @pytest.fixture
@@ -92,7 +94,9 @@ def test_arm_takeoff_offboard_families_hold_land_disarm(client):
         return None
 
     client.setpoint(2552, pos=target, yaw=0.5)
-    assert client.command(m.MAV_CMD_DO_SET_MODE, 1 | 128, 6, 0).result == m.MAV_RESULT_ACCEPTED
+    armed_custom = 1 | 128   # base_mode as a GCS may send it, SAFETY_ARMED included
+    assert client.command(m.MAV_CMD_DO_SET_MODE, armed_custom,
+                          *set_mode_params("OFFBOARD")[1:]).result == m.MAV_RESULT_ACCEPTED
     assert stream_until(2552, lambda h: h.custom_mode == OFFBOARD and h.get_srcComponent() == 1,
                         5, "HEARTBEAT", pos=target, yaw=0.5) is not None
 
@@ -117,7 +121,8 @@ def test_arm_takeoff_offboard_families_hold_land_disarm(client):
     assert stream_until(3135, lambda p: p.vx > 0.2, acc=(0.3, 0, 0)) is not None
     # Back to position, then Hold, Land, and the vehicle disarms itself on the ground.
     assert stream_until(2552, near(t2, 0.3), pos=t2, yaw=0.0) is not None
-    assert client.command(m.MAV_CMD_DO_SET_MODE, 1, 4, 3).result == m.MAV_RESULT_ACCEPTED
+    assert client.command(m.MAV_CMD_DO_SET_MODE,
+                          *set_mode_params("LOITER")).result == m.MAV_RESULT_ACCEPTED
     assert client.mode(5, want=HOLD) is not None
     assert client.command(m.MAV_CMD_NAV_LAND).result == m.MAV_RESULT_ACCEPTED
     assert client.mode(5, want=LAND) is not None
@@ -138,7 +143,7 @@ def test_commands_protocol_details(client):
     assert client.command(m.MAV_CMD_DO_SET_MODE, 1, 9, 9).result == m.MAV_RESULT_DENIED
     assert client.command(m.MAV_CMD_DO_SET_MODE, math.nan, math.nan, math.nan).result \
         == m.MAV_RESULT_DENIED
-    ack = client.command(m.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+    ack = client.command(m.MAV_CMD_DO_SET_MODE, *set_mode_params("OFFBOARD"))
     assert ack.result == m.MAV_RESULT_TEMPORARILY_REJECTED  # no setpoint yet
     assert client.command(m.MAV_CMD_REQUEST_MESSAGE, 148).result == m.MAV_RESULT_ACCEPTED
     ver = client.wait("AUTOPILOT_VERSION", 3)
@@ -254,7 +259,8 @@ def test_failsafe_over_udp(client):
     assert client.command(m.MAV_CMD_SET_MESSAGE_INTERVAL, 85, 4000).result \
         == m.MAV_RESULT_ACCEPTED
     client.setpoint(2552, pos=(0, 0, -2.5))
-    assert client.command(m.MAV_CMD_DO_SET_MODE, 1, 6, 0).result == m.MAV_RESULT_ACCEPTED
+    assert client.command(m.MAV_CMD_DO_SET_MODE,
+                          *set_mode_params("OFFBOARD")).result == m.MAV_RESULT_ACCEPTED
     # The stream goes on while the heartbeat that shows OFFBOARD is awaited: it comes
     # once a simulated second, and COM_OF_LOSS_T is one simulated second too.
     offboard, deadline = None, time.monotonic() + 5

@@ -102,6 +102,7 @@ sys.path.insert(0, str(ROOT))
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as m  # noqa: E402
 
+from bridge.px4_modes import HOLD, OFFBOARD  # noqa: E402
 from bridge.sitl_process import wait_for_banner  # noqa: E402
 from sim.mavlink.telemetry import STREAMS  # noqa: E402
 
@@ -120,8 +121,6 @@ DEFAULT_MAX_SPEEDUP = 300.0
 TAKEOFF_ALT_M = 2.5
 RCVBUF_BYTES = 4 << 20
 
-HOLD_MODE = (4 << 16) | (3 << 24)
-OFFBOARD_MODE = 6 << 16
 POSITION_ONLY_MASK = 2552      # position + yaw, as MAVSDK's set_position_ned
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
@@ -355,7 +354,7 @@ class StreamingClient:
                         st[0] += 1
                         st[2] = self.clock_us
                     if mid == ID_HEARTBEAT and int.from_bytes(
-                            data[pay:pay + min(4, plen)], "little") != OFFBOARD_MODE:
+                            data[pay:pay + min(4, plen)], "little") != OFFBOARD:
                         self.non_offboard_heartbeats += 1
                 elif mid in decode:
                     self._decode(data[off:end])
@@ -412,14 +411,14 @@ class StreamingClient:
         self.pump(lambda: self.prearm, left(), "the pre-arm bit")
         self._command_until(m.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), deadline)
         self._command_until(m.MAV_CMD_NAV_TAKEOFF, (), deadline)
-        self.pump(lambda: self.armed and self.custom_mode == HOLD_MODE
+        self.pump(lambda: self.armed and self.custom_mode == HOLD
                   and self.z_m < -(TAKEOFF_ALT_M - 0.3), left(), "take-off to HOLD")
         self.streaming = True
         self._next_sp_us = self.clock_us
         sim0 = self.clock_us
         self.pump(lambda: self.clock_us - sim0 > 200_000, left(), "setpoints in force")
         self._command_until(m.MAV_CMD_DO_SET_MODE, (float(1 | 128), 6.0, 0.0), deadline)
-        self.pump(lambda: self.custom_mode == OFFBOARD_MODE, left(), "OFFBOARD")
+        self.pump(lambda: self.custom_mode == OFFBOARD, left(), "OFFBOARD")
         sim0, wall0 = self.clock_us, time.monotonic()
         self.pump(lambda: self.clock_us - sim0 >= WARMUP_SIM_S * 1e6
                   and time.monotonic() - wall0 >= 0.3, left(), "warm-up")

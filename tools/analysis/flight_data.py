@@ -29,7 +29,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bridge.geo import global_to_ned
-from bridge.vehicle_link import MODE_NAMES, RESULT_NAMES
+from bridge.px4_modes import mode_name
+from bridge.vehicle_link import RESULT_NAMES
 from planner.trajectory import Trajectory, TrajectoryFileError
 from tools.analysis.log_reader import RecoveredLog
 
@@ -213,7 +214,7 @@ def _events(fd: FlightData) -> None:
                 continue  # another component's heartbeat (a GCS, the bridge's own echo)
             state = (_i(d.get("custom_mode")), bool(_i(d.get("base_mode"), 0) & 128))
             if state != last:
-                mode = MODE_NAMES.get(state[0], f"custom_mode {state[0]}")
+                mode = mode_name(state[0])
                 fd.events.append((pub * _NS, "mode", f"vehicle: {mode}, "
                                   f"{'armed' if state[1] else 'disarmed'}"))
                 last = state

@@ -18,8 +18,20 @@ east, angles in radians inside the code and degrees in mission files.
 from planner.errors import InfeasibleMissionError, MissionError, PlannerError
 from planner.limits import Limits
 from planner.mission import Configuration, Mission, load_mission, parse_mission
-from planner.plan import Plan, SegmentResult, plan_mission
 from planner.trajectory import Trajectory, TrajectorySample
+
+#: what needs CasADi, imported when first used: reading missions and sampling stored
+#: trajectories (``mintime sim``, ``mintime analyze``, ``mintime fly traj.json``) never
+#: load it
+_SOLVER_NAMES = ("Plan", "SegmentResult", "plan_mission")
+
+
+def __getattr__(name: str):
+    if name in _SOLVER_NAMES:
+        from planner import plan
+
+        return getattr(plan, name)
+    raise AttributeError(f"module 'planner' has no attribute {name!r}")
 
 __all__ = [
     "Configuration",

@@ -1,8 +1,8 @@
 """The ``mintime`` command line: one entry point, one subcommand per job.
 
 Each subcommand lives with the package that owns it (``planner/cli.py`` for
-``plan``, ...) and is imported only when it runs, so ``mintime plan`` never loads
-pymavlink and ``mintime sim`` never loads CasADi.
+``plan``, ...) and is imported only when it runs (``mintime --help`` imports none), so
+``mintime plan`` never loads pymavlink and ``mintime sim`` never loads the planner.
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; only ``command``'s module is imported (every one for None)."""
     parser = argparse.ArgumentParser(
         prog="mintime",
         description="Minimum-time quadrotor trajectories, planned and flown over MAVLink.",
@@ -31,15 +32,20 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name, (module_name, help_text) in SUBCOMMANDS.items():
-        module = importlib.import_module(module_name)
-        sp = sub.add_parser(name, help=help_text, description=module.__doc__)
-        module.add_arguments(sp)
-        sp.set_defaults(_module=module)
+        sp = sub.add_parser(name, help=help_text)
+        if command is None or name == command:
+            module = importlib.import_module(module_name)
+            sp.description = module.__doc__
+            module.add_arguments(sp)
+            sp.set_defaults(_module=module)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    # The first word that is not an option names the subcommand: only its module loads.
+    command = next((a for a in argv if not a.startswith("-")), "")
+    parser = build_parser(command if command in SUBCOMMANDS else "")
     args = parser.parse_args(argv)
     try:
         return int(args._module.run(args) or 0)

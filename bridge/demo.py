@@ -48,7 +48,7 @@ def _speedup(text: str) -> float | str:
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number or 'auto': {text!r}") from None
+        raise argparse.ArgumentTypeError(f"not a number, auto or max: {text!r}") from None
     if not (math.isfinite(value) and 0.1 <= value <= 200):
         raise argparse.ArgumentTypeError("must be in 0.1..200, auto or max")
     return value

@@ -23,7 +23,18 @@ from mcap.writer import CompressionType, Writer
 from planner.trajectory import Trajectory
 from tools.analysis.summary import analyze
 
-R_EARTH = 6_371_008.8  # the flat-earth convention the vehicle uses (bridge/geo.py)
+R_EARTH = 6_371_000.0  # PX4's sphere, which both sides project on (bridge/geo.py)
+
+
+def _local_ne(lat0: float, lon0: float, lat: float, lon: float) -> tuple[float, float]:
+    """North/east of (lat, lon) from (lat0, lon0) as PX4's azimuthal equidistant map has
+    them, computed from what defines it: great-circle distance and initial bearing."""
+    p0, p, dl = math.radians(lat0), math.radians(lat), math.radians(lon - lon0)
+    a = math.sin((p - p0) / 2) ** 2 + math.cos(p0) * math.cos(p) * math.sin(dl / 2) ** 2
+    dist = 2 * R_EARTH * math.asin(math.sqrt(a))
+    bearing = math.atan2(math.sin(dl) * math.cos(p),
+                         math.cos(p0) * math.sin(p) - math.sin(p0) * math.cos(p) * math.cos(dl))
+    return dist * math.cos(bearing), dist * math.sin(bearing)
 
 
 def _analyze_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
@@ -42,8 +53,7 @@ def demo_figures(demo_flight):
     lat0, lon0 = home["latitude"] * 1e-7, home["longitude"] * 1e-7
     truth = {}
     for _, pub, d in msgs["/mavlink/in/SIM_STATE"]:
-        n = math.radians(d["lat_int"] * 1e-7 - lat0) * R_EARTH
-        e = math.radians(d["lon_int"] * 1e-7 - lon0) * R_EARTH * math.cos(math.radians(lat0))
+        n, e = _local_ne(lat0, lon0, d["lat_int"] * 1e-7, d["lon_int"] * 1e-7)
         truth.setdefault(pub, (n, e, home["altitude"] * 1e-3 - d["alt"]))
     h_err, est_err = [], []
     for stamp, (n, e, _) in truth.items():

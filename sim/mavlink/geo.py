@@ -1,8 +1,17 @@
-"""Flat-earth conversion between local NED (m) and latitude/longitude/altitude.
+"""Local NED (m) to and from latitude, longitude and altitude, as PX4 maps them.
 
-Around a home point (PX4 SITL's default: 47.397742 N, 8.545594 E, 488 m AMSL) the
-local tangent plane is accurate to millimetres over the few hundred metres a mission
-covers (equirectangular projection on the WGS-84 mean radius).
+Around a home point (PX4 SITL's default: 47.397742 N, 8.545594 E, 488 m AMSL), PX4's
+``MapProjection`` (``lib/geo``): the azimuthal equidistant projection on a sphere of
+radius ``EARTH_RADIUS_M`` (PX4's ``CONSTANTS_RADIUS_OF_EARTH``), which keeps each point's
+distance and bearing from home exactly. With c the central angle from home and
+k = c / sin c:
+
+    north = k · (cos φ0 sin φ − sin φ0 cos φ cos Δλ) · R,   east = k · cos φ sin Δλ · R
+
+and back, with c = √(n² + e²) / R:
+
+    φ = asin(cos c sin φ0 + n sin c cos φ0 / (R c)),
+    λ = λ0 + atan2(e sin c, R c cos φ0 cos c − n sin φ0 sin c).
 """
 
 from __future__ import annotations
@@ -10,7 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-EARTH_RADIUS_M = 6_371_008.8
+EARTH_RADIUS_M = 6_371_000.0
 
 
 @dataclass(frozen=True)
@@ -23,14 +32,26 @@ class Home:
 
     def to_global(self, n: float, e: float, d: float) -> tuple[float, float, float]:
         """(lat_deg, lon_deg, alt_m AMSL) of a local NED point."""
-        lat = self.lat_deg + math.degrees(n / EARTH_RADIUS_M)
-        lon = self.lon_deg + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(
-            self.lat_deg))))
-        return lat, lon, self.alt_m - d
+        lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
+        x, y = n / EARTH_RADIUS_M, e / EARTH_RADIUS_M
+        c = math.hypot(x, y)
+        if c < 1e-15:
+            return self.lat_deg, self.lon_deg, self.alt_m - d
+        sin_c, cos_c = math.sin(c), math.cos(c)
+        sin_lat0, cos_lat0 = math.sin(lat0), math.cos(lat0)
+        lat = math.asin(cos_c * sin_lat0 + x * sin_c * cos_lat0 / c)
+        lon = lon0 + math.atan2(y * sin_c, c * cos_lat0 * cos_c - x * sin_lat0 * sin_c)
+        return math.degrees(lat), math.degrees(lon), self.alt_m - d
 
     def to_local(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
         """Local NED (m) of a global point; the inverse of ``to_global``."""
-        n = math.radians(lat_deg - self.lat_deg) * EARTH_RADIUS_M
-        e = math.radians(lon_deg - self.lon_deg) * EARTH_RADIUS_M * math.cos(
-            math.radians(self.lat_deg))
+        lat, lat0 = math.radians(lat_deg), math.radians(self.lat_deg)
+        d_lon = math.radians(lon_deg - self.lon_deg)
+        sin_lat, cos_lat, sin_lat0, cos_lat0 = (math.sin(lat), math.cos(lat), math.sin(lat0),
+                                                math.cos(lat0))
+        cos_d_lon = math.cos(d_lon)
+        c = math.acos(max(-1.0, min(1.0, sin_lat0 * sin_lat + cos_lat0 * cos_lat * cos_d_lon)))
+        k = c / math.sin(c) if c > 1e-15 else 1.0
+        n = k * (cos_lat0 * sin_lat - sin_lat0 * cos_lat * cos_d_lon) * EARTH_RADIUS_M
+        e = k * cos_lat * math.sin(d_lon) * EARTH_RADIUS_M
         return n, e, self.alt_m - alt_m

@@ -8,7 +8,7 @@ masked is refused (PX4 does not fly a half-specified group either), as is FORCE_
 Frames: LOCAL_NED (1) as is; LOCAL_OFFSET_NED (7) adds the position to the current
 one; BODY_NED (8) and BODY_OFFSET_NED (9) rotate velocity and acceleration by the
 current yaw, and a position as an offset from the current position in the yaw frame.
-GLOBAL_INT (5) / GLOBAL_RELATIVE_ALT_INT (6) positions go through the flat-earth home.
+GLOBAL_INT (5) / GLOBAL_RELATIVE_ALT_INT (6) positions go through the home (PX4's map projection).
 Non-finite used fields make ``decode_*`` raise SetpointError; nothing is adopted.
 """
 

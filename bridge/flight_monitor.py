@@ -26,14 +26,16 @@ complete"). The monitor watches, in vehicle seconds and metres:
 Each of tracking, timing and backlog has two thresholds (``MonitorLimits``): past
 ``warn`` the flight says so (an event in the log and a progress line, at most every
 ``report_every_s``); past ``abort`` for ``sustain_s`` of vehicle time and
-``sustain_wall_s`` of wall time, ``abort_reason`` says why and the flight ends in HOLD
-with ``ExitCode.DEGRADED``.
+``sustain_wall_s`` of wall time, or for half of the last two seconds of wall time in
+bouts (``DUTY_ABORT``), ``abort_reason`` says why and the flight ends in HOLD with
+``ExitCode.DEGRADED``.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -41,6 +43,13 @@ from dataclasses import dataclass, field
 #: still may not lag by more than the upper end (the paper's 0.2 m/s: 2.5 s warn, 5 s
 #: abort), a fast one is not held to less than the lower (3 m/s: 0.17 s and 0.67 s)
 TIMING_RANGE_S = (0.1, 5.0)
+
+
+#: a figure past its abort threshold for this share of the last DUTY_WINDOW_WALL_S of wall
+#: time ends the flight too, though it never stayed past for ``sustain_s`` at a stretch:
+#: a bridge descheduled 300 ms in every 400 ms catches up in each gap, yet flies 0.8 m off
+DUTY_ABORT = 0.5
+DUTY_WINDOW_WALL_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -110,6 +119,9 @@ class _Figure:
     warnings: int = 0
     over_since_s: float | None = None
     over_since_wall: float | None = None
+    #: (wall s, wall s past abort since the sample before) over ``DUTY_WINDOW_WALL_S``
+    _recent: deque = field(default_factory=deque)
+    _over_wall: float = 0.0
     _last_report_wall: float = -math.inf
     _pending: float = 0.0          # worst value past warn since the last report
     _pending_detail: str = ""
@@ -119,11 +131,29 @@ class _Figure:
             self.worst, self.worst_at_s = value, t_s
         if value > self.warn and value > self._pending:
             self._pending, self._pending_detail = value, detail
-        if value > self.abort:
+        over = value > self.abort
+        if over:
             if self.over_since_s is None:
                 self.over_since_s, self.over_since_wall = t_s, wall_s
         else:
             self.over_since_s = self.over_since_wall = None
+        # Each sample stands for the wall time since the one before; the window keeps the
+        # sum of those past abort as it goes (samples come at up to a few hundred a second).
+        recent = self._recent
+        dt_over = wall_s - recent[-1][0] if recent and over else 0.0
+        recent.append((wall_s, dt_over))
+        self._over_wall += dt_over
+        while recent[0][0] < wall_s - DUTY_WINDOW_WALL_S:
+            self._over_wall -= recent.popleft()[1]
+
+    def duty(self) -> float:
+        """The share of the last ``DUTY_WINDOW_WALL_S`` of wall time spent past abort; 0
+        until the window is (nearly) full."""
+        recent = self._recent
+        if len(recent) < 2:
+            return 0.0
+        span = recent[-1][0] - recent[0][0]
+        return self._over_wall / span if span >= 0.9 * DUTY_WINDOW_WALL_S else 0.0
 
     def report(self, now_wall: float, every_s: float) -> str | None:
         """A warning line for the worst value past warn since the last one, if due."""
@@ -226,14 +256,18 @@ class FlightMonitor:
         lim = self.limits
         sustain, now = lim.sustain_s, self.wall()
         for fig in self.figures:
+            why = None
             if fig.over_since_s is not None and t_vehicle_s - fig.over_since_s >= sustain \
                     and now - fig.over_since_wall >= lim.sustain_wall_s:
-                return (f"{fig.name} past {fig.abort:g} {fig.unit} for "
-                        f"{t_vehicle_s - fig.over_since_s:.1f} s of vehicle time (worst "
-                        f"{fig.worst:.3g} {fig.unit}): the flight cannot "
-                        f"be flown correctly" + ("" if fig is self.tracking else
-                                                 "; this machine is too slow for the "
-                                                 "vehicle's speed-up"))
+                why = f"for {t_vehicle_s - fig.over_since_s:.1f} s of vehicle time"
+            elif fig.duty() >= DUTY_ABORT:
+                why = (f"for {100 * fig.duty():.0f} % of the last {DUTY_WINDOW_WALL_S:g} s "
+                       f"of wall time, in bouts")
+            if why:
+                return (f"{fig.name} past {fig.abort:g} {fig.unit} {why} (worst "
+                        f"{fig.worst:.3g} {fig.unit}): the flight cannot be flown correctly"
+                        + ("" if fig is self.tracking else
+                           "; this machine is too slow for the vehicle's speed-up"))
         return None
 
     @property

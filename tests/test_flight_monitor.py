@@ -109,3 +109,29 @@ def test_a_vehicle_slower_than_announced_only_warns():
     line = mon.vehicle_pace(13.6, 0.97)
     assert "13.6x of the 20x" in line and "97 % busy" in line
     assert mon.abort_reason(100.0) is None
+
+
+def test_an_overload_in_bouts_ends_the_flight_though_no_bout_lasts():
+    """A bridge stopped 300 ms in every 400 ms catches up in each gap, so no figure stays
+    past its threshold for a sustained second; past it most of the time, the flight ends."""
+    mon, wall = _monitor()
+    t = 10.0
+    for k in range(150):                   # 3 s of wall time, 20 ms samples
+        stopped = (k % 20) < 15            # 300 ms of every 400 ms
+        mon.link_timing(t, 0.3 if stopped else 0.0, 0.0, 10.0)   # 3 s backlog at 10x
+        t += 0.2
+        wall.t += 0.02
+        if k < 89:
+            assert mon.abort_reason(t) is None, k   # the window is not full yet
+    assert "telemetry backlog past 2 s" in (mon.abort_reason(t) or "")
+    assert "of the last 2 s of wall time, in bouts" in mon.abort_reason(t)
+
+
+def test_a_single_hiccup_in_the_window_ends_nothing():
+    mon, wall = _monitor()
+    t = 10.0
+    for k in range(150):
+        mon.link_timing(t, 0.3 if 50 <= k < 60 else 0.0, 0.0, 10.0)   # one 200 ms stall
+        t += 0.2
+        wall.t += 0.02
+        assert mon.abort_reason(t) is None

@@ -69,10 +69,11 @@ class _Degraded(Exception):
     """The monitor's verdict inside the flight loop: end in HOLD (``Flight.run``)."""
 
 
-def plan_speed_m_s(trajectory) -> float:
-    """The plan's top speed (m/s), sampled at 10 Hz."""
+def plan_samples(trajectory):
+    """The plan sampled at 10 Hz (one ``TrajectorySample`` of arrays): what its limits and
+    its top speed are read from."""
     t = np.linspace(0.0, trajectory.duration_s, max(2, int(trajectory.duration_s * 10)))
-    return float(np.max(np.linalg.norm(trajectory.sample(t).vel_ned_m_s, axis=1)))
+    return trajectory.sample(t)
 
 
 def at_rest(sample):
@@ -160,7 +161,10 @@ class Flight:
         self.traj = trajectory
         self.cfg = config or FlyConfig()
         self.stats = FlightStats(planned_s=trajectory.duration_s)
-        self.monitor = FlightMonitor(self.cfg.limits, plan_speed_m_s(trajectory))
+        #: the plan at 10 Hz, for the pre-flight limit check and the monitor's thresholds
+        self._samples = plan_samples(trajectory)
+        self.monitor = FlightMonitor(self.cfg.limits, float(np.max(np.linalg.norm(
+            self._samples.vel_ned_m_s, axis=1))))
         #: what the start-up check measured (bridge load, vehicle load and clock rate)
         self.startup: dict = {}
         self._next_watch = -math.inf
@@ -343,13 +347,11 @@ class Flight:
         ``MT_TILT_MAX_RAD`` (or PX4's ``MPC_TILTMAX_AIR``); the collective thrust it needs,
         ``MPC_THR_HOVER`` × |a − g| / g, against ``MPC_THR_MAX``; its speed against
         ``MPC_XY_VEL_MAX``. A limit the vehicle does not report is not checked, and said."""
-        t = np.linspace(0.0, self.traj.duration_s, max(2, int(self.traj.duration_s * 10)))
-        s = self.traj.sample(t)
-        acc = s.acc_ned_m_s2
+        acc = self._samples.acc_ned_m_s2
         acc_h = float(np.max(np.hypot(acc[:, 0], acc[:, 1])))
         g = 9.80665
         specific = float(np.max(np.linalg.norm(acc - np.array([0.0, 0.0, g]), axis=1)))
-        speed = float(np.max(np.linalg.norm(s.vel_ned_m_s, axis=1)))
+        speed = self.monitor.plan_speed_m_s
         tilt_needed = math.atan2(acc_h, g)
         p = self.link.read_params(["MT_TILT_MAX_RAD", "MPC_TILTMAX_AIR", "MPC_XY_VEL_MAX",
                                    "MPC_THR_HOVER", "MPC_THR_MAX", "SIM_SPEED_FACTOR"])

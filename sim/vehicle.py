@@ -26,6 +26,7 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
+from sim.mission_items import FenceAreas, MissionState, NavItem
 from sim.modes import FlightMode
 from sim.records import record
 from sim.setpoint import Setpoint
@@ -119,6 +120,15 @@ class Vehicle:
         self._ground_d: float = 0.0
         self._nav: NavState | None = None
         self._low_motion_since: float | None = None
+        # The mission and fence as uploaded (``load_mission`` / ``load_fence``), with the
+        # ids MISSION_CURRENT reports (a new id on every completed upload or clear).
+        self.mission: tuple[NavItem, ...] = ()
+        self.mission_id = 0
+        self.fence = FenceAreas()
+        self.fence_id = 0
+        self.mission_seq = 0                  # MAVLink seq of the current item
+        self.mission_state = MissionState.NO_MISSION
+        self.reached: list[int] = []          # seqs reached, in order (MISSION_ITEM_REACHED)
 
     # -- events -------------------------------------------------------------------------
 
@@ -207,6 +217,18 @@ class Vehicle:
     def land(self) -> CommandResult:
         self._set_mode(FlightMode.LAND)
         return ACCEPTED
+
+    def load_mission(self, items: tuple[NavItem, ...], mission_id: int) -> None:
+        """Replace the mission (a completed upload, or ``()`` for a clear)."""
+        self.mission = tuple(items)
+        self.mission_id = mission_id
+        self.mission_seq = items[0].seq if items else 0
+        self.mission_state = MissionState.NOT_STARTED if items else MissionState.NO_MISSION
+
+    def load_fence(self, fence: FenceAreas, fence_id: int) -> None:
+        """Replace the geofence areas (a completed FENCE upload, or empty for a clear)."""
+        self.fence = fence
+        self.fence_id = fence_id
 
     def set_offboard_setpoint(self, sp: Setpoint, t_s: float) -> CommandResult:
         reason = sp.validate()

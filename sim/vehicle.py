@@ -230,6 +230,13 @@ class Vehicle:
         self.fence = fence
         self.fence_id = fence_id
 
+    def set_mission_current(self, seq: int) -> CommandResult:
+        """Make item ``seq`` the current one (MISSION_SET_CURRENT, DO_SET_MISSION_CURRENT)."""
+        if not any(item.seq == seq for item in self.mission):
+            return CommandResult(Result.DENIED, f"no mission item {seq}")
+        self.mission_seq = seq
+        return ACCEPTED
+
     def set_offboard_setpoint(self, sp: Setpoint, t_s: float) -> CommandResult:
         reason = sp.validate()
         if reason:

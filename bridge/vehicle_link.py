@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as m
 
 from bridge.flight_log import FlightLog
-from bridge.geo import global_to_ned
+from planner.geodetic import global_to_ned
 from bridge.px4_modes import mode_name
 from bridge.transport import PymavlinkTransport, Transport
 from bridge.vehicle_clock import VehicleClock

@@ -20,9 +20,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", choices=("accurate", "paper"), default="accurate",
                         help="accurate: RK4 multiple shooting (default); paper: the paper's "
                              "explicit Euler single shooting (Eq. 22)")
-    parser.add_argument("--joint", action="store_true",
+    parser.add_argument("--joint", action=argparse.BooleanOptionalAction, default=None,
                         help="also solve the whole mission jointly, interior headings and "
-                             "speeds free (positions still fixed)")
+                             "speeds free (positions still fixed); default: on for a "
+                             "ground-station waypoint file (.plan, QGC WPL), off otherwise")
+    parser.add_argument("--limits", metavar="MISSION",
+                        help="plan with the [limits] of this mission TOML (or shipped "
+                             "name) instead of the mission's own (a waypoint file's "
+                             "default: fast_2d's small-quadrotor limits)")
     parser.add_argument("--nodes", type=int, metavar="N",
                         help="nodes per segment (overrides the mission file)")
     parser.add_argument("--no-multistart", action="store_true",
@@ -68,7 +73,10 @@ def run(args: argparse.Namespace) -> int:
             print(f"[plan] {msg}", file=sys.stderr, flush=True)
 
     try:
-        mission = load_mission(args.mission)
+        limits = load_mission(args.limits).limits if args.limits else None
+        mission = load_mission(args.mission, limits)
+        if mission.notes:
+            progress("items not used: " + "; ".join(mission.notes))
         if args.nodes is not None:
             if not 3 <= args.nodes <= 5000:
                 raise PlannerError(f"--nodes must be in 3..5000, got {args.nodes}")

@@ -20,10 +20,11 @@ def check_feasible(mission: Mission) -> None:
     """Raise InfeasibleMissionError listing every configuration that breaks a bound."""
     lim = mission.limits
     problems = []
-    for c in mission.configurations:
-        if c.speed_m_s > lim.speed_max_m_s + _TOL:
+    for k, c in enumerate(mission.configurations):
+        v_max = mission.configuration_speed_max_m_s(k)
+        if c.speed_m_s > v_max + _TOL:
             problems.append(f"{c.name}: speed V = {c.speed_m_s:g} m/s is above the limit "
-                            f"speed_max_m_s = {lim.speed_max_m_s:g} m/s")
+                            f"speed_max_m_s = {v_max:g} m/s")
         if c.speed_m_s < lim.speed_min_m_s - _TOL:
             problems.append(f"{c.name}: speed V = {c.speed_m_s:g} m/s is below the limit "
                             f"speed_min_m_s = {lim.speed_min_m_s:g} m/s")

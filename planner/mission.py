@@ -100,6 +100,14 @@ class Mission:
     description: str = ""
     source: str = field(default="", compare=False)
     source_text: str = field(default="", compare=False, repr=False)
+    #: the interior headings and speeds are guesses, not requirements (a waypoint
+    #: mission: ``planner.waypoint_mission``): ``plan_mission`` then plans jointly
+    free_interior: bool = False
+    #: per-segment caps on V_max (a DO_CHANGE_SPEED), or () for the limits' everywhere
+    segment_speed_max_m_s: tuple[float, ...] = ()
+    #: what the reader left out, one line each (items of a ground-station file the
+    #: planner cannot use)
+    notes: tuple[str, ...] = field(default=(), compare=False)
 
     @property
     def model(self) -> PointMassModel:
@@ -112,6 +120,20 @@ class Mission:
 
     def with_nodes(self, n: int) -> Mission:
         return replace(self, nodes_per_segment=n)
+
+    def segment_limits(self, i: int) -> Limits:
+        """The limits of segment ``i`` (0-based): the mission's, with its speed cap."""
+        caps = self.segment_speed_max_m_s
+        if not caps or caps[i] >= self.limits.speed_max_m_s:
+            return self.limits
+        return replace(self.limits, speed_max_m_s=caps[i])
+
+    def configuration_speed_max_m_s(self, k: int) -> float:
+        """The highest speed configuration ``k`` may have: the lower cap of the segments
+        it joins."""
+        n_seg = len(self.configurations) - 1
+        near = [i for i in (k - 1, k) if 0 <= i < n_seg]
+        return min(self.segment_limits(i).speed_max_m_s for i in near)
 
 
 _MISSION_KEYS = {"name", "description", "model", "altitude_m", "nodes_per_segment",
@@ -232,8 +254,14 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
                    description=description, source=source, source_text=text)
 
 
-def load_mission(path: str | Path) -> Mission:
-    """Read and validate a mission file (a path, or the name of a shipped mission)."""
+def load_mission(path: str | Path, limits: Limits | None = None) -> Mission:
+    """Read and validate a mission file (a path, or the name of a shipped mission).
+
+    A QGroundControl ``.plan`` or ``QGC WPL 110`` file (told by its content) is a
+    waypoint mission around the file's planned home (``planner.qgc_files``), planned
+    with ``limits`` (default ``SMALL_QUADROTOR``); ``limits`` also replaces a TOML
+    mission's own.
+    """
     p = Path(path)
     if not p.exists() and not p.suffix:
         from planner.missions import shipped
@@ -246,8 +274,18 @@ def load_mission(path: str | Path) -> Mission:
         data = p.read_bytes()
     except OSError as exc:
         raise MissionError(f"{p}: cannot read mission file: {exc.strerror or exc}") from None
+    from planner.qgc_files import is_waypoint_file, read_waypoint_file
+
+    if is_waypoint_file(p, data[:4096]):
+        from planner.limits import SMALL_QUADROTOR
+
+        wm = read_waypoint_file(p).mission()
+        mission = wm.to_mission(limits or SMALL_QUADROTOR)
+        return replace(mission, notes=wm.skipped, source_text=data.decode("utf-8",
+                                                                          "replace"))
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise MissionError(f"{p}: not UTF-8 text (byte {exc.start})") from None
-    return parse_mission(text, str(p))
+    mission = parse_mission(text, str(p))
+    return mission if limits is None else replace(mission, limits=limits)

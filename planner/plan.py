@@ -122,8 +122,9 @@ def _solve_joint(mission: Mission, method: str, seq: list[SegmentResult],
     controls = np.vstack([s.controls for s in seq])[:, keep_u]
     configs = [c.state(model) for c in mission.configurations]
     progress("joint: solving")
+    seg_limits = [mission.segment_limits(i) for i in range(len(seq))]
     xs, us, tfs, status, ok, iters, elapsed = tr.solve_joint(
-        configs, mission.limits, mission.max_interval_s, states, controls,
+        configs, seg_limits, mission.max_interval_s, states, controls,
         [s.time_s for s in seq], _free_indices(mission.dim))
     out = []
     for i, s in enumerate(seq):
@@ -134,41 +135,45 @@ def _solve_joint(mission: Mission, method: str, seq: list[SegmentResult],
         target = seg_states[-1].copy()
         target[:3] = model.to_3d_states(configs[i + 1], mission.altitude_m)[0][:3]
         check = replay_check(seg_states[0], target, seg_controls, h, seg_states,
-                             mission.limits, mission.max_interval_s)
+                             seg_limits[i], mission.max_interval_s)
         a_cfg, b_cfg = mission.configurations[i], mission.configurations[i + 1]
-        free_v = mission.limits.speed_max_m_s  # the bound is lowest at the fastest free speed
+        free_v = seg_limits[i].speed_max_m_s  # the bound is lowest at the fastest free speed
         lower = chord_lower_bound_s(
             a_cfg.position_m, b_cfg.position_m,
             a_cfg.speed_m_s if i == 0 else free_v,
             b_cfg.speed_m_s if i == len(seq) - 1 else free_v,
-            mission.limits.accel_max_m_s2, mission.limits.speed_max_m_s)
+            mission.limits.accel_max_m_s2, seg_limits[i].speed_max_m_s)
         out.append(replace(s, time_s=float(tfs[i]), iterations=iters, status=status,
                            success=ok, lower_bound_s=lower, states=check.states,
                            controls=seg_controls, h_s=h, check=check))
     return out, elapsed
 
 
-def plan_mission(mission: Mission, method: str = "accurate", joint: bool = False,
+def plan_mission(mission: Mission, method: str = "accurate", joint: bool | None = None,
                  multistart: bool = True, progress: Progress | None = None) -> Plan:
     """Plan ``mission``; raises InfeasibleMissionError before solving what cannot be flown.
 
     Args:
         method: "accurate" (RK4 multiple shooting, the default) or "paper" (Eq. 22).
-        joint: also solve the whole mission jointly, interior headings/speeds free.
+        joint: also solve the whole mission jointly, interior headings/speeds free;
+            None: the mission's own ``free_interior`` (a waypoint mission plans jointly).
         multistart: allow extra starts on segments that look trapped.
         progress: called with one line of text per step (the CLI prints it to stderr).
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     progress = progress or (lambda _msg: None)
+    if joint is None:
+        joint = mission.free_interior
     check_feasible(mission)
     wall0 = time.perf_counter()
     model = mission.model
     segments = []
     for i, (a, b) in enumerate(mission.segments):
         progress(f"segment {i + 1}/{len(mission.segments)} {a.name} -> {b.name} ({method})")
-        segments.append(solve_segment(model, a, b, mission.limits, mission.nodes_per_segment,
-                                      method, mission.max_interval_s, multistart))
+        segments.append(solve_segment(model, a, b, mission.segment_limits(i),
+                                      mission.nodes_per_segment, method,
+                                      mission.max_interval_s, multistart))
     sequential = float(sum(s.time_s for s in segments))
     joint_elapsed = 0.0
     if joint and len(segments) > 1:

@@ -182,32 +182,47 @@ class MultipleShooting:
         states = np.vstack([body[:, :nx], w[k * (nx + nu): k * (nx + nu) + nx]])
         return states, body[:, nx:], w[k * (nx + nu) + nx:]
 
-    def bounds(self, configs: list[np.ndarray], limits: Limits, max_interval_s: float,
+    def bounds(self, configs: list[np.ndarray], limits, max_interval_s: float,
                free_interior: tuple[int, ...] = ()) -> tuple[np.ndarray, np.ndarray]:
         """lbx/ubx: path bounds (Eq. 25) on every node, configurations fixed.
 
         Args:
             configs: S + 1 configuration states. The first and last are fixed in full.
+            limits: one ``Limits`` for every segment, or a sequence of S (a segment's
+                bounds apply to its nodes; a node two segments share takes the tighter).
             free_interior: state indices left free (within the path bounds) at the
                 interior configurations; positions are always fixed.
         """
         m, n, s_count = self.model, self.n_nodes, self.n_segments
-        slb, sub = m.state_bounds(limits)
-        ulb, uub = m.control_bounds(limits)
-        lb, ub = np.tile(slb, (self.n_intervals + 1, 1)), np.tile(sub, (self.n_intervals + 1, 1))
+        per_segment = list(limits) if isinstance(limits, (list, tuple)) \
+            else [limits] * s_count
+        lb = np.empty((self.n_intervals + 1, m.nx))
+        ub = np.empty_like(lb)
+        ulb_all = np.empty((self.n_intervals, m.nu))
+        uub_all = np.empty_like(ulb_all)
+        for s, lim in enumerate(per_segment):
+            slb, sub = m.state_bounds(lim)
+            ulb, uub = m.control_bounds(lim)
+            a, b = s * (n - 1), (s + 1) * (n - 1)
+            if s == 0:
+                lb[a], ub[a] = slb, sub
+            else:  # the shared node: the tighter of the two segments' bounds
+                lb[a], ub[a] = np.maximum(lb[a], slb), np.minimum(ub[a], sub)
+            lb[a + 1:b + 1], ub[a + 1:b + 1] = slb, sub
+            ulb_all[a:b], uub_all[a:b] = ulb, uub
+        free_lb, free_ub = lb.copy(), ub.copy()
         for s, cfg in enumerate(configs):
             k = s * (n - 1)
             lb[k], ub[k] = cfg, cfg
             if 0 < s < s_count:
                 for i in free_interior:
-                    lb[k, i], ub[k, i] = slb[i], sub[i]
-        lbx = self.pack(lb, np.tile(ulb, (self.n_intervals, 1)),
-                        np.full(s_count, MIN_SEGMENT_TIME_S))
-        ubx = self.pack(ub, np.tile(uub, (self.n_intervals, 1)),
+                    lb[k, i], ub[k, i] = free_lb[k, i], free_ub[k, i]
+        lbx = self.pack(lb, ulb_all, np.full(s_count, MIN_SEGMENT_TIME_S))
+        ubx = self.pack(ub, uub_all,
                         np.full(s_count, max_interval_s * (n - 1)))
         return lbx, ubx
 
-    def solve_joint(self, configs: list[np.ndarray], limits: Limits, max_interval_s: float,
+    def solve_joint(self, configs: list[np.ndarray], limits, max_interval_s: float,
                     states: np.ndarray, controls: np.ndarray, tfs,
                     free_interior: tuple[int, ...] = ()):
         """Solve from an initial guess; returns (states, controls, tfs, status, ok, it, s)."""

@@ -22,7 +22,7 @@ from mcap.writer import CompressionType, Writer
 from planner.trajectory import Trajectory
 from tools.analysis.summary import analyze
 
-R_EARTH = 6_371_000.0  # PX4's sphere, which both sides project on (bridge/geo.py)
+R_EARTH = 6_371_000.0  # PX4's sphere, which both sides project on (planner/geodetic.py)
 
 
 def _local_ne(lat0: float, lon0: float, lat: float, lon: float) -> tuple[float, float]:

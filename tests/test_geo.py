@@ -11,7 +11,7 @@ import math
 
 import pytest
 
-from bridge.geo import global_to_ned
+from planner.geodetic import global_to_ned
 from sim.mavlink.geo import Home
 
 R = 6_371_000.0
@@ -61,3 +61,15 @@ def test_it_is_not_the_flat_earth_formula_it_replaced():
     e_old = math.radians(lon - HOME.lon_deg) * r_old * math.cos(math.radians(HOME.lat_deg))
     assert 0.01 < math.hypot(n - n_old, e - e_old) < 0.1
     assert HOME.to_local(HOME.lat_deg, HOME.lon_deg, HOME.alt_m) == (0.0, 0.0, 0.0)
+
+
+def test_the_companion_inverse_undoes_its_forward_map_and_matches_the_vehicles():
+    """``planner.geodetic.ned_to_global`` (QGroundControl files, mission items) is the
+    inverse of ``global_to_ned`` and lands on the simulator's own ``Home.to_global``."""
+    from planner.geodetic import ned_to_global
+
+    for n, e, d in [(0.0, 0.0, -2.5), (120.0, -35.0, -10.0), (-4000.0, 2500.0, 3.0)]:
+        lat, lon, alt = ned_to_global(n, e, d, HOME.lat_deg, HOME.lon_deg, HOME.alt_m)
+        assert (lat, lon, alt) == pytest.approx(HOME.to_global(n, e, d), abs=1e-12)
+        back = global_to_ned(lat, lon, alt, HOME.lat_deg, HOME.lon_deg, HOME.alt_m)
+        assert back == pytest.approx((n, e, d), abs=1e-6)

@@ -8,7 +8,7 @@ plan (s since the plan's t = 0, ``/plan/execution``).
 Where each series comes from:
 
 - truth: ``SIM_STATE`` (the simulator's), lat/lon in 1e-7 deg around ``HOME_POSITION``
-  with the bridge's map projection (``bridge.geo``, PX4's); SIM_STATE has no stamp of its
+  with the bridge's map projection (``planner.geodetic``, PX4's); SIM_STATE has no stamp of its
   own, its publish time is the last vehicle stamp the bridge had seen (the same tick's);
 - estimate: ``LOCAL_POSITION_NED`` (position, velocity) and ``ATTITUDE`` (roll, pitch,
   yaw); its 1-sigma from ``ODOMETRY``'s covariance diagonals;
@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bridge.geo import global_to_ned
+from planner.geodetic import global_to_ned
 from bridge.px4_modes import mode_name
 from bridge.vehicle_link import RESULT_NAMES
 from planner.trajectory import Trajectory, TrajectoryFileError

@@ -30,7 +30,7 @@ import math
 
 import numpy as np
 
-from bridge.geo import EARTH_RADIUS_M
+from planner.geodetic import EARTH_RADIUS_M
 from tools.analysis.flight_data import FlightData, Series, source
 
 #: Limits checked: (mission key, what, unit factor for display, display unit).

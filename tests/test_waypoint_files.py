@@ -59,7 +59,7 @@ def test_a_qgc_plan_becomes_configurations_at_the_vehicles_positions():
     assert mission.free_interior and len(mission.configurations) == 11
     # headings never jump by a turn between consecutive configurations
     h = [c.heading_rad for c in mission.configurations]
-    assert max(abs(b - a) for a, b in zip(h, h[1:])) <= math.pi + 1e-9
+    assert max(abs(b - a) for a, b in zip(h[:-1], h[1:], strict=True)) <= math.pi + 1e-9
 
 
 def test_a_wpl_file_uses_its_first_line_as_home_and_another_home_moves_the_plan():
@@ -74,7 +74,8 @@ def test_a_wpl_file_uses_its_first_line_as_home_and_another_home_moves_the_plan(
     wm = wf.mission()
     assert wm.end == "land" and wm.takeoff_alt_m == pytest.approx(4.0)
     (wp,) = wm.waypoints
-    assert (wp.n_m, wp.e_m, wp.d_m) == pytest.approx((20.0, 10.0, -4.0), abs=0.01)  # 1e-7 deg in the file
+    # the file holds 1e-7 deg (1 cm)
+    assert (wp.n_m, wp.e_m, wp.d_m) == pytest.approx((20.0, 10.0, -4.0), abs=0.01)
     # around a vehicle home 10 m north of the file's, the same waypoint is 10 m nearer
     other = HOME.to_global(10.0, 0.0, 0.0)
     wp2 = wf.mission((other[0], other[1], HOME.alt_m)).waypoints[0]

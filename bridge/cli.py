@@ -5,8 +5,13 @@ streams SET_POSITION_TARGET_LOCAL_NED setpoints on the vehicle's clock, and logs
 everything to an MCAP file. Exit status: ``bridge.exit_codes.ExitCode`` (0 flown, 2
 refused or bad input, 3 the vehicle left OFFBOARD, 4 the vehicle was lost or never found,
 5/6 a command or wait timed out, 7 the flight could not be flown correctly (tracking or
-timing past the live limits; the vehicle is left in HOLD), 130 interrupted (the vehicle
-is left in HOLD, or LAND with ``--on-interrupt land``).
+timing past the live limits; the vehicle is left in HOLD), 8 the vehicle's mission
+changed while its plan was flown (left in HOLD), 130 interrupted (the vehicle is left
+in HOLD, or LAND with ``--on-interrupt land``).
+
+With a QGroundControl ``.plan`` / ``QGC WPL 110`` file, or ``--vehicle-mission`` (the
+mission and fence stored on the vehicle), the plan is made once the vehicle is found,
+around its home, and checked against the fence (``bridge.vehicle_mission``).
 """
 
 from __future__ import annotations
@@ -18,8 +23,24 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("plan", help="mission TOML / shipped mission name (planned now), "
-                                     "or a trajectory JSON from `mintime plan --out`")
+    parser.add_argument("plan", nargs="?",
+                        help="mission TOML / shipped mission name (planned now), a "
+                             "QGroundControl .plan or QGC WPL 110 file (placed around the "
+                             "vehicle's home and planned once it is found), or a "
+                             "trajectory JSON from `mintime plan --out`")
+    parser.add_argument("--vehicle-mission", action="store_true",
+                        help="download the mission and fence stored on the vehicle (as a "
+                             "ground station uploaded them), plan a minimum-time path "
+                             "through its waypoints (headings and speeds free), check it "
+                             "against the fence, fly it, then end as the mission does "
+                             "(LAND, RTL, or hold)")
+    parser.add_argument("--limits", metavar="MISSION",
+                        help="plan a waypoint mission with the [limits] of this mission "
+                             "TOML or shipped name (default: fast_2d's small-quadrotor "
+                             "limits, 3 m/s, 2 m/s2)")
+    parser.add_argument("--fence-margin", type=float, default=1.0, metavar="M",
+                        help="refuse a plan that comes closer than M metres to the fence "
+                             "(default 1)")
     parser.add_argument("--url", default="udpin:127.0.0.1:14540",
                         help="pymavlink URL of the vehicle (default udpin:127.0.0.1:14540, "
                              "PX4's offboard API port; udpout:127.0.0.1:14580 also works)")
@@ -94,6 +115,48 @@ def load_plan(spec: str, method: str, progress):
     return plan.trajectory, mission.name, mission.source, mission.source_text, plan
 
 
+def _is_waypoint_file(spec: str | None) -> bool:
+    if not spec:
+        return False
+    from planner.qgc_files import is_waypoint_file
+
+    path = Path(spec)
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return False
+    return is_waypoint_file(path, head)
+
+
+def vehicle_plan_preparer(args: argparse.Namespace, progress):
+    """The ``prepare`` of a session that plans on the vehicle's data: its own mission
+    (``--vehicle-mission``) or a ground-station file around its home. Raises
+    PlannerError / ValueError for bad arguments, before any vehicle is contacted."""
+    from planner import PlannerError, load_mission
+    from planner.limits import SMALL_QUADROTOR
+    from planner.qgc_files import read_waypoint_file
+
+    if args.vehicle_mission and args.plan:
+        raise ValueError("--vehicle-mission plans the vehicle's own mission: give no "
+                         f"mission file (got {args.plan!r})")
+    if not (0.0 <= args.fence_margin <= 100.0):
+        raise ValueError("--fence-margin must be in 0..100 m")
+    limits = load_mission(args.limits).limits if args.limits else SMALL_QUADROTOR
+    waypoint_file = None if args.vehicle_mission else read_waypoint_file(args.plan)
+    if args.relative:
+        raise PlannerError("--relative does not apply to a waypoint mission: its "
+                           "positions are geodetic")
+
+    def prepare(link):
+        from bridge.vehicle_mission import prepare_vehicle_plan
+
+        return prepare_vehicle_plan(link, limits, args.method, waypoint_file,
+                                    args.fence_margin, progress)
+
+    return prepare
+
+
 def parse_key(text: str | None) -> bytes | None:
     if not text:
         return None
@@ -143,6 +206,10 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"[fly] {msg}", file=sys.stderr, flush=True)
 
+    if not args.plan and not args.vehicle_mission:
+        print("mintime fly: error: give a mission (file or shipped name) or "
+              "--vehicle-mission", file=sys.stderr)
+        return 2
     if not (0.5 <= args.rate <= 1000.0):
         print("mintime fly: error: --rate must be in 0.5..1000 Hz", file=sys.stderr)
         return 2
@@ -152,9 +219,16 @@ def run(args: argparse.Namespace) -> int:
         print(f"mintime fly: error: {exc}", file=sys.stderr)
         return 2
     url = f"udpin:127.0.0.1:{14540 + args.instance}" if args.instance is not None else args.url
+    prepare = None
+    traj, name, source, text = None, "vehicle_mission", "", ""
     try:
-        traj, name, source, text, _ = load_plan(args.plan, args.method, progress)
-    except (PlannerError, OSError) as exc:
+        if args.vehicle_mission or _is_waypoint_file(args.plan):
+            prepare = vehicle_plan_preparer(args, progress)
+            if args.plan:
+                name = Path(args.plan).stem
+        else:
+            traj, name, source, text, _ = load_plan(args.plan, args.method, progress)
+    except (PlannerError, OSError, ValueError) as exc:
         print(f"mintime fly: error: {exc}", file=sys.stderr)
         return 2
     config = FlyConfig(rate_hz=args.rate, relative=args.relative, land=not args.no_land,
@@ -162,7 +236,7 @@ def run(args: argparse.Namespace) -> int:
                        connect_timeout_wall_s=args.connect_timeout, limits=limits,
                        startup_check=not args.no_startup_check)
     result = fly_session(traj, url, args.log, config, name, source, text,
-                         parse_key(args.signing_key))
+                         parse_key(args.signing_key), prepare=prepare)
     if result.code not in (0, 130):
         print(f"mintime fly: error: {result.message}", file=sys.stderr)
     print_summary(result, args.json)

@@ -28,6 +28,9 @@ class ExitCode(IntEnum):
     #: (``bridge.flight_monitor``), the vehicle left in HOLD; or the start-up check found
     #: that this machine cannot hold the vehicle's speed-up
     DEGRADED = 7
+    #: the vehicle's mission changed while its plan was flown (``--vehicle-mission``):
+    #: the vehicle is left in HOLD
+    MISSION_CHANGED = 8
     #: Ctrl-C: the vehicle is left in HOLD (or LAND with --on-interrupt land)
     INTERRUPTED = 130
 

@@ -65,6 +65,10 @@ class FlightError(Exception):
         self.code = ExitCode(code)
 
 
+class _MissionChanged(Exception):
+    """The vehicle's stored mission is no longer the one planned for."""
+
+
 class _Degraded(Exception):
     """The monitor's verdict inside the flight loop: end in HOLD (``Flight.run``)."""
 
@@ -110,6 +114,11 @@ class FlyConfig:
     startup_load_max: float = 0.75
     limits: MonitorLimits = field(default_factory=MonitorLimits)
     relative: bool = False
+    #: end with RTL instead of LAND (a vehicle mission that ends in NAV_RETURN_TO_LAUNCH)
+    return_to_launch: bool = False
+    #: the vehicle's MISSION_CURRENT.mission_id the plan was made from: a change while
+    #: flying (another client uploaded a mission) ends the flight in HOLD
+    mission_id: int | None = None
     on_interrupt: str = "hold"
     progress: Callable[[str], None] | None = None
     #: set (by a SIGINT handler) to stop the flight at the next loop turn, cleanly
@@ -208,6 +217,12 @@ class Flight:
         reason = mon.abort_reason(t)
         if reason:
             raise _Degraded(reason)
+        expected, now_id = self.cfg.mission_id, link.state.mission_id
+        if expected is not None and now_id is not None and now_id != expected \
+                and self._holding is None and self.phase not in ("hold", "landing"):
+            raise _MissionChanged(f"the mission on the vehicle changed (mission_id "
+                                  f"{expected} -> {now_id}) during {self.phase}: the plan "
+                                  "was made for the old one")
 
     def _check_offboard(self) -> None:
         st = self.link.state
@@ -555,7 +570,10 @@ class Flight:
         if not cfg.land:
             return
         self.phase = "landing"
-        self._command("LAND", m.MAV_CMD_NAV_LAND)
+        if cfg.return_to_launch:
+            self._command("RTL", m.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+        else:
+            self._command("LAND", m.MAV_CMD_NAV_LAND)
         try:
             link.wait_for(lambda: not link.state.armed, cfg.land_timeout_s / max(
                 link.clock.rate, 1e-3) + 10.0, "touchdown and disarm")
@@ -575,8 +593,9 @@ class Flight:
             self._holding = None  # HOLD is the vehicle's own: the stream ends here
             self.monitor.stream_paused()
 
-    def _end_degraded(self, reason: str) -> None:
-        """The monitor's abort: HOLD where the vehicle is, then FlightError(DEGRADED)."""
+    def _end_degraded(self, reason: str, code: ExitCode = ExitCode.DEGRADED) -> None:
+        """The monitor's abort (or a changed mission): HOLD where the vehicle is, then
+        FlightError(``code``)."""
         self.event(f"{reason}: ending the flight in HOLD", "error")
         self.phase = "hold (flight degraded)"
         self.link.interrupt = None
@@ -584,7 +603,7 @@ class Flight:
             self._command("HOLD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("LOITER"))
         except FlightError as exc:
             reason += f"; HOLD failed too: {exc}"
-        raise FlightError(reason, ExitCode.DEGRADED)
+        raise FlightError(reason, code)
 
     def run(self) -> FlightStats:
         """The whole sequence; FlightError on anything that stops it."""
@@ -598,6 +617,12 @@ class Flight:
         except _Degraded as exc:
             try:
                 self._end_degraded(str(exc))
+            except FlightError as err:
+                self.event(str(err), "error")
+                raise
+        except _MissionChanged as exc:
+            try:
+                self._end_degraded(str(exc), ExitCode.MISSION_CHANGED)
             except FlightError as err:
                 self.event(str(err), "error")
                 raise

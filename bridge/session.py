@@ -96,19 +96,56 @@ def log_plan(log: FlightLog, trajectory, mission_name: str, mission_source: str,
     log.flush()
 
 
+def _prepare(link: VehicleLink, log: FlightLog, config: FlyConfig, prepare):
+    """Find the vehicle, make the plan on its data, log both: a PreparedPlan, or the
+    SessionResult of a refusal (the log still gets what was downloaded)."""
+    from bridge.vehicle_mission import MISSION_DOC_SCHEMA, MissionRefused
+
+    def fail(code: ExitCode, message: str) -> SessionResult:
+        log.event("error", message, link.time_ns(), link.publish_ns())
+        return SessionResult(code, message, FlightStats(), Path(log.path), phase="planning")
+
+    try:
+        link.wait_heartbeat(config.connect_timeout_wall_s)
+        prepared = prepare(link)
+    except MissionRefused as exc:
+        if exc.document is not None:
+            log.document("/mission/vehicle", "mintime.vehicle_mission", MISSION_DOC_SCHEMA,
+                         exc.document, link.time_ns(), link.publish_ns())
+        return fail(exc.code, str(exc))
+    except LinkError as exc:
+        return fail(ExitCode.VEHICLE_LOST, str(exc))
+    log.document("/mission/vehicle", "mintime.vehicle_mission", MISSION_DOC_SCHEMA,
+                 prepared.document, link.time_ns(), link.publish_ns())
+    log_plan(log, prepared.trajectory, prepared.mission_name, prepared.source,
+             "", link.time_ns())
+    if prepared.end == "rtl":
+        config.return_to_launch = True
+    elif prepared.end == "hold":
+        config.land = False
+    config.mission_id = prepared.mission_id
+    return prepared
+
+
 def fly_session(trajectory, url: str, log_path: str | Path, config: FlyConfig,
                 mission_name: str = "", mission_source: str = "", mission_text: str = "",
                 signing_key: bytes | None = None, extra_metadata: dict | None = None,
                 argv: list[str] | None = None,
-                transport: Transport | None = None) -> SessionResult:
+                transport: Transport | None = None, prepare=None) -> SessionResult:
     """Fly ``trajectory`` on the vehicle at ``url`` (or through ``transport``: see
-    ``bridge.transport``); the log is complete on return."""
+    ``bridge.transport``); the log is complete on return.
+
+    ``prepare(link)``: with ``trajectory`` None, called once the vehicle is found to make
+    the plan from the vehicle's own data (``bridge.vehicle_mission``): it returns a
+    ``PreparedPlan`` or raises ``MissionRefused``.
+    """
     meta = {**_versions(), "command_line": redacted_argv(argv or sys.argv), "url": url,
             "setpoint_rate_hz": config.rate_hz, "mission": mission_name,
-            "planned_time_s": f"{trajectory.duration_s:.3f}",
             "signing": "on" if signing_key else "off", **(extra_metadata or {})}
+    if trajectory is not None:
+        meta["planned_time_s"] = f"{trajectory.duration_s:.3f}"
     log = FlightLog(log_path, meta)
-    stats = FlightStats(planned_s=trajectory.duration_s)
+    stats = FlightStats(planned_s=trajectory.duration_s if trajectory is not None else 0.0)
     # Ctrl-C becomes a flag the flight loop checks, so it never lands mid-write.
     if config.interrupt is None:
         config.interrupt = threading.Event()
@@ -116,12 +153,21 @@ def fly_session(trajectory, url: str, log_path: str | Path, config: FlyConfig,
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGINT, lambda *_: config.interrupt.set())
     try:
-        log_plan(log, trajectory, mission_name, mission_source, mission_text,
-                 None if transport is None else transport.time_ns())
+        if trajectory is not None:
+            log_plan(log, trajectory, mission_name, mission_source, mission_text,
+                     None if transport is None else transport.time_ns())
         try:
             link = VehicleLink(url, log=log, signing_key=signing_key, transport=transport)
         except LinkError as exc:
             return SessionResult(ExitCode.REFUSED, str(exc), stats, Path(log_path))
+        if trajectory is None:
+            prepared = _prepare(link, log, config, prepare)
+            if isinstance(prepared, SessionResult):
+                link.close()
+                prepared.log_path = Path(log_path)
+                return prepared
+            trajectory = prepared.trajectory
+            stats.planned_s = trajectory.duration_s
         flight = Flight(link, trajectory, config)
         stats = flight.stats
 

@@ -20,10 +20,10 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as m
 
 from bridge.flight_log import FlightLog
-from planner.geodetic import global_to_ned
 from bridge.px4_modes import mode_name
 from bridge.transport import PymavlinkTransport, Transport
 from bridge.vehicle_clock import VehicleClock
+from planner.geodetic import global_to_ned
 
 AUTOPILOT_COMPONENT = 1
 RESULT_NAMES = {m.MAV_RESULT_ACCEPTED: "ACCEPTED",
@@ -52,7 +52,18 @@ class VehicleState:
     pos_stamp_s: float | None = None
     q_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
     home: tuple[float, float, float] | None = None     # lat deg, lon deg, alt m AMSL
+    home_local_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # home in local NED
     truth_ned_m: tuple[float, float, float] | None = None  # SIM_STATE, for /vehicle/truth_pose
+    #: MISSION_CURRENT: current item, item count, MISSION_STATE, and the ids of the
+    #: stored mission and fence (MAVLink 2 extension fields; None if the vehicle's
+    #: messages do not carry them)
+    mission_seq: int | None = None
+    mission_total: int | None = None
+    mission_state: int | None = None
+    mission_id: int | None = None
+    fence_id: int | None = None
+    #: MISSION_ITEM_REACHED seqs, in order
+    reached: list = field(default_factory=list)
     statustexts: deque = field(default_factory=lambda: deque(maxlen=50))
 
     @property
@@ -104,6 +115,8 @@ class VehicleLink:
         self.max_backlog_s = 0.0
         self.max_clock_lead_s = 0.0
         self._last_stamp_s: float | None = None   # of the last vehicle message handled
+        #: mission-protocol messages addressed to us, for ``bridge.mission_transfer``
+        self.mission_inbox: deque = deque(maxlen=1000)
 
     # -- time ---------------------------------------------------------------------------
 
@@ -252,6 +265,7 @@ class VehicleLink:
             st.load = msg.load / 1000.0
         elif kind == "HOME_POSITION":
             st.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+            st.home_local_ned_m = (msg.x, msg.y, msg.z)
         elif kind == "SIM_STATE" and st.home is not None:
             lat = msg.lat_int * 1e-7 if msg.lat_int else msg.lat
             lon = msg.lon_int * 1e-7 if msg.lon_int else msg.lon
@@ -265,6 +279,15 @@ class VehicleLink:
             name = msg.param_id if isinstance(msg.param_id, str) else \
                 msg.param_id.decode("ascii", "replace")
             self.params[name.rstrip("\x00")] = (msg.param_value, msg.param_type)
+        elif kind == "MISSION_CURRENT":
+            st.mission_seq, st.mission_total = msg.seq, msg.total
+            st.mission_state = getattr(msg, "mission_state", None)
+            st.mission_id = getattr(msg, "mission_id", None)
+            st.fence_id = getattr(msg, "fence_id", None)
+        elif kind == "MISSION_ITEM_REACHED":
+            st.reached.append(msg.seq)
+        elif kind in _MISSION_TRANSFER:
+            self.mission_inbox.append(msg)
         elif kind == "TIMESYNC" and msg.tc1 != 0 and msg.ts1 == self._timesync_sent_ns:
             self.rtt_s = self.monotonic() - msg.ts1 / 1e9
 
@@ -375,6 +398,10 @@ class VehicleLink:
 
     def close(self) -> None:
         self.transport.close()
+
+
+_MISSION_TRANSFER = frozenset(("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM",
+                               "MISSION_ACK", "MISSION_REQUEST_INT", "MISSION_REQUEST"))
 
 
 def _stamp_s(msg) -> float | None:

@@ -28,9 +28,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from planner.geodetic import global_to_ned
 from bridge.px4_modes import mode_name
 from bridge.vehicle_link import RESULT_NAMES
+from planner.geodetic import global_to_ned
 from planner.trajectory import Trajectory, TrajectoryFileError
 from tools.analysis.log_reader import RecoveredLog
 
@@ -86,6 +86,11 @@ class FlightData:
     attitude: Series | None = None
     sigma: Series | None = None
     setpoints: Series | None = None
+    #: ``/mission/vehicle``: the ground-station mission a plan was made from (items,
+    #: fence, waypoints in local NED; ``bridge.vehicle_mission``), or None
+    vehicle_mission: dict | None = None
+    #: (vehicle time s, seq) of every MISSION_ITEM_REACHED the vehicle sent
+    items_reached: list[tuple[float, int]] = field(default_factory=list)
     events: list[tuple[float, str, str]] = field(default_factory=list)
     missing: dict[str, str] = field(default_factory=dict)
 
@@ -152,7 +157,20 @@ def load_flight(log: RecoveredLog) -> FlightData:
     _truth(fd)
     _estimate(fd)
     _setpoints(fd)
+    _mission(fd)
     return fd
+
+
+def _mission(fd: FlightData) -> None:
+    docs = fd.log.decoded("/mission/vehicle")
+    if docs and isinstance(docs[-1], dict):
+        fd.vehicle_mission = docs[-1]
+    reached = fd.log.topic("/mavlink/in/MISSION_ITEM_REACHED")
+    if reached is not None:
+        for pub, d in zip(reached.publish_ns, reached.decoded(), strict=True):
+            seq = _i(d.get("seq"))
+            if seq is not None:
+                fd.items_reached.append((pub * _NS, seq))
 
 
 def _trajectory(fd: FlightData) -> None:

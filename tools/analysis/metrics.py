@@ -407,3 +407,44 @@ def flown_time_s(fd: FlightData) -> float | None:
     if sp is None:
         return None
     return float(sp.t_s[-1] - fd.execution.t0_vehicle_s)
+
+
+def mission(fd: FlightData) -> dict:
+    """The ground-station mission of a ``--vehicle-mission`` (or ``.plan``) flight: each
+    waypoint with the flown arrival (plan time, s) and miss distance (m) of its segment
+    end (``segments``), the vehicle's own MISSION_ITEM_REACHED reports, and the flown
+    path's smallest margin to the fence (``planner.fence``: positive inside), beside the
+    plan's. {} when the log has no mission."""
+    from planner.fence import Fence
+
+    doc = fd.vehicle_mission
+    if doc is None and not fd.items_reached:
+        return {}
+    out: dict = {"items_reached": [{"t_s": t, "seq": q} for t, q in fd.items_reached]}
+    if doc is None:
+        return out
+    ends = {s["end"]: s for s in segments(fd)}
+    wps = []
+    for w in doc.get("waypoints", []):
+        s = ends.get(w.get("name"), {})
+        wps.append({"name": w.get("name"), "seq": w.get("seq"),
+                    "pos_ned_m": [w.get("n_m"), w.get("e_m"), w.get("d_m")],
+                    "arrival_s": s.get("arrival_s"), "miss_m": s.get("miss_m"),
+                    "reached": s.get("reached")})
+    out.update(source=doc.get("source"), end=doc.get("end"), items=len(doc.get("items", [])),
+               skipped=doc.get("skipped", []), mission_id=doc.get("mission_id"),
+               waypoints=wps, plan_fence_check=doc.get("fence_check"))
+    try:
+        fence = Fence.from_dict(doc.get("fence") or {})
+    except (KeyError, TypeError, ValueError):
+        fence = Fence()
+    track = fd.truth if fd.truth is not None else fd.estimate
+    if not fence.empty and track is not None and len(track):
+        pos = track["pos"]
+        margins = [fence.margin_m(float(p[0]), float(p[1]), -float(p[2])) for p in pos]
+        i = int(np.argmin([m for m, _ in margins]))
+        t0 = fd.execution.t0_vehicle_s if fd.execution else 0.0
+        out["fence"] = {"min_margin_m": margins[i][0], "boundary": margins[i][1],
+                        "at_s": float(track.t_s[i] - t0), "breached": margins[i][0] < 0,
+                        "source": "truth" if fd.truth is not None else "estimate"}
+    return out

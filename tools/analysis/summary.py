@@ -9,8 +9,10 @@ reason is in ``missing``):
 reference), ``vertical_rms_m``, ``heading_rms_deg``, ``estimate_tracking_rms_m``
 (estimate against reference), ``estimation_rms_m`` (3D position, estimate against
 truth), ``estimation_inside_2sigma`` (position, mean over N/E/D), ``setpoint_rate_hz``,
-``setpoint_jitter_ms``, ``link_loss_fraction``, ``segments``, ``constraints``,
-``violations``, ``tracking``, ``estimation``, ``link``, ``timeline``, ``missing``.
+``setpoint_jitter_ms``, ``link_loss_fraction``, ``segments``, ``vehicle_mission`` (a
+ground-station mission's waypoints, fence margin and MISSION_ITEM_REACHED; {} without
+one), ``waypoints_reached``, ``fence_margin_m``, ``constraints``, ``violations``,
+``tracking``, ``estimation``, ``link``, ``timeline``, ``missing``.
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
     link = guarded("link", metrics.link, fd)
     cons = guarded("constraints", metrics.constraints, fd, window_s, tolerance, default=[])
     segments = guarded("segments", metrics.segments, fd, default=[])
+    vehicle_mission = guarded("mission", metrics.mission, fd)
     missing = {**fd.missing, **failed}
     if "truth" not in track and "reference" not in missing and "truth" not in missing:
         missing["tracking"] = "no truth samples inside the plan window"
@@ -85,6 +88,11 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
         "setpoint_jitter_ms": sp.get("jitter_ms"),
         "link_loss_fraction": link.get("loss", {}).get("fraction"),
         "segments": segments,
+        "vehicle_mission": vehicle_mission,
+        "waypoints_reached": sum(1 for w in vehicle_mission.get("waypoints", [])
+                                 if w["reached"]) if vehicle_mission.get("waypoints")
+        else None,
+        "fence_margin_m": vehicle_mission.get("fence", {}).get("min_margin_m"),
         "constraints": cons,
         "violations": [c for c in cons if c["violated"]],
         "tracking": track,
@@ -160,6 +168,24 @@ def text_summary(r: dict) -> str:
                          f"{fmt(s['planned_s'], 's')} -> {fmt(s['flown_s'], 's')}, "
                          f"miss {fmt(s['miss_m'], 'cm', 100.0)}"
                          + ("  (not reached)" if s.get("reached") is False else ""))
+    mis = r.get("vehicle_mission") or {}
+    if mis.get("waypoints"):
+        lines.append(f"  mission ({mis['items']} items from {mis['source']}; ends "
+                     f"{mis['end']}): {r['waypoints_reached']}/{len(mis['waypoints'])} "
+                     "waypoints reached")
+        for w in mis["waypoints"]:
+            lines.append(f"    {w['name']:8s} at {fmt(w['arrival_s'], 's')}, miss "
+                         f"{fmt(w['miss_m'], 'cm', 100.0)}"
+                         + ("  (not reached)" if w["reached"] is False else ""))
+        if mis.get("skipped"):
+            lines.append("    not used: " + "; ".join(mis["skipped"]))
+    if mis.get("fence"):
+        f = mis["fence"]
+        lines.append(f"  fence: flown margin {fmt(f['min_margin_m'], 'm')} to {f['boundary']}"
+                     f" at {fmt(f['at_s'], 's')}" + ("  BREACHED" if f["breached"] else ""))
+    if mis.get("items_reached"):
+        lines.append("  vehicle reported items reached: "
+                     + ", ".join(str(x["seq"]) for x in mis["items_reached"]))
     if r["constraints"]:
         lines.append("  constraints (flown worst / bound):")
         for c in r["constraints"]:

@@ -31,6 +31,8 @@ OFFBOARD = custom_mode("OFFBOARD")
 HOLD = custom_mode("LOITER")
 LAND = custom_mode("LAND")
 TAKEOFF = custom_mode("TAKEOFF")
+MISSION = custom_mode("MISSION")
+RTL = custom_mode("RTL")
 
 MODE_NAMES = {custom_mode(name): _SHOWN.get(name, name) for name in mavutil.px4_map}
 MODE_NAMES[mavutil.PX4_CUSTOM_MAIN_MODE_AUTO << 16

@@ -16,6 +16,8 @@ class FlightMode(Enum):
     HOLD = ("AUTO.LOITER", 4, 3)
     TAKEOFF = ("AUTO.TAKEOFF", 4, 2)
     LAND = ("AUTO.LAND", 4, 6)
+    MISSION = ("AUTO.MISSION", 4, 4)
+    RTL = ("AUTO.RTL", 4, 5)
     OFFBOARD = ("OFFBOARD", 6, 0)
     POSCTL = ("POSCTL", 3, 0)
 

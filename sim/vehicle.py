@@ -12,6 +12,13 @@ A :class:`Vehicle` decides, at every control tick, which setpoint the autopilot 
 - OFFBOARD: track the last valid external setpoint. Entering needs one received within
   ``COM_OF_LOSS_T``; losing the stream for that long fails over to HOLD.
 - POSCTL: accepted as a mode (it is where PX4 boots); without sticks it holds like HOLD.
+- MISSION (AUTO.MISSION) and RTL (AUTO.RTL): flown by ``sim.navigator`` (straight legs
+  at ``MPC_XY_CRUISE``, slowing at corners; return home, land, disarm). Home is where
+  the vehicle armed.
+
+The geofence (``sim.geofence``) is checked at 10 Hz of simulation time on the estimate
+whenever the vehicle is armed, in every mode (OFFBOARD included); a breach is an event
+and, once per breach, the ``GF_ACTION``.
 
 Commands answer with a :class:`CommandResult` carrying a reason a person can act on.
 Arming checks (PX4-like): estimator healthy, landed, not moving, not in LAND; an armed
@@ -26,8 +33,10 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
+from sim.geofence import CHECK_RATE_HZ, Geofence, GeofenceAction, violation
 from sim.mission_items import FenceAreas, MissionState, NavItem
 from sim.modes import FlightMode
+from sim.navigator import Navigator
 from sim.records import record
 from sim.setpoint import Setpoint
 
@@ -55,6 +64,8 @@ ACCEPTED = CommandResult(Result.ACCEPTED)
 # class goes through the enum's metaclass, a module constant is one dictionary lookup, and
 # the tick makes five such tests 250 times a second (``tools/bench_sim.py --micro``).
 _OFFBOARD, _TAKEOFF, _LAND = FlightMode.OFFBOARD, FlightMode.TAKEOFF, FlightMode.LAND
+_MISSION, _RTL, _HOLD = FlightMode.MISSION, FlightMode.RTL, FlightMode.HOLD
+_GEOFENCE_PERIOD_S = 1.0 / CHECK_RATE_HZ
 
 
 @dataclass
@@ -69,6 +80,26 @@ class VehicleParams:
     COM_DISARM_PRFLT: float = 10.0    # s armed on the ground without taking off
     LNDMC_Z_VEL_MAX: float = 0.25     # m/s, land detector vertical speed
     LNDMC_XY_VEL_MAX: float = 0.5     # m/s, land detector horizontal speed
+    # Mission and RTL (sim.navigator): PX4's multicopter defaults.
+    MPC_XY_CRUISE: float = 5.0        # m/s, horizontal speed on mission legs and RTL
+    MPC_ACC_HOR: float = 3.0          # m/s², acceleration of the auto-mode reference
+    MPC_Z_VEL_MAX_UP: float = 3.0     # m/s, climb limit (PX4 auto: MPC_Z_V_AUTO_UP, 3)
+    MPC_Z_VEL_MAX_DN: float = 1.5     # m/s, descent limit (PX4 auto: MPC_Z_V_AUTO_DN, 1.5)
+    MPC_ACC_UP_MAX: float = 4.0       # m/s², upward acceleration of the reference
+    MPC_ACC_DOWN_MAX: float = 3.0     # m/s², downward acceleration of the reference
+    MPC_XY_TRAJ_P: float = 0.5        # fraction of MPC_ACC_HOR used in turns (corner speed)
+    MPC_YAWRAUTO_MAX: float = 60.0    # deg/s, heading rate in auto modes
+    MPC_LAND_ALT1: float = 10.0       # m, below it the landing descent slows down
+    MPC_LAND_ALT2: float = 5.0        # m, below it the descent is MPC_LAND_SPEED
+    NAV_ACC_RAD: float = 2.0          # m, waypoint acceptance radius (PX4 rc.mc_defaults)
+    NAV_MC_ALT_RAD: float = 0.8       # m, waypoint altitude acceptance
+    RTL_RETURN_ALT: float = 30.0      # m above home (PX4 rc.mc_defaults; 60 generic)
+    RTL_DESCEND_ALT: float = 10.0     # m above home (PX4 rc.mc_defaults; 30 generic)
+    RTL_LAND_DELAY: float = 0.0       # s at RTL_DESCEND_ALT before landing (-1: stay)
+    # Geofence (sim.geofence).
+    GF_ACTION: int = 2                # 0 none, 1 warn, 2 hold, 3 RTL, 4 terminate→land, 5 land
+    GF_MAX_HOR_DIST: float = 0.0      # m from home, 0 = off
+    GF_MAX_VER_DIST: float = 0.0      # m above home, 0 = off
 
 
 @dataclass(frozen=True)
@@ -129,6 +160,9 @@ class Vehicle:
         self.mission_seq = 0                  # MAVLink seq of the current item
         self.mission_state = MissionState.NO_MISSION
         self.reached: list[int] = []          # seqs reached, in order (MISSION_ITEM_REACHED)
+        self.home_ned_m: tuple[float, float, float] | None = None   # set at arming
+        self.navigator = Navigator(self)
+        self.geofence = Geofence()
 
     # -- events -------------------------------------------------------------------------
 
@@ -139,6 +173,8 @@ class Vehicle:
     def _set_mode(self, mode: FlightMode, why: str = "") -> None:
         if mode is self.status.mode:
             return
+        if self.status.mode is _MISSION or self.status.mode is _RTL:
+            self.navigator.stop()
         self.status.mode = mode
         self._hold_target = None
         if mode is FlightMode.LAND and self._nav:
@@ -153,9 +189,10 @@ class Vehicle:
         if st.armed:
             return ACCEPTED  # idempotent
         if not force:
-            if st.mode is FlightMode.LAND:
+            if st.mode is FlightMode.LAND or st.mode is FlightMode.RTL:
                 return self._refuse(Result.TEMPORARILY_REJECTED,
-                                    "arming refused in AUTO.LAND: switch to Hold first")
+                                    f"arming refused in {st.mode.px4_name}: switch to Hold "
+                                    "first")
             if nav is None or not nav.estimator_healthy:
                 return self._refuse(Result.TEMPORARILY_REJECTED,
                                     "arming refused: estimator not ready")
@@ -166,11 +203,19 @@ class Vehicle:
             if st.mode is FlightMode.OFFBOARD and not self._setpoint_fresh():
                 return self._refuse(Result.TEMPORARILY_REJECTED,
                                     "arming refused: no offboard setpoint")
+            # PX4 refuses to arm outside the fence when a breach would act.
+            breach = violation(self.fence, nav.pos_ned_m, None, 0.0, 0.0) \
+                if self.params.GF_ACTION != GeofenceAction.NONE else None
+            if breach:
+                return self._refuse(Result.TEMPORARILY_REJECTED,
+                                    f"arming refused: geofence: {breach}")
         st.armed = True
         st.armed_at_s = nav.t_s if nav else 0.0
         st.failsafe = False
         st.took_off = False
         self._ground_d = nav.pos_ned_m[2] if nav else 0.0
+        self.home_ned_m = nav.pos_ned_m if nav else (0.0, 0.0, 0.0)   # PX4: home at arming
+        self.geofence.reset()
         self._hold_target = None
         self._event("armed" + (" (forced)" if force else ""))
         return ACCEPTED
@@ -195,6 +240,13 @@ class Vehicle:
             return self.takeoff()
         if mode is FlightMode.LAND:
             return self.land()
+        if mode is FlightMode.MISSION:
+            why = self._mission_refusal()
+            if why:
+                return self._refuse(Result.TEMPORARILY_REJECTED, f"Mission refused: {why}")
+        if mode is FlightMode.RTL and (self._nav is None or not self._nav.estimator_healthy):
+            return self._refuse(Result.TEMPORARILY_REJECTED,
+                                "RTL refused: no position estimate")
         st.failsafe = False
         self._set_mode(mode)
         return ACCEPTED
@@ -218,23 +270,66 @@ class Vehicle:
         self._set_mode(FlightMode.LAND)
         return ACCEPTED
 
+    def return_to_launch(self) -> CommandResult:
+        """AUTO.RTL (MAV_CMD_NAV_RETURN_TO_LAUNCH): home, land, disarm."""
+        return self.set_mode(FlightMode.RTL)
+
+    def start_mission(self, first_seq: float = math.nan) -> CommandResult:
+        """MAV_CMD_MISSION_START: Mission mode from item ``first_seq``, and arm.
+
+        As PX4's commander: DENIED without a mission or with a first item that is not
+        one; then Mission mode and arming, TEMPORARILY_REJECTED if either is refused.
+        ``first_seq`` NaN or -1: from the current item (PX4 refuses NaN; unused
+        parameters are NaN on this vehicle's wire, so NaN means "default").
+        """
+        if not self.mission:
+            return self._refuse(Result.DENIED, "mission start denied: no valid mission")
+        if math.isfinite(first_seq) and first_seq >= 0:
+            res = self.set_mission_current(int(first_seq))
+            if not res.accepted:
+                return self._refuse(Result.DENIED, f"mission start denied: {res.reason}")
+        elif math.isfinite(first_seq) and first_seq != -1:
+            return self._refuse(Result.DENIED,
+                                f"mission start denied: first item {first_seq:g}")
+        res = self.set_mode(FlightMode.MISSION)
+        if res.accepted and not self.status.armed:
+            res = self.arm()
+        if not res.accepted:
+            return CommandResult(Result.TEMPORARILY_REJECTED, res.reason)
+        return ACCEPTED
+
+    def _mission_refusal(self) -> str:
+        """Why Mission mode cannot be entered now ('' if it can)."""
+        if not self.mission:
+            return "no mission uploaded"
+        if self._nav is None or not self._nav.estimator_healthy:
+            return "no position estimate"
+        return ""
+
     def load_mission(self, items: tuple[NavItem, ...], mission_id: int) -> None:
         """Replace the mission (a completed upload, or ``()`` for a clear)."""
         self.mission = tuple(items)
         self.mission_id = mission_id
         self.mission_seq = items[0].seq if items else 0
         self.mission_state = MissionState.NOT_STARTED if items else MissionState.NO_MISSION
+        self.reached.clear()
+        self.navigator.mission_changed()
+        if not items and self.status.mode is FlightMode.MISSION:
+            self._set_mode(FlightMode.HOLD, "mission cleared")
 
     def load_fence(self, fence: FenceAreas, fence_id: int) -> None:
         """Replace the geofence areas (a completed FENCE upload, or empty for a clear)."""
         self.fence = fence
         self.fence_id = fence_id
+        self.geofence.areas = fence
+        self.geofence.reset()
 
     def set_mission_current(self, seq: int) -> CommandResult:
         """Make item ``seq`` the current one (MISSION_SET_CURRENT, DO_SET_MISSION_CURRENT)."""
         if not any(item.seq == seq for item in self.mission):
             return CommandResult(Result.DENIED, f"no mission item {seq}")
         self.mission_seq = seq
+        self.navigator.current_changed()
         return ACCEPTED
 
     def set_offboard_setpoint(self, sp: Setpoint, t_s: float) -> CommandResult:
@@ -262,6 +357,8 @@ class Vehicle:
         st.armed = False
         st.armed_at_s = None
         self._takeoff_target_d = None
+        self.navigator.stop()
+        self.geofence.reset()
         self._event(why)
 
     # -- the control tick ---------------------------------------------------------------
@@ -276,16 +373,60 @@ class Vehicle:
         if st.mode is _OFFBOARD and not self._setpoint_fresh():
             st.failsafe = True
             self._set_mode(FlightMode.HOLD, "offboard setpoint lost: failsafe")
+        if nav.t_s >= self.geofence.next_check_s:
+            self._check_geofence(nav)
         if st.landed and not st.took_off and st.armed_at_s is not None \
                 and nav.t_s - st.armed_at_s > p.COM_DISARM_PRFLT \
-                and st.mode not in (_TAKEOFF, _OFFBOARD):
+                and st.mode not in (_TAKEOFF, _OFFBOARD, _MISSION):
             self._disarm("auto-disarmed: no takeoff within COM_DISARM_PRFLT")
             return None
-        if st.mode is _LAND and st.landed and st.landed_since_s is not None \
-                and st.in_air_since_s is None and nav.t_s - st.landed_since_s > p.COM_DISARM_LAND:
+        if st.landed and (st.mode is _LAND or self.navigator.landing) \
+                and st.landed_since_s is not None and st.in_air_since_s is None \
+                and nav.t_s - st.landed_since_s > p.COM_DISARM_LAND:
             self._disarm("landed: auto-disarmed")
             return None
         return self._mode_setpoint(nav)
+
+    def _check_geofence(self, nav: NavState) -> None:
+        """One geofence check (``CHECK_RATE_HZ``); a breach that begins acts once."""
+        p, fence = self.params, self.geofence
+        if p.GF_ACTION == GeofenceAction.NONE \
+                or not fence.enabled(p.GF_MAX_HOR_DIST, p.GF_MAX_VER_DIST):
+            fence.next_check_s = nav.t_s + _GEOFENCE_PERIOD_S
+            fence.breached = False
+            return
+        why = fence.check(nav.t_s, nav.pos_ned_m, self.home_ned_m, p.GF_MAX_HOR_DIST,
+                          p.GF_MAX_VER_DIST)
+        if why is not None:
+            self._geofence_breach(why, int(p.GF_ACTION))
+
+    def _geofence_breach(self, why: str, action: int) -> None:
+        """Report a breach, and act as GF_ACTION says unless a stronger action is on.
+
+        Hold yields to RTL and Land, RTL to Land (PX4's failsafe keeps the more severe
+        action). Flight termination (4) is not simulated: the vehicle lands instead.
+        """
+        st = self.status
+        self._event(f"geofence: {why}", "critical")
+        mode = st.mode
+        if st.landed or action <= GeofenceAction.WARNING:
+            return
+        if action == GeofenceAction.HOLD:
+            if mode is _HOLD or mode is _RTL or mode is _LAND:
+                return
+            target = FlightMode.HOLD
+        elif action == GeofenceAction.RTL:
+            if mode is _RTL or mode is _LAND:
+                return
+            target = FlightMode.RTL
+        else:   # LAND, and TERMINATE flown as a landing
+            if mode is _LAND:
+                return
+            target = FlightMode.LAND
+        st.failsafe = True
+        self._set_mode(target, "geofence breach" + (": terminate not simulated"
+                                                    if action == GeofenceAction.TERMINATE
+                                                    else ""))
 
     def _mode_setpoint(self, nav: NavState) -> Setpoint | None:
         st, p = self.status, self.params
@@ -309,6 +450,10 @@ class Vehicle:
             d_ref = max(target, nav.pos_ned_m[2] - p.MPC_TKO_SPEED * 0.5)
             return Setpoint(pos_ned_m=(h.pos_ned_m[0], h.pos_ned_m[1], d_ref),
                             vel_ned_m_s=(0.0, 0.0, -p.MPC_TKO_SPEED), yaw_rad=h.yaw_rad)
+        if mode is _MISSION:
+            return self.navigator.mission_setpoint(nav)
+        if mode is _RTL:
+            return self.navigator.rtl_setpoint(nav)
         if mode is _LAND:
             if self._land_xy is None:
                 self._land_xy = nav.pos_ned_m[:2]

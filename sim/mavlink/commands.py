@@ -87,6 +87,18 @@ def handle_command(server, link, cmd: Command) -> tuple[int, str]:
         return result_code(res), res.reason
     if c == mavlink2.MAV_CMD_NAV_LAND:
         return result_code(vehicle.land()), ""
+    if c == mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+        res = vehicle.return_to_launch()
+        return result_code(res), res.reason
+    if c == mavlink2.MAV_CMD_MISSION_START:
+        # param1 the first item (PX4 ignores param2, the last item: so does this vehicle).
+        res = vehicle.start_mission(p[0])
+        return result_code(res), res.reason
+    if c == mavlink2.MAV_CMD_DO_SET_MISSION_CURRENT:
+        if not math.isfinite(p[0]) or p[0] < 0 or p[0] != int(p[0]):
+            return DENIED, f"DO_SET_MISSION_CURRENT: item {p[0]} is not a sequence number"
+        res = vehicle.set_mission_current(int(p[0]))
+        return result_code(res), res.reason
     if c == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
         return server.set_message_interval(link, p[0], p[1])
     if c == mavlink2.MAV_CMD_REQUEST_MESSAGE:

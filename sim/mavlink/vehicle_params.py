@@ -7,6 +7,8 @@ and saturation bounds as ``MT_<GAIN>`` (``MT_K_PHI1``, ``MT_M_THETA2``; ranges f
 ``sim.autopilot.PARAMS``), and the sensor profile's figures as read-only ``SIM_*``
 values (``SensorProfile.parameters``; they describe the running simulation: change them
 with ``--profile``), and ``SIM_SPEED_FACTOR``, the speed-up it runs at (read-only).
+Mission, RTL and geofence parameters (``MPC_XY_CRUISE``, ``NAV_ACC_RAD``, ``RTL_*``,
+``GF_*``) are PX4's, with PX4's multicopter defaults (``sim.vehicle.VehicleParams``).
 """
 
 from __future__ import annotations
@@ -28,12 +30,43 @@ _VEHICLE = {
     "COM_DISARM_PRFLT": (-1.0, 60.0, "auto-disarm if no takeoff after arming (s)"),
     "LNDMC_Z_VEL_MAX": (0.05, 2.0, "land detector: max vertical speed (m/s)"),
     "LNDMC_XY_VEL_MAX": (0.05, 3.0, "land detector: max horizontal speed (m/s)"),
+    # Mission and RTL (sim.navigator). MPC_XY_CRUISE goes below PX4's 3 m/s so that a
+    # mission can be flown at a planner's V_max; the rest keep PX4's ranges.
+    "MPC_XY_CRUISE": (0.1, 20.0, "horizontal speed in Mission and RTL (m/s)"),
+    "MPC_ACC_HOR": (0.5, 15.0, "acceleration in auto modes (m/s^2)"),
+    "MPC_Z_VEL_MAX_UP": (0.5, 8.0, "largest climb rate (m/s)"),
+    "MPC_Z_VEL_MAX_DN": (0.5, 4.0, "largest descent rate (m/s)"),
+    "MPC_ACC_UP_MAX": (1.0, 15.0, "upward acceleration in auto modes (m/s^2)"),
+    "MPC_ACC_DOWN_MAX": (1.0, 15.0, "downward acceleration in auto modes (m/s^2)"),
+    "MPC_XY_TRAJ_P": (0.1, 1.0, "share of MPC_ACC_HOR used in turns at waypoints"),
+    "MPC_YAWRAUTO_MAX": (5.0, 360.0, "heading rate in auto modes (deg/s)"),
+    "MPC_LAND_ALT1": (0.0, 122.0, "landing: slow down below this height (m)"),
+    "MPC_LAND_ALT2": (0.0, 122.0, "landing: MPC_LAND_SPEED below this height (m)"),
+    "NAV_ACC_RAD": (0.05, 200.0, "waypoint acceptance radius (m)"),
+    "NAV_MC_ALT_RAD": (0.05, 200.0, "waypoint altitude acceptance (m)"),
+    "RTL_RETURN_ALT": (0.0, 500.0, "RTL: return altitude above home (m)"),
+    "RTL_DESCEND_ALT": (0.0, 500.0, "RTL: loiter altitude above home before landing (m)"),
+    "RTL_LAND_DELAY": (-1.0, 300.0, "RTL: wait before landing (s), -1 = never land"),
+    "GF_MAX_HOR_DIST": (0.0, 10000.0, "geofence: max horizontal distance from home (m), 0 off"),
+    "GF_MAX_VER_DIST": (0.0, 10000.0, "geofence: max height above home (m), 0 off"),
+}
+
+# INT32 parameters (PX4 enums), sent bytewise.
+_VEHICLE_INT = {
+    "GF_ACTION": (0, 5, "geofence action: 0 none, 1 warning, 2 hold, 3 RTL, "
+                        "4 terminate (lands here), 5 land"),
 }
 
 
 def _attr_spec(name: str, obj, attr: str, lo: float, hi: float, doc: str) -> ParamSpec:
     return ParamSpec(name, MAV_PARAM_TYPE_REAL32, lambda: getattr(obj, attr),
                      lambda v: setattr(obj, attr, float(v)), lo, hi, doc)
+
+
+def _int_attr_spec(name: str, obj, attr: str, lo: int, hi: int, doc: str) -> ParamSpec:
+    # A float sent for an enum (a client that ignores the bytewise encoding) is rounded.
+    return ParamSpec(name, MAV_PARAM_TYPE_INT32, lambda: getattr(obj, attr),
+                     lambda v: setattr(obj, attr, int(round(v))), lo, hi, doc)
 
 
 def _const(name: str, value: float, kind: int, doc: str) -> ParamSpec:
@@ -59,6 +92,8 @@ def build_param_table(server) -> ParamTable:
     ]
     for name, (lo, hi, doc) in _VEHICLE.items():
         specs.append(_attr_spec(name, sim.vehicle.params, name, lo, hi, doc))
+    for name, (lo, hi, doc) in _VEHICLE_INT.items():
+        specs.append(_int_attr_spec(name, sim.vehicle.params, name, lo, hi, doc))
     gains = sim.autopilot.gains
     for attr, spec in GAIN_PARAMS.items():
         specs.append(ParamSpec(f"MT_{attr.upper()}", MAV_PARAM_TYPE_REAL32,

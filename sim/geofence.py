@@ -191,28 +191,26 @@ def violation(fence: FenceAreas, pos_ned_m: tuple[float, float, float],
 class Geofence:
     """The breach monitor: at most one report and one action per breach.
 
-    ``check(t_s, pos, home, max_hor, max_ver)`` returns the breach text when a breach
+    ``check(pos, home, max_hor, max_ver)`` returns the breach text when a breach
     *begins* (the vehicle was inside at the previous check), else None; ``breached``
-    says whether the last check found the vehicle outside. Checks closer together than
-    1 / ``CHECK_RATE_HZ`` s of simulation time are skipped (``due``).
+    says whether the last check found the vehicle outside. The vehicle calls it at
+    ``CHECK_RATE_HZ`` of simulation time.
     """
 
     def __init__(self) -> None:
         self.areas = FenceAreas()
         self.breached = False
         self.last_breach: str | None = None
-        self.next_check_s = -math.inf
 
     def enabled(self, max_hor_dist_m: float, max_ver_dist_m: float) -> bool:
         """Is there anything to check (an area, or a distance limit)?"""
         return bool(self.areas.polygons or self.areas.circles
                     or max_hor_dist_m > 0.0 or max_ver_dist_m > 0.0)
 
-    def check(self, t_s: float, pos_ned_m: tuple[float, float, float],
+    def check(self, pos_ned_m: tuple[float, float, float],
               home_ned_m: tuple[float, float, float] | None,
               max_hor_dist_m: float, max_ver_dist_m: float) -> str | None:
         """Check now; the text of a breach that begins at this check, else None."""
-        self.next_check_s = t_s + 1.0 / CHECK_RATE_HZ
         why = violation(self.areas, pos_ned_m, home_ned_m, max_hor_dist_m, max_ver_dist_m)
         began = why is not None and not self.breached
         self.breached = why is not None

@@ -163,6 +163,7 @@ class Vehicle:
         self.home_ned_m: tuple[float, float, float] | None = None   # set at arming
         self.navigator = Navigator(self)
         self.geofence = Geofence()
+        self._fence_due_s = -math.inf   # next geofence check (one lookup in the tick)
 
     # -- events -------------------------------------------------------------------------
 
@@ -373,7 +374,7 @@ class Vehicle:
         if st.mode is _OFFBOARD and not self._setpoint_fresh():
             st.failsafe = True
             self._set_mode(FlightMode.HOLD, "offboard setpoint lost: failsafe")
-        if nav.t_s >= self.geofence.next_check_s:
+        if nav.t_s >= self._fence_due_s:
             self._check_geofence(nav)
         if st.landed and not st.took_off and st.armed_at_s is not None \
                 and nav.t_s - st.armed_at_s > p.COM_DISARM_PRFLT \
@@ -390,12 +391,12 @@ class Vehicle:
     def _check_geofence(self, nav: NavState) -> None:
         """One geofence check (``CHECK_RATE_HZ``); a breach that begins acts once."""
         p, fence = self.params, self.geofence
+        self._fence_due_s = nav.t_s + _GEOFENCE_PERIOD_S
         if p.GF_ACTION == GeofenceAction.NONE \
                 or not fence.enabled(p.GF_MAX_HOR_DIST, p.GF_MAX_VER_DIST):
-            fence.next_check_s = nav.t_s + _GEOFENCE_PERIOD_S
             fence.breached = False
             return
-        why = fence.check(nav.t_s, nav.pos_ned_m, self.home_ned_m, p.GF_MAX_HOR_DIST,
+        why = fence.check(nav.pos_ned_m, self.home_ned_m, p.GF_MAX_HOR_DIST,
                           p.GF_MAX_VER_DIST)
         if why is not None:
             self._geofence_breach(why, int(p.GF_ACTION))

@@ -66,6 +66,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+from sim.autopilot import wrap_pi
 from sim.mission_items import MissionState, NavItem, NavKind
 from sim.modes import FlightMode
 from sim.setpoint import Setpoint
@@ -82,11 +83,6 @@ _MAX_DT_S = 0.1            # a longer gap between ticks is integrated as this mu
 
 _MISSION = "mission"
 _RTL = "rtl"
-
-
-def wrap_pi(angle: float) -> float:
-    """Angle wrapped to [−π, π)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def corner_speed(prev_ne: tuple[float, float], wp_ne: tuple[float, float],

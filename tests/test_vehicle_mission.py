@@ -102,3 +102,29 @@ def test_mintime_fly_refuses_vehicle_mission_with_a_file_and_names_bad_files(tmp
                               timeout=60)
         assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
         assert "Traceback" not in proc.stderr
+
+
+def test_vehicle_mission_downloads_what_a_ground_station_uploaded_and_flies_it(tmp_path):
+    """--vehicle-mission in lockstep: a ground station uploads the file's mission and
+    fence over MAVLink; the bridge downloads both, plans, flies, and lands."""
+    from tools.mission_comparison import _ground_station, upload_file
+
+    wf = read_waypoint_file(TABLE_II)
+    vehicle = LockstepVehicle(profile="mocap", seed=5)
+    gcs = _ground_station(vehicle)
+    gcs.wait_heartbeat(10.0)
+    upload_file(gcs, wf)
+    log = tmp_path / "vehicle_mission.mcap"
+    result = fly_lockstep(None, log, vehicle, FlyConfig(),
+                          prepare=lambda link: prepare_vehicle_plan(link, SMALL_QUADROTOR))
+    assert result.code == ExitCode.OK, result.message
+    r = analyze(log).result
+    mis = r["vehicle_mission"]
+    assert mis["source"].startswith("the vehicle's mission")
+    assert mis["mission_id"] is not None
+    assert r["waypoints_reached"] == 5 and mis["end"] == "land"
+    assert len(mis["waypoints"]) == 5 and mis["fence"]["min_margin_m"] > 5.0
+    # the same waypoints as read from the file itself, to the centimetre of 1e-7 deg
+    own = [(w.n_m, w.e_m) for w in wf.mission().waypoints]
+    got = [tuple(w["pos_ned_m"][:2]) for w in mis["waypoints"]]
+    assert got == pytest.approx(own, abs=0.02)

@@ -27,6 +27,8 @@ from sim.mavlink import telemetry
 from sim.mavlink.commands import Command, handle_command
 from sim.mavlink.geo import Home
 from sim.mavlink.link import DROP_KINDS, DropCounters, MavlinkLink, UdpLink
+from sim.mavlink.mission_protocol import MESSAGE_IDS as MISSION_MESSAGE_IDS
+from sim.mavlink.mission_protocol import MissionProtocol
 from sim.mavlink.offboard import SetpointError, decode_global, decode_local
 from sim.mavlink.parameters import MAV_PARAM_TYPE_REAL32, ParamTable
 from sim.mavlink.vehicle_params import build_param_table
@@ -138,6 +140,7 @@ class VehicleServer:
                                     for mid, (b, api_hz, gcs_hz) in telemetry.STREAMS.items()}
                         for link in self.links}
         self.params: ParamTable = build_param_table(self)
+        self.missions = MissionProtocol(self)
         self.unix_epoch_us = int(time.time() * 1e6) if cfg.unix_epoch_us is None \
             else cfg.unix_epoch_us
         self.load = 0.0
@@ -319,6 +322,8 @@ class VehicleServer:
     def _for_us(self, msg) -> bool:
         ts = getattr(msg, "target_system", 0)
         tc = getattr(msg, "target_component", 0)
+        if tc == m.MAV_COMP_ID_MISSIONPLANNER and msg.get_msgId() in MISSION_MESSAGE_IDS:
+            tc = COMPONENT_ID  # PX4 takes mission messages addressed to the mission planner
         return ts in (0, SYSTEM_ID) and tc in (0, COMPONENT_ID)
 
     def _handle(self, link: MavlinkLink, msg) -> None:
@@ -402,19 +407,9 @@ class VehicleServer:
         link.send(m.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(),
                                                            msg.get_srcComponent(), list(reply)))
 
-    def _on_mission_request_list(self, link: MavlinkLink, msg) -> None:
-        link.send(m.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                  0, getattr(msg, "mission_type", 0)))
-
-    def _on_mission_count(self, link: MavlinkLink, msg) -> None:
-        result = m.MAV_MISSION_ACCEPTED if msg.count == 0 else m.MAV_MISSION_UNSUPPORTED
-        link.send(m.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                result, getattr(msg, "mission_type", 0)))
-
-    def _on_mission_clear_all(self, link: MavlinkLink, msg) -> None:
-        link.send(m.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                m.MAV_MISSION_ACCEPTED,
-                                                getattr(msg, "mission_type", 0)))
+    def _on_mission(self, link: MavlinkLink, msg) -> None:
+        self.missions.handle(link, msg)
+        self._flush_events()
 
     def _on_timesync(self, link: MavlinkLink, msg) -> None:
         if msg.tc1 == 0:
@@ -434,9 +429,7 @@ class VehicleServer:
         m.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: _on_param_request_list,
         m.MAVLINK_MSG_ID_PARAM_SET: _on_param_set,
         m.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: _on_ftp,
-        m.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: _on_mission_request_list,
-        m.MAVLINK_MSG_ID_MISSION_COUNT: _on_mission_count,
-        m.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: _on_mission_clear_all,
+        **dict.fromkeys(MISSION_MESSAGE_IDS, _on_mission),
         m.MAVLINK_MSG_ID_TIMESYNC: _on_timesync,
         m.MAVLINK_MSG_ID_PING: _on_ping,
     }
@@ -452,6 +445,8 @@ class VehicleServer:
             self._telemetry_due()
         if self._events_sent < len(sim.vehicle.events):
             self._flush_events()
+        if self.missions.due:
+            self.missions.tick()
 
     def flush(self) -> None:
         """Put every queued message on the wire."""

@@ -35,7 +35,10 @@ CAPABILITIES = (m.MAV_PROTOCOL_CAPABILITY_MISSION_INT | m.MAV_PROTOCOL_CAPABILIT
                 | m.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
                 | m.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
                 | m.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-                | m.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+                | m.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                # the fence over the mission protocol (sim/mavlink/mission_protocol.py), as
+                # PX4 sets it; not MISSION_RALLY: rally points are answered UNSUPPORTED
+                | m.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE)
 
 
 def base_mode(mode: FlightMode, armed: bool) -> int:
@@ -244,6 +247,11 @@ def sim_state(srv):
                                        int(round(lat * 1e7)), int(round(lon * 1e7)))
 
 
+def mission_current(srv):
+    """MISSION_CURRENT with the plan ids (``sim/mavlink/mission_protocol.py``)."""
+    return srv.missions.mission_current()
+
+
 def autopilot_version(srv):
     return m.MAVLink_autopilot_version_message(
         CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
@@ -269,6 +277,7 @@ STREAMS = {
     m.MAVLINK_MSG_ID_HOME_POSITION: (home_position, 0.5, 0.5),
     m.MAVLINK_MSG_ID_SYSTEM_TIME: (system_time, 1.0, 1.0),
     m.MAVLINK_MSG_ID_SIM_STATE: (sim_state, 30.0, 0.0),
+    m.MAVLINK_MSG_ID_MISSION_CURRENT: (mission_current, 1.0, 1.0),
 }
 
 #: messages REQUEST_MESSAGE can ask for beyond the streams.

@@ -11,14 +11,16 @@ from __future__ import annotations
 import asyncio
 import math
 import os
+import select
 import struct
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as m
-from sitl import read_until, start_vehicle
+from sitl import start_vehicle
 
 from sim.mavlink import mission_protocol as mp
 from sim.mavlink.dialect import PATCH_XML, patched_common_xml, plan_ids_dialect
@@ -332,6 +334,20 @@ def test_a_bad_item_is_refused_and_the_old_mission_stays(bench, bad, result):
     count, got = download(gcs)
     assert count.count == 2 and same_item(got[1], plan_a()[1])
     assert gcs.wait("STATUSTEXT", 0.1) is not None   # and the reason, in words
+
+
+def test_a_plan_the_vehicle_refuses_to_load_is_not_stored(bench, monkeypatch):
+    gcs = bench.client()
+    first = upload(gcs, plan_a()[:2])
+
+    def refuse(items, mission_id):
+        raise RuntimeError("navigator busy")
+
+    monkeypatch.setattr(bench.vehicle, "load_mission", refuse)
+    ack = upload(gcs, plan_a())
+    assert ack.type == m.MAV_MISSION_ERROR and bench.vehicle.mission_id == first.opaque_id
+    count, _ = download(gcs)
+    assert (count.count, count.opaque_id) == (2, first.opaque_id)
 
 
 def test_nan_position_on_a_waypoint_or_landing_means_here(bench):
@@ -657,20 +673,47 @@ FENCE_WPL = """QGC WPL 110
 """
 
 
+class _Lines:
+    """A child's output as lines, read from its pipe with ``os.read`` (not a buffered
+    text reader: a select on the pipe would miss lines already in the reader's buffer,
+    and MAVProxy prints a listing in one burst)."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.fd = proc.stdout.fileno()
+        self.lines: list[str] = []
+        self._partial = b""
+
+    def until(self, needle: str, times: int = 1, start: int | None = None,
+              timeout_s: float = 20.0) -> None:
+        """Read until ``needle`` is in ``times`` lines from line ``start`` on (bounded)."""
+        start = len(self.lines) if start is None else start
+        deadline = time.monotonic() + timeout_s
+        while sum(needle in line for line in self.lines[start:]) < times:
+            left = deadline - time.monotonic()
+            ready = select.select([self.fd], [], [], max(0.0, left))[0] if left > 0 else []
+            chunk = os.read(self.fd, 65536) if ready else b""
+            assert chunk, f"no {needle!r} x{times}:\n" + "".join(self.lines[-30:])
+            *done, self._partial = (self._partial + chunk).split(b"\n")
+            self.lines += [line.decode(errors="replace") + "\n" for line in done]
+
+
 def _mavproxy(port: int, cwd: Path) -> subprocess.Popen:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     return subprocess.Popen(
         [sys.executable, "-m", "MAVProxy.mavproxy", f"--master=udpin:127.0.0.1:{port}",
          "--no-state", "--nowait", "--cmd=set param_ftp 0"],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        env=env, cwd=cwd)
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env,
+        cwd=cwd, bufsize=0)
 
 
-def _ask(proc: subprocess.Popen, command: str, needle: str, out: list[str],
-         timeout_s: float = 20) -> None:
-    proc.stdin.write(command + "\n")
-    proc.stdin.flush()
-    assert read_until(proc.stdout, needle, timeout_s, out), "".join(out[-30:])
+def _ask(proc: subprocess.Popen, out: _Lines, command: str, needle: str,
+         times: int = 1) -> list[str]:
+    """Send MAVProxy a command; read until ``needle`` is in ``times`` lines of its answer,
+    which it returns."""
+    start = len(out.lines)
+    proc.stdin.write(command.encode() + b"\n")
+    out.until(needle, times, start)
+    return out.lines[start:]
 
 
 def _pymavlink_download(port: int, mission_type: int) -> list:
@@ -699,14 +742,13 @@ def test_mavproxy_wp_load_list_and_fence_load(tmp_path):
     (tmp_path / "fence.txt").write_text(FENCE_WPL)
     v = start_vehicle(speedup=1.0)
     proc = _mavproxy(v.gcs_client_port, tmp_path)
-    out: list[str] = []
+    out = _Lines(proc)
     try:
-        assert read_until(proc.stdout, "Received", 60, out), "".join(out[-20:])  # params
-        _ask(proc, "wp load mission.txt", "Loaded 4 waypoints", out)
-        assert read_until(proc.stdout, "Sent all 4 waypoints", 20, out), "".join(out[-20:])
-        _ask(proc, "wp list", "p1=", out)
-        _ask(proc, "fence load fence.txt", "Loaded 5 fence items", out)
-        assert read_until(proc.stdout, "Sent all 5 fence items", 20, out), "".join(out[-20:])
+        out.until("Received", timeout_s=60)  # the parameters: MAVProxy is ready
+        _ask(proc, out, "wp load mission.txt", "Got MISSION_ACK: TYPE_MISSION: ACCEPTED")
+        listed = [line for line in _ask(proc, out, "wp list", " p1=", 4) if " p1=" in line]
+        _ask(proc, out, "fence load fence.txt", "Got MISSION_ACK: TYPE_FENCE: ACCEPTED")
+        _ask(proc, out, "fence list", " p1=", 5)
         mission = _pymavlink_download(v.api_client_port, MISSION)
         fence = _pymavlink_download(v.api_client_port, FENCE)
     finally:
@@ -718,8 +760,12 @@ def test_mavproxy_wp_load_list_and_fence_load(tmp_path):
                 proc.kill()
                 proc.wait(timeout=10)
         v.stop()
-    listed = [line for line in out if " p1=" in line]
-    assert len(listed) >= 4, "".join(out[-30:])
+    # MAVProxy's own list (command, frame, lat, lon, alt) of what it downloaded
+    assert [line.split()[-11:-6] for line in listed] == [
+        ["16", "5", "47.3977420000", "8.5455940000", "488.000000"],
+        ["22", "6", "47.3977420000", "8.5455940000", "5.000000"],
+        ["16", "6", "47.3979000000", "8.5459000000", "8.000000"],
+        ["20", "2", "0.0000000000", "0.0000000000", "0.000000"]], "".join(listed)
     assert [(it.command, it.frame) for it in mission] == [(16, 5), (22, 6), (16, 6), (20, 2)]
     assert [(it.x, it.y) for it in mission[:3]] == [(473977420, 85455940)] * 2 + [
         (473979000, 85459000)]

@@ -127,14 +127,12 @@ class MissionProtocol:
         """One mission-protocol message from a client on ``link``."""
         self._handlers[msg.get_msgId()](link, msg)
 
-    @property
-    def due(self) -> bool:
-        """Whether ``tick`` has anything to do (the server's step asks every tick)."""
-        return self.upload is not None or \
-            self.reached_sent != len(self.server.sim.vehicle.reached)
-
     def tick(self) -> None:
-        """Upload timeouts and MISSION_ITEM_REACHED: what falls due on the vehicle's clock."""
+        """Upload timeouts and MISSION_ITEM_REACHED: what falls due on the vehicle's clock.
+
+        The server's step calls it when there is something to do: an upload in progress
+        (``upload``) or entries of ``Vehicle.reached`` not yet announced (``reached_sent``).
+        """
         up = self.upload
         if up is not None and self.server.sim.t_s - up.requested_at_s >= ITEM_TIMEOUT_S:
             if up.retries >= MAX_RETRIES:
@@ -258,16 +256,20 @@ class MissionProtocol:
                 return
         new_id = conv.plan_id(items)
         if new_id != self.plans[up.mission_type].plan_id:   # unchanged: not reloaded (PX4)
+            vehicle = self.server.sim.vehicle
+            try:
+                if fence is not None:
+                    vehicle.load_fence(fence, new_id)
+                else:
+                    vehicle.load_mission(tuple(up.nav), new_id)
+                    current = [it.seq for it in items if it.current]
+                    if current and current[0] != vehicle.mission_seq:
+                        vehicle.set_mission_current(current[0])
+            except Exception as exc:  # noqa: BLE001 - a refusal is an answer, not a crash
+                self._end_upload(m.MAV_MISSION_ERROR, f"not loaded: {exc}")
+                return
             self.plans[up.mission_type] = StoredPlan(items, new_id)
             self._downloads.clear()
-            vehicle = self.server.sim.vehicle
-            if fence is not None:
-                vehicle.load_fence(fence, new_id)
-            else:
-                vehicle.load_mission(tuple(up.nav), new_id)
-                current = [it.seq for it in items if it.current]
-                if current and current[0] != vehicle.mission_seq:
-                    vehicle.set_mission_current(current[0])
         self.upload = None
         self._last_upload = (up.partner, up.mission_type, up.count - 1, new_id)
         self._ack(up.partner, m.MAV_MISSION_ACCEPTED, up.mission_type, new_id)

@@ -445,8 +445,9 @@ class VehicleServer:
             self._telemetry_due()
         if self._events_sent < len(sim.vehicle.events):
             self._flush_events()
-        if self.missions.due:
-            self.missions.tick()
+        missions = self.missions   # an upload's timeouts, items reached: rarely anything
+        if missions.upload is not None or missions.reached_sent != len(sim.vehicle.reached):
+            missions.tick()
 
     def flush(self) -> None:
         """Put every queued message on the wire."""

@@ -256,6 +256,15 @@ def test_float_items_and_the_wpl_home_item_are_kept_and_returned_as_int_frames(b
     assert got[1].z == 7.0 and math.isnan(got[1].param4)
 
 
+def test_mission_messages_to_the_mission_planner_component_are_taken(bench):
+    """PX4 also takes mission messages addressed to MAV_COMP_ID_MISSIONPLANNER (190)."""
+    gcs = bench.client()
+    gcs.send(m.MAVLink_mission_request_list_message(1, m.MAV_COMP_ID_MISSIONPLANNER, MISSION))
+    assert gcs.wait("MISSION_COUNT").count == 0
+    gcs.send(m.MAVLink_mission_request_list_message(1, 2, MISSION))   # another component's
+    assert gcs.wait("MISSION_COUNT", 0.1) is None
+
+
 def test_a_lost_final_ack_is_sent_again(bench):
     gcs = bench.client()
     items = plan_a()

@@ -219,7 +219,7 @@ class Flight:
             raise _Degraded(reason)
         expected, now_id = self.cfg.mission_id, link.state.mission_id
         if expected is not None and now_id is not None and now_id != expected \
-                and self._holding is None and self.phase not in ("hold", "landing"):
+                and self.phase not in ("hold", "landing", "hold (flight degraded)"):
             raise _MissionChanged(f"the mission on the vehicle changed (mission_id "
                                   f"{expected} -> {now_id}) during {self.phase}: the plan "
                                   "was made for the old one")

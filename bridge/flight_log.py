@@ -93,7 +93,10 @@ class FlightLog:
         topic = f"/mavlink/{direction}/{name}"
         cid = self._channels.get(topic)
         if cid is None:  # the schema is built once per message type
-            cls = mavlink2.mavlink_map.get(msg.get_msgId())
+            # The message's own class: the plan-id dialect's MISSION_CURRENT has fields
+            # pymavlink's common does not (bridge.mavlink_dialect).
+            cls = type(msg) if hasattr(msg, "fieldnames") else \
+                mavlink2.mavlink_map.get(msg.get_msgId())
             if cls is None:
                 return
             cid = self._channel(topic, f"mavlink.{name}", mavlink_schema(cls))

@@ -96,7 +96,8 @@ def download(link: VehicleLink, mission_type: int = MISSION) -> list[MissionItem
 
 def _item(msg, mission_type: int) -> MissionItem:
     if msg.get_type() == "MISSION_ITEM_INT":
-        lat, lon = msg.x * 1e-7, msg.y * 1e-7
+        lat = math.nan if msg.x == INT32_MAX else msg.x * 1e-7
+        lon = math.nan if msg.y == INT32_MAX else msg.y * 1e-7
     else:
         lat, lon = float(msg.x), float(msg.y)
     return MissionItem(msg.seq, msg.frame, msg.command, msg.param1, msg.param2, msg.param3,
@@ -134,5 +135,9 @@ def upload(link: VehicleLink, items: list[MissionItem], mission_type: int = MISS
             _scaled(it.lon_deg), it.alt_m, mission_type))
 
 
+#: MISSION_ITEM_INT's x/y for "not set" (a LAND "here"): the float item's NaN
+INT32_MAX = 2**31 - 1
+
+
 def _scaled(deg: float) -> int:
-    return int(round(deg * 1e7)) if math.isfinite(deg) else 0
+    return int(round(deg * 1e7)) if math.isfinite(deg) else INT32_MAX

@@ -115,6 +115,7 @@ def _prepare(link: VehicleLink, log: FlightLog, config: FlyConfig, prepare):
         return fail(exc.code, str(exc))
     except LinkError as exc:
         return fail(ExitCode.VEHICLE_LOST, str(exc))
+    link.catch_up()
     log.document("/mission/vehicle", "mintime.vehicle_mission", MISSION_DOC_SCHEMA,
                  prepared.document, link.time_ns(), link.publish_ns())
     log_plan(log, prepared.trajectory, prepared.mission_name, prepared.source,

@@ -29,7 +29,9 @@ from typing import Protocol
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink picks its wire protocol
 
-from pymavlink import mavutil  # noqa: E402
+from pymavlink import mavutil
+
+from bridge.mavlink_dialect import plan_ids_dialect  # noqa: E402
 
 
 class Transport(Protocol):
@@ -72,6 +74,11 @@ class PymavlinkTransport:
         self.conn = mavutil.mavlink_connection(url, source_system=system_id,
                                                source_component=component_id,
                                                dialect="common", autoreconnect=False)
+        # Parse with the plan-id dialect (``bridge.mavlink_dialect``: common plus the
+        # mission protocol's extension fields), so MISSION_CURRENT carries mission_id.
+        self.conn.mav = plan_ids_dialect().MAVLink(self.conn, srcSystem=system_id,
+                                                   srcComponent=component_id)
+        self.conn.mav.robust_parsing = True
         self.mav = self.conn.mav
         self.url = url
         #: the kernel stamps datagrams on arrival (UDP on Linux); None: stamped when read

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import struct
+import time
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -302,6 +303,19 @@ class VehicleLink:
                           (msg.q1, msg.q2, msg.q3, msg.q4), self.time_ns(), self.publish_ns())
 
     # -- conveniences -------------------------------------------------------------------
+
+    def catch_up(self, max_wall_s: float = 5.0) -> int:
+        """Handle everything that queued up while the companion was busy (planning), then
+        forget the backlog it made: the start-up check and the live checks measure the
+        flight, not the planning before it. The number of messages handled."""
+        total, deadline = 0, time.monotonic() + max_wall_s
+        while time.monotonic() < deadline:
+            n = self.poll(0.0, max_messages=200)
+            total += n
+            if n == 0:
+                break
+        self.max_backlog_s = self.max_clock_lead_s = 0.0
+        return total
 
     def heartbeat_age_s(self) -> float:
         hb = self.state.heartbeat_wall_s

@@ -111,6 +111,11 @@ def prepare_vehicle_plan(link: VehicleLink, limits: Limits, method: str = "accur
         except MissionTransferError as exc:
             raise MissionRefused(str(exc), ExitCode.COMMAND_TIMEOUT) from None
         progress(f"downloaded {len(items)} mission items and {len(fence_items)} fence items")
+        try:  # the id a change in flight is told by (MISSION_CURRENT, ~1 Hz)
+            link.wait_for(lambda: st.mission_id is not None, 3.0, "MISSION_CURRENT.mission_id")
+        except LinkError:
+            progress("warning: the vehicle reports no mission_id (MISSION_CURRENT): a "
+                     "mission changed in flight will not be noticed")
         try:
             wm = waypoint_mission(items, st.home, "vehicle_mission", source, fence_items)
         except PlannerError as exc:

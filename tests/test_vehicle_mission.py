@@ -10,6 +10,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from bridge.exit_codes import ExitCode
@@ -127,4 +128,18 @@ def test_vehicle_mission_downloads_what_a_ground_station_uploaded_and_flies_it(t
     # the same waypoints as read from the file itself, to the centimetre of 1e-7 deg
     own = [(w.n_m, w.e_m) for w in wf.mission().waypoints]
     got = [tuple(w["pos_ned_m"][:2]) for w in mis["waypoints"]]
-    assert got == pytest.approx(own, abs=0.02)
+    assert np.asarray(got) == pytest.approx(np.asarray(own), abs=0.02)
+
+
+def test_both_sides_patch_the_same_wire_definition():
+    """The vehicle and the companion generate the plan-id dialect each from its own copy
+    of plan_ids.xml (they share no code); the copies must define the same wire."""
+    from pathlib import Path
+
+    import bridge.mavlink_dialect as b
+    import sim.mavlink.dialect as s
+
+    assert Path(b.PATCH_XML).read_bytes() == Path(s.PATCH_XML).read_bytes()
+    current = b.plan_ids_dialect().MAVLink_mission_current_message
+    assert current.fieldnames[-3:] == ["mission_id", "fence_id", "rally_points_id"]
+    assert current.crc_extra == s.plan_ids_dialect().MAVLink_mission_current_message.crc_extra

@@ -30,7 +30,7 @@ def test_a_mission_changed_in_flight_ends_the_flight_in_hold(tmp_path):
         gcs = VehicleLink(f"udpin:127.0.0.1:{v.gcs_client_port}", system_id=255,
                           component_id=190)
         gcs.wait_heartbeat(20.0)
-        upload_file(gcs, read_waypoint_file(MISSIONS_DIR / "table_ii_waypoints.plan"))
+        upload_file(gcs, read_waypoint_file(MISSIONS_DIR / "survey_10wp.plan"))   # 82 s
         first_id = gcs.state.mission_id
         log = tmp_path / "changed.mcap"
         fly = subprocess.Popen([sys.executable, "-m", "tools.cli", "fly", "--vehicle-mission",
@@ -38,7 +38,11 @@ def test_a_mission_changed_in_flight_ends_the_flight_in_hold(tmp_path):
                                stderr=subprocess.PIPE, text=True)
         lines: list[str] = []
         assert read_until(fly.stderr, "flying the plan", 120.0, lines), "".join(lines)
-        upload_file(gcs, read_waypoint_file(MISSIONS_DIR / "survey_10wp.plan"))
+        gcs.catch_up()   # what queued on the ground station's link while it waited
+        # another mission, its fence left as it is (the new one would put the vehicle
+        # outside it, and the vehicle's geofence would take over first)
+        upload_file(gcs, read_waypoint_file(MISSIONS_DIR / "table_ii_waypoints.plan"),
+                    fence=False)
         out, err = fly.communicate(timeout=60)
         err = "".join(lines) + err
         assert fly.returncode == ExitCode.MISSION_CHANGED, err

@@ -28,6 +28,7 @@ from collections.abc import Iterable
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from bridge.mavlink_dialect import plan_ids_dialect
 from sim.mavlink.geo import Home
 from sim.mavlink.memory_link import MemoryLink
 from sim.mavlink.server import COMPONENT_ID, MAX_BATCH_S, SYSTEM_ID, ServerConfig, VehicleServer
@@ -127,8 +128,8 @@ class LockstepTransport:
     def __init__(self, vehicle: LockstepVehicle, system_id: int = 1,
                  component_id: int = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER) -> None:
         self.vehicle = vehicle
-        self.mav = mavlink2.MAVLink(_ToVehicle(vehicle.api), srcSystem=system_id,
-                                    srcComponent=component_id)
+        self.mav = plan_ids_dialect().MAVLink(_ToVehicle(vehicle.api), srcSystem=system_id,
+                                              srcComponent=component_id)
         self.mav.robust_parsing = True
         self._outbox = vehicle.api.outbox
         self._sim = vehicle.sim

@@ -56,12 +56,13 @@ def _ground_station(vehicle: LockstepVehicle, log: FlightLog | None = None) -> V
                        transport=LockstepTransport(vehicle, GCS_SYSTEM, GCS_COMPONENT))
 
 
-def upload_file(link: VehicleLink, wf) -> None:
-    """The file's mission (a WPL home line first, as MAVProxy sends it) and fence."""
+def upload_file(link: VehicleLink, wf, fence: bool = True) -> None:
+    """The file's mission (a WPL home line first, as MAVProxy sends it) and its fence
+    (unless ``fence`` is False)."""
     items = ([wf.home_item] if wf.home_item is not None else []) + list(wf.items)
     items = [type(i)(**{**i.__dict__, "seq": k}) for k, i in enumerate(items)]
     upload(link, items, MISSION)
-    if wf.fence_items:
+    if fence and wf.fence_items:
         upload(link, list(wf.fence_items), FENCE)
 
 

@@ -11,8 +11,10 @@ fence uploaded over MAVLink (``bridge.mission_transfer.upload``, as a ground sta
 does):
 
 - **Mission mode** (PX4's navigator on the simulator): ``MPC_XY_CRUISE`` set to the
-  planner's V_max, armed, ``MAV_CMD_MISSION_START``; straight legs at cruise speed,
-  slowing at each corner to reach it within ``NAV_ACC_RAD``;
+  planner's V_max, ``MPC_ACC_HOR`` to its acceleration bound and ``NAV_ACC_RAD`` to the
+  0.25 m the plan's arrival is judged by (``--px4-defaults``: PX4's 3 m/s² and 2 m),
+  armed, ``MAV_CMD_MISSION_START``; straight legs at cruise speed, slowing at each corner
+  to reach it within ``NAV_ACC_RAD``;
 - **minimum time**: ``--vehicle-mission``: the bridge downloads the mission, plans
   through its waypoints (headings and speeds free), flies it in OFFBOARD.
 
@@ -66,11 +68,10 @@ def upload_file(link: VehicleLink, wf, fence: bool = True) -> None:
         upload(link, list(wf.fence_items), FENCE)
 
 
-def fly_mission_mode(wf, log_path: Path, profile: str, seed: int, cruise_m_s: float,
-                     timeout_s: float = 900.0) -> dict:
+def fly_mission_mode(wf, log_path: Path, profile: str, seed: int,
+                     params: list[tuple[str, float]], timeout_s: float = 900.0) -> dict:
     """Upload, arm, start the mission; the times of the items the vehicle reports."""
-    vehicle = LockstepVehicle(profile=profile, seed=seed,
-                              params=[("MPC_XY_CRUISE", cruise_m_s)])
+    vehicle = LockstepVehicle(profile=profile, seed=seed, params=params)
     log = FlightLog(log_path, {"mission": wf.name, "flown_by": "vehicle Mission mode",
                                **vehicle.describe()})
     link = _ground_station(vehicle, log)
@@ -101,12 +102,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("mission_comparison"))
     ap.add_argument("--profile", default="mocap")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--px4-defaults", action="store_true",
+                    help="fly Mission mode with PX4's MPC_ACC_HOR (3 m/s2) and NAV_ACC_RAD "
+                         "(2 m) instead of the plan's 2 m/s2 and 0.25 m arrival")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     wf = read_waypoint_file(args.plan)
     vmax = SMALL_QUADROTOR.speed_max_m_s
     # 1. the vehicle's own Mission mode
-    a = fly_mission_mode(wf, args.out / "mission_mode.mcap", args.profile, args.seed, vmax)
+    params = [("MPC_XY_CRUISE", vmax)]
+    if not args.px4_defaults:   # the same terms as the plan: its acceleration and arrival
+        params += [("MPC_ACC_HOR", SMALL_QUADROTOR.accel_max_m_s2), ("NAV_ACC_RAD", 0.25)]
+    a = fly_mission_mode(wf, args.out / "mission_mode.mcap", args.profile, args.seed, params)
     offset = 1 if wf.home_item is not None else 0
     wp_seqs = [i.seq + offset for i in wf.items if i.command == 16]
     takeoff = [i.seq + offset for i in wf.items if i.command == 22]
@@ -125,7 +132,8 @@ def main(argv: list[str] | None = None) -> int:
     rb = analyze(b_log).result
     wps = rb["vehicle_mission"].get("waypoints", [])
     plan_s = wps[-1]["arrival_s"] if wps and wps[-1]["reached"] else None
-    out = {"mission": wf.name, "cruise_m_s": vmax, "mission_mode_s": mission_mode_s,
+    out = {"mission": wf.name, "cruise_m_s": vmax, "mission_mode_params": dict(params),
+           "mission_mode_s": mission_mode_s,
            "minimum_time_s": plan_s, "minimum_time_exit": int(result.code),
            "planned_s": rb["planned_time_s"],
            "ratio": (plan_s / mission_mode_s) if plan_s and mission_mode_s else None,

@@ -170,8 +170,8 @@ def _figure(path: Path, log_a: str, log_b: str, out: dict) -> None:
     ax.set_ylabel("north (m)")
     ax.set_aspect("equal")
     ax.legend()
-    ax.set_title(f"{out['mission']}: the vehicle's Mission mode at {out['cruise_m_s']:g} m/s "
-                 "cruise against the minimum-time plan")
+    ax.set_title(f"{out['mission']}: the vehicle's Mission mode\n(cruise "
+                 f"{out['cruise_m_s']:g} m/s) against the minimum-time plan", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -578,10 +578,11 @@ def test_set_current_and_items_reached(bench):
 # -- the dialect ------------------------------------------------------------------------
 
 def test_the_dialect_is_pymavlinks_common_plus_the_plan_ids():
-    for name in dir(m):
-        if not (name.startswith("MAVLink_") and name.endswith("_message")):
-            continue
-        base, gen = getattr(m, name), getattr(D, name)
+    # Every message the base dialect defines, by id (not by attribute name: other
+    # modules, pymavlink's own mavwp among them, add aliases to ``common`` at import).
+    assert set(D.mavlink_map) == set(m.mavlink_map)
+    for mid, base in m.mavlink_map.items():
+        gen, name = D.mavlink_map[mid], base.__name__
         assert gen.crc_extra == base.crc_extra and gen.id == base.id, name
         assert gen.fieldnames[:len(base.fieldnames)] == base.fieldnames, name
         if gen.fieldnames != base.fieldnames:

@@ -115,20 +115,6 @@ def load_plan(spec: str, method: str, progress):
     return plan.trajectory, mission.name, mission.source, mission.source_text, plan
 
 
-def _is_waypoint_file(spec: str | None) -> bool:
-    if not spec:
-        return False
-    from planner.qgc_files import is_waypoint_file
-
-    path = Path(spec)
-    try:
-        with open(path, "rb") as f:
-            head = f.read(4096)
-    except OSError:
-        return False
-    return is_waypoint_file(path, head)
-
-
 def vehicle_plan_preparer(args: argparse.Namespace, progress):
     """The ``prepare`` of a session that plans on the vehicle's data: its own mission
     (``--vehicle-mission``) or a ground-station file around its home. Raises
@@ -222,7 +208,9 @@ def run(args: argparse.Namespace) -> int:
     prepare = None
     traj, name, source, text = None, "vehicle_mission", "", ""
     try:
-        if args.vehicle_mission or _is_waypoint_file(args.plan):
+        from planner.qgc_files import is_waypoint_path
+
+        if args.vehicle_mission or is_waypoint_path(args.plan):
             prepare = vehicle_plan_preparer(args, progress)
             if args.plan:
                 name = Path(args.plan).stem

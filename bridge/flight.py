@@ -65,12 +65,16 @@ class FlightError(Exception):
         self.code = ExitCode(code)
 
 
-class _MissionChanged(Exception):
-    """The vehicle's stored mission is no longer the one planned for."""
-
-
 class _Degraded(Exception):
     """The monitor's verdict inside the flight loop: end in HOLD (``Flight.run``)."""
+
+    code = ExitCode.DEGRADED
+
+
+class _MissionChanged(_Degraded):
+    """The vehicle's stored mission is no longer the one planned for: end in HOLD."""
+
+    code = ExitCode.MISSION_CHANGED
 
 
 def plan_samples(trajectory):
@@ -614,15 +618,9 @@ class Flight:
             self.climb_to_start()
             self.fly_plan()
             self.hold_and_land()
-        except _Degraded as exc:
+        except _Degraded as exc:   # and _MissionChanged
             try:
-                self._end_degraded(str(exc))
-            except FlightError as err:
-                self.event(str(err), "error")
-                raise
-        except _MissionChanged as exc:
-            try:
-                self._end_degraded(str(exc), ExitCode.MISSION_CHANGED)
+                self._end_degraded(str(exc), exc.code)
             except FlightError as err:
                 self.event(str(err), "error")
                 raise

@@ -51,6 +51,17 @@ def _wait(link: VehicleLink, kinds: tuple[str, ...], match, timeout_s: float):
         link.poll(min(remaining, 0.05))
 
 
+def _request(link: VehicleLink, request, kinds: tuple[str, ...], match):
+    """Send ``request`` and wait for its answer, resent every ``RETRY_S`` up to
+    ``RETRIES`` times; the answer, or None."""
+    for _ in range(RETRIES):
+        link.send(request)
+        reply = _wait(link, kinds, match, RETRY_S)
+        if reply is not None:
+            return reply
+    return None
+
+
 def _ack_error(msg, mission_type: int, what: str) -> None:
     if msg.get_type() == "MISSION_ACK" and msg.type != m.MAV_MISSION_ACCEPTED and \
             getattr(msg, "mission_type", 0) == mission_type:
@@ -63,14 +74,9 @@ def download(link: VehicleLink, mission_type: int = MISSION) -> list[MissionItem
     what = f"downloading the {'fence' if mission_type == FENCE else 'mission'}"
     tgt = (link.target, AUTOPILOT_COMPONENT)
     link.mission_inbox.clear()
-    count_msg = None
-    for _ in range(RETRIES):
-        link.send(m.MAVLink_mission_request_list_message(*tgt, mission_type))
-        count_msg = _wait(link, ("MISSION_COUNT", "MISSION_ACK"),
-                          lambda msg: getattr(msg, "mission_type", 0) == mission_type,
-                          RETRY_S)
-        if count_msg is not None:
-            break
+    count_msg = _request(link, m.MAVLink_mission_request_list_message(*tgt, mission_type),
+                         ("MISSION_COUNT", "MISSION_ACK"),
+                         lambda msg: getattr(msg, "mission_type", 0) == mission_type)
     if count_msg is None:
         raise MissionTransferError(f"{what}: no MISSION_COUNT after {RETRIES} requests")
     _ack_error(count_msg, mission_type, what)
@@ -78,14 +84,9 @@ def download(link: VehicleLink, mission_type: int = MISSION) -> list[MissionItem
         raise MissionTransferError(f"{what}: the vehicle answered with an ACK, no count")
     items = []
     for seq in range(count_msg.count):
-        item = None
-        for _ in range(RETRIES):
-            link.send(m.MAVLink_mission_request_int_message(*tgt, seq, mission_type))
-            item = _wait(link, ("MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK"),
-                         lambda msg, s=seq: msg.get_type() == "MISSION_ACK" or msg.seq == s,
-                         RETRY_S)
-            if item is not None:
-                break
+        item = _request(link, m.MAVLink_mission_request_int_message(*tgt, seq, mission_type),
+                        ("MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK"),
+                        lambda msg, s=seq: msg.get_type() == "MISSION_ACK" or msg.seq == s)
         if item is None:
             raise MissionTransferError(f"{what}: item {seq} of {count_msg.count} never came")
         _ack_error(item, mission_type, what)

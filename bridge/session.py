@@ -165,7 +165,6 @@ def fly_session(trajectory, url: str, log_path: str | Path, config: FlyConfig,
             prepared = _prepare(link, log, config, prepare)
             if isinstance(prepared, SessionResult):
                 link.close()
-                prepared.log_path = Path(log_path)
                 return prepared
             trajectory = prepared.trajectory
             stats.planned_s = trajectory.duration_s

@@ -29,7 +29,7 @@ from typing import Protocol
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink picks its wire protocol
 
-from pymavlink import mavutil
+from pymavlink import mavutil  # noqa: E402
 
 from bridge.mavlink_dialect import plan_ids_dialect  # noqa: E402
 

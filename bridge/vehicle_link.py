@@ -63,8 +63,6 @@ class VehicleState:
     mission_state: int | None = None
     mission_id: int | None = None
     fence_id: int | None = None
-    #: MISSION_ITEM_REACHED seqs, in order
-    reached: list = field(default_factory=list)
     statustexts: deque = field(default_factory=lambda: deque(maxlen=50))
 
     @property
@@ -285,8 +283,6 @@ class VehicleLink:
             st.mission_state = getattr(msg, "mission_state", None)
             st.mission_id = getattr(msg, "mission_id", None)
             st.fence_id = getattr(msg, "fence_id", None)
-        elif kind == "MISSION_ITEM_REACHED":
-            st.reached.append(msg.seq)
         elif kind in _MISSION_TRANSFER:
             self.mission_inbox.append(msg)
         elif kind == "TIMESYNC" and msg.tc1 != 0 and msg.ts1 == self._timesync_sent_ns:

@@ -102,7 +102,7 @@ def prepare_vehicle_plan(link: VehicleLink, limits: Limits, method: str = "accur
             wm = waypoint_file.mission(st.home)
         except PlannerError as exc:
             raise MissionRefused(str(exc)) from None
-        fence_items: list = [i for i in waypoint_file.fence_items]
+        fence_items = list(waypoint_file.fence_items)
     else:
         source = f"the vehicle's mission ({link.url})"
         try:
@@ -158,7 +158,3 @@ def prepare_vehicle_plan(link: VehicleLink, limits: Limits, method: str = "accur
                  f"({check.boundary})")
     return PreparedPlan(plan.trajectory, wm.name, source, wm.end, st.mission_id, document,
                         plan)
-
-
-__all__ = ["MISSION_DOC_SCHEMA", "LinkError", "MissionRefused", "PreparedPlan",
-           "prepare_vehicle_plan"]

@@ -274,12 +274,12 @@ def load_mission(path: str | Path, limits: Limits | None = None) -> Mission:
         data = p.read_bytes()
     except OSError as exc:
         raise MissionError(f"{p}: cannot read mission file: {exc.strerror or exc}") from None
-    from planner.qgc_files import is_waypoint_file, read_waypoint_file
+    from planner.qgc_files import is_waypoint_file, parse_waypoint_file
 
     if is_waypoint_file(p, data[:4096]):
         from planner.limits import SMALL_QUADROTOR
 
-        wm = read_waypoint_file(p).mission()
+        wm = parse_waypoint_file(data, str(p)).mission()
         mission = wm.to_mission(limits or SMALL_QUADROTOR)
         return replace(mission, notes=wm.skipped, source_text=data.decode("utf-8",
                                                                           "replace"))

@@ -61,17 +61,34 @@ def is_waypoint_file(path: Path, head: bytes) -> bool:
         text.startswith(b"{") and b'"fileType"' in head and b'"Plan"' in head)
 
 
+def is_waypoint_path(path: str | Path) -> bool:
+    """Whether the file at ``path`` is one of these formats (False if unreadable)."""
+    p = Path(path)
+    try:
+        with open(p, "rb") as f:
+            return is_waypoint_file(p, f.read(4096))
+    except OSError:
+        return False
+
+
 def read_waypoint_file(path: str | Path) -> WaypointFile:
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8-sig")
+        data = p.read_bytes()
     except OSError as exc:
         raise MissionError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    return parse_waypoint_file(data, str(p))
+
+
+def parse_waypoint_file(data: bytes, source: str) -> WaypointFile:
+    """A ``.plan`` or ``QGC WPL 110`` file's bytes (told by the WPL header)."""
+    try:
+        text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise MissionError(f"{p}: not UTF-8 text (byte {exc.start})") from None
+        raise MissionError(f"{source}: not UTF-8 text (byte {exc.start})") from None
     if text.lstrip().startswith(WPL_HEADER):
-        return parse_wpl(text, str(p))
-    return parse_qgc_plan(text, str(p))
+        return parse_wpl(text, source)
+    return parse_qgc_plan(text, source)
 
 
 def _num(value, where: str) -> float:

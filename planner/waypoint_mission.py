@@ -29,7 +29,12 @@ from dataclasses import dataclass, field
 from planner.errors import MissionError
 from planner.fence import Fence
 from planner.limits import Limits
-from planner.mission import Configuration, Mission
+from planner.mission import (
+    DEFAULT_ALTITUDE_M,
+    DEFAULT_MAX_INTERVAL_S,
+    Configuration,
+    Mission,
+)
 
 #: waypoints closer than this (m) to the previous one are the same point (a takeoff
 #: item at the start position, a duplicated waypoint): no zero-length segment is planned
@@ -57,9 +62,9 @@ class Waypoint:
 class WaypointMission:
     """A positions-only mission, in local NED around ``home`` (lat, lon deg, alt m AMSL).
 
-    ``end``: "land", "rtl" or "hold" (what the vehicle does after the plan); ``land_at``:
-    (n, e) of a LAND item's position, already the last waypoint; ``skipped``: one line
-    per item the planner cannot use; ``items``: the items as read (JSON), for the log.
+    ``end``: "land", "rtl" or "hold" (what the vehicle does after the plan; a LAND
+    item's position is already the last waypoint); ``skipped``: one line per item the
+    planner cannot use; ``items``: the items as read (JSON), for the log.
     """
 
     name: str
@@ -102,12 +107,13 @@ class WaypointMission:
                 raise MissionError(f"{self.source or self.name}: {p.name}: speed "
                                    f"{cap:g} m/s is at or below the minimum speed")
             caps.append(cap)
-        configs = _configurations(points, caps, limits, dim)
+        configs = _configurations(points, caps)
         return Mission(name=self.name, dim=dim, configurations=tuple(configs),
                        limits=limits, nodes_per_segment=nodes_per_segment,
-                       altitude_m=alts[0] if dim == 2 else 2.5,
-                       max_interval_s=5.0, description=f"{len(self.waypoints)} waypoints "
-                       f"from {self.source or 'the vehicle'}", source=self.source,
+                       altitude_m=alts[0] if dim == 2 else DEFAULT_ALTITUDE_M,
+                       max_interval_s=DEFAULT_MAX_INTERVAL_S,
+                       description=f"{len(self.waypoints)} waypoints from "
+                                   f"{self.source or 'the vehicle'}", source=self.source,
                        source_text="", free_interior=True,
                        segment_speed_max_m_s=tuple(caps) if any(
                            c < limits.speed_max_m_s for c in caps) else ())
@@ -121,27 +127,25 @@ def _unwrap_near(angle: float, ref: float) -> float:
     return ref + math.remainder(angle - ref, 2 * math.pi)
 
 
-def _configurations(points: list[Waypoint], caps: list[float], limits: Limits,
-                    dim: int) -> list[Configuration]:
-    """Configurations through ``points``: interior headings on the legs' bisector and
-    speeds by the turn, unwrapped so that a heading never jumps by a turn."""
+def _configurations(points: list[Waypoint], caps: list[float]) -> list[Configuration]:
+    """Configurations through ``points`` (flight-path angle 0: a guess the joint solve
+    frees in 3D): interior headings on the legs' bisector and speeds by the turn,
+    unwrapped so that a heading never jumps by a turn."""
     out = []
     heading = _bearing(points[0], points[1])
     for i, p in enumerate(points):
         if i == 0:
-            speed, pitch = REST_SPEED_M_S, 0.0
+            speed = REST_SPEED_M_S
         elif i == len(points) - 1:
             heading = _unwrap_near(_bearing(points[i - 1], p), heading)
-            speed, pitch = REST_SPEED_M_S, 0.0
+            speed = REST_SPEED_M_S
         else:
-            a_in, a_out = _bearing(points[i - 1], p), _bearing(p, points[i + 1])
-            turn = abs(math.remainder(a_out - a_in, 2 * math.pi))
-            bisector = a_in + math.remainder(a_out - a_in, 2 * math.pi) / 2
-            heading = _unwrap_near(bisector, heading)
+            a_in = _bearing(points[i - 1], p)
+            turn = math.remainder(_bearing(p, points[i + 1]) - a_in, 2 * math.pi)
+            heading = _unwrap_near(a_in + turn / 2, heading)
             cap = min(caps[i - 1], caps[i])
             speed = max(2 * REST_SPEED_M_S, cap * max(0.2, 0.5 * (1 + math.cos(turn))) * 0.8)
-            pitch = 0.0
         out.append(Configuration(
-            name=p.name, x_m=p.n_m, y_m=p.e_m, z_m=-p.d_m, pitch_rad=pitch,
+            name=p.name, x_m=p.n_m, y_m=p.e_m, z_m=-p.d_m, pitch_rad=0.0,
             heading_rad=heading, speed_m_s=speed))
     return out

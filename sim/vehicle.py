@@ -155,7 +155,6 @@ class Vehicle:
         # ids MISSION_CURRENT reports (a new id on every completed upload or clear).
         self.mission: tuple[NavItem, ...] = ()
         self.mission_id = 0
-        self.fence = FenceAreas()
         self.fence_id = 0
         self.mission_seq = 0                  # MAVLink seq of the current item
         self.mission_state = MissionState.NO_MISSION
@@ -318,9 +317,13 @@ class Vehicle:
         if not items and self.status.mode is FlightMode.MISSION:
             self._set_mode(FlightMode.HOLD, "mission cleared")
 
+    @property
+    def fence(self) -> FenceAreas:
+        """The geofence areas in force (``load_fence``)."""
+        return self.geofence.areas
+
     def load_fence(self, fence: FenceAreas, fence_id: int) -> None:
         """Replace the geofence areas (a completed FENCE upload, or empty for a clear)."""
-        self.fence = fence
         self.fence_id = fence_id
         self.geofence.areas = fence
         self.geofence.reset()

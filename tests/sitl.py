@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import select
+import subprocess
 import time
 
 from pymavlink import mavutil
@@ -23,6 +24,19 @@ def start_vehicle(*extra: str, speedup: float = 10.0, gcs: bool = True,
                   timeout_s: float = 60.0) -> SitlProcess:
     """Start ``mintime sim`` for a test (GCS link on by default)."""
     return start_sitl(*extra, speedup=speedup, gcs=gcs, timeout_s=timeout_s)
+
+
+def stop_client(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
+    """End a client program that reads commands from stdin (MAVProxy): close its stdin
+    (EOF makes it exit), then kill it if it has not within ``timeout_s``."""
+    if proc.poll() is not None:
+        return
+    proc.stdin.close()
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=timeout_s)
 
 
 def read_until(stream, needle: str, timeout_s: float, lines: list[str] | None = None) -> bool:

@@ -14,7 +14,7 @@ import sys
 import time
 
 import pytest
-from sitl import read_until, start_vehicle
+from sitl import read_until, start_vehicle, stop_client
 
 mavsdk = pytest.importorskip("mavsdk")
 
@@ -146,11 +146,5 @@ def test_mavproxy_lists_parameters_and_arms():
             armed = _read_until(proc, "ARMED", 5, out)
         assert armed, "".join(out[-30:])
     finally:
-        if proc.poll() is None:
-            proc.stdin.close()
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=10)
+        stop_client(proc)
         v.stop()

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as m
-from sitl import start_vehicle
+from sitl import start_vehicle, stop_client
 
 from sim.mavlink import mission_protocol as mp
 from sim.mavlink.dialect import PATCH_XML, patched_common_xml, plan_ids_dialect
@@ -762,13 +762,7 @@ def test_mavproxy_wp_load_list_and_fence_load(tmp_path):
         mission = _pymavlink_download(v.api_client_port, MISSION)
         fence = _pymavlink_download(v.api_client_port, FENCE)
     finally:
-        if proc.poll() is None:
-            proc.stdin.close()
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=10)
+        stop_client(proc)
         v.stop()
     # MAVProxy's own list (command, frame, lat, lon, alt) of what it downloaded
     assert [line.split()[-11:-6] for line in listed] == [

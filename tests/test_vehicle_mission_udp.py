@@ -11,13 +11,13 @@ import sys
 import time
 
 import pytest
+from sitl import read_until, start_vehicle
 
 from bridge.exit_codes import ExitCode
 from bridge.px4_modes import HOLD
 from bridge.vehicle_link import VehicleLink
 from planner.missions import MISSIONS_DIR
 from planner.qgc_files import read_waypoint_file
-from tests.sitl import read_until, start_vehicle
 from tools.mission_comparison import upload_file
 
 

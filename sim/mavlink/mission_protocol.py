@@ -289,13 +289,22 @@ class MissionProtocol:
         link, sysid, compid = partner
         return (link.name, sysid, compid, mtype)
 
-    def _on_request_list(self, link: MavlinkLink, msg) -> None:
+    def _download_plan(self, link: MavlinkLink, msg):
+        """(partner, mission type, stored plan) of a download request, or None when the
+        type is not kept (answered UNSUPPORTED)."""
         partner = (link, msg.get_srcSystem(), msg.get_srcComponent())
         mtype = getattr(msg, "mission_type", MISSION)
         plan = self.plans.get(mtype)
         if plan is None:
             self._ack(partner, m.MAV_MISSION_UNSUPPORTED, mtype)
+            return None
+        return partner, mtype, plan
+
+    def _on_request_list(self, link: MavlinkLink, msg) -> None:
+        found = self._download_plan(link, msg)
+        if found is None:
             return
+        partner, mtype, plan = found
         if len(self._downloads) >= MAX_DOWNLOADS:
             self._downloads.pop(next(iter(self._downloads)))
         self._downloads[self._download_key(partner, mtype)] = plan.items
@@ -303,12 +312,10 @@ class MissionProtocol:
             partner[1], partner[2], len(plan.items), mtype, plan.plan_id))
 
     def _on_request(self, link: MavlinkLink, msg) -> None:
-        partner = (link, msg.get_srcSystem(), msg.get_srcComponent())
-        mtype = getattr(msg, "mission_type", MISSION)
-        plan = self.plans.get(mtype)
-        if plan is None:
-            self._ack(partner, m.MAV_MISSION_UNSUPPORTED, mtype)
+        found = self._download_plan(link, msg)
+        if found is None:
             return
+        partner, mtype, plan = found
         key = self._download_key(partner, mtype)
         items = self._downloads.get(key, plan.items)
         if not 0 <= msg.seq < len(items):

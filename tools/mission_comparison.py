@@ -88,8 +88,9 @@ def fly_mission_mode(wf, log_path: Path, profile: str, seed: int,
             if result != m.MAV_RESULT_ACCEPTED:
                 raise RuntimeError(f"command {cmd} refused: {result} {reason}")
         last_seq = wf.items[-1].seq + (1 if wf.home_item is not None else 0)
-        link.wait_for(lambda: link.state.mission_state == 5 or any(
-            q >= last_seq - 1 for _, q in reached) and not link.state.armed, timeout_s,
+        # COMPLETE, or (a mission ending in LAND/RTL) its last items reached and landed
+        link.wait_for(lambda: link.state.mission_state == 5 or (any(
+            q >= last_seq - 1 for _, q in reached) and not link.state.armed), timeout_s,
             "the mission's end")
     finally:
         log.close()

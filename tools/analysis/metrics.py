@@ -409,12 +409,13 @@ def flown_time_s(fd: FlightData) -> float | None:
     return float(sp.t_s[-1] - fd.execution.t0_vehicle_s)
 
 
-def mission(fd: FlightData) -> dict:
+def mission(fd: FlightData, segment_rows: list[dict]) -> dict:
     """The ground-station mission of a ``--vehicle-mission`` (or ``.plan``) flight: each
     waypoint with the flown arrival (plan time, s) and miss distance (m) of its segment
-    end (``segments``), the vehicle's own MISSION_ITEM_REACHED reports, and the flown
-    path's smallest margin to the fence (``planner.fence``: positive inside), beside the
-    plan's. {} when the log has no mission."""
+    end (``segment_rows``: what ``segments(fd)`` gave), the vehicle's own
+    MISSION_ITEM_REACHED reports, and the flown path's smallest margin to the fence
+    (``planner.fence``: positive inside), beside the plan's. {} when the log has no
+    mission."""
     from planner.fence import Fence
 
     doc = fd.vehicle_mission
@@ -423,7 +424,7 @@ def mission(fd: FlightData) -> dict:
     out: dict = {"items_reached": [{"t_s": t, "seq": q} for t, q in fd.items_reached]}
     if doc is None:
         return out
-    ends = {s["end"]: s for s in segments(fd)}
+    ends = {s["end"]: s for s in segment_rows}
     wps = []
     for w in doc.get("waypoints", []):
         s = ends.get(w.get("name"), {})

@@ -11,8 +11,8 @@ reference), ``vertical_rms_m``, ``heading_rms_deg``, ``estimate_tracking_rms_m``
 truth), ``estimation_inside_2sigma`` (position, mean over N/E/D), ``setpoint_rate_hz``,
 ``setpoint_jitter_ms``, ``link_loss_fraction``, ``segments``, ``vehicle_mission`` (a
 ground-station mission's waypoints, fence margin and MISSION_ITEM_REACHED; {} without
-one), ``waypoints_reached``, ``fence_margin_m``, ``constraints``, ``violations``,
-``tracking``, ``estimation``, ``link``, ``timeline``, ``missing``.
+one), ``waypoints_reached`` (segment ends reached), ``fence_margin_m``, ``constraints``,
+``violations``, ``tracking``, ``estimation``, ``link``, ``timeline``, ``missing``.
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
     link = guarded("link", metrics.link, fd)
     cons = guarded("constraints", metrics.constraints, fd, window_s, tolerance, default=[])
     segments = guarded("segments", metrics.segments, fd, default=[])
-    vehicle_mission = guarded("mission", metrics.mission, fd)
+    vehicle_mission = guarded("mission", metrics.mission, fd, segments)
     missing = {**fd.missing, **failed}
     if "truth" not in track and "reference" not in missing and "truth" not in missing:
         missing["tracking"] = "no truth samples inside the plan window"
@@ -89,9 +89,7 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
         "link_loss_fraction": link.get("loss", {}).get("fraction"),
         "segments": segments,
         "vehicle_mission": vehicle_mission,
-        "waypoints_reached": sum(1 for w in vehicle_mission.get("waypoints", [])
-                                 if w["reached"]) if vehicle_mission.get("waypoints")
-        else None,
+        "waypoints_reached": sum(1 for s in segments if s["reached"]) if segments else None,
         "fence_margin_m": vehicle_mission.get("fence", {}).get("min_margin_m"),
         "constraints": cons,
         "violations": [c for c in cons if c["violated"]],

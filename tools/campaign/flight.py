@@ -78,7 +78,7 @@ def _add_analysis(row: dict, log: Path, analyze) -> None:
         row[key] = r.get(key)
     segments = r.get("segments") or []
     row["waypoints"] = len(segments)
-    row["waypoints_reached"] = sum(1 for s in segments if s.get("reached"))
+    row["waypoints_reached"] = r.get("waypoints_reached") or 0
 
 
 def _where(exc: BaseException) -> str:

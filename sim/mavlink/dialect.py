@@ -95,12 +95,13 @@ def patched_common_xml(base_dir: Path, patch_xml: Path) -> bytes:
     return ET.tostring(root, encoding="utf-8", xml_declaration=True)
 
 
-def _cache_key(xml: bytes, base_dir: Path) -> str:
+def _cache_key(base_dir: Path, patch_xml: Path) -> str:
+    """A hash of every input, read as bytes: what a process that finds the dialect in
+    the cache pays (not parsing common.xml, which only generating needs)."""
     h = hashlib.sha256()
     h.update(f"{GENERATOR_VERSION} {getattr(pymavlink, '__version__', '?')}\n".encode())
-    h.update(xml)
-    for name in ("standard.xml", "minimal.xml"):  # what common.xml includes
-        path = base_dir / name
+    for path in (base_dir / "common.xml", patch_xml,
+                 base_dir / "standard.xml", base_dir / "minimal.xml"):  # and its includes
         if path.exists():
             h.update(path.read_bytes())
     return h.hexdigest()[:16]
@@ -148,8 +149,8 @@ def _generate(xml: bytes, out_dir: Path, final_py: Path) -> None:
 def generated_dialect_path() -> Path:
     """The generated dialect's ``.py`` in the cache, generated first if it is not there."""
     base_dir = base_xml_dir()
-    xml = patched_common_xml(base_dir, PATCH_XML)
-    name = f"{DIALECT_NAME}_{_cache_key(xml, base_dir)}.py"
+    name = f"{DIALECT_NAME}_{_cache_key(base_dir, PATCH_XML)}.py"
+    xml = None
     errors = []
     for cache in cache_dirs():
         final_py = cache / name
@@ -162,6 +163,8 @@ def generated_dialect_path() -> Path:
             errors.append(f"{cache}: {exc}")
             continue
         try:
+            if xml is None:
+                xml = patched_common_xml(base_dir, PATCH_XML)
             _generate(xml, tmp, final_py)
         except OSError as exc:
             errors.append(f"{cache}: {exc}")

@@ -148,3 +148,71 @@ def test_mavproxy_lists_parameters_and_arms():
     finally:
         stop_client(proc)
         v.stop()
+
+
+async def _mavsdk_mission(port: int, waypoints) -> dict:
+    """MAVSDK's mission plugin, as a ground-station script uses it: upload, download,
+    arm, start, follow the progress to the end (a landing), disarmed."""
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.mission import MissionAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+    from mavsdk.plugins.mission import MissionItem, MissionPlan
+
+    def item(lat, lon, action):
+        return MissionItem(lat, lon, 5.0, 3.0, True, math.nan, math.nan,
+                           MissionItem.CameraAction.NONE, math.nan, math.nan, math.nan,
+                           math.nan, math.nan, action)
+
+    none, land = MissionItem.VehicleAction.NONE, MissionItem.VehicleAction.LAND
+    plan = MissionPlan([item(lat, lon, land if k == len(waypoints) - 1 else none)
+                        for k, (lat, lon) in enumerate(waypoints)])
+    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    out: dict = {"progress": []}
+    async with Mavsdk(cfg) as sdk:
+        await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        system = await sdk.first_autopilot(timeout_s=20.0)
+        assert system is not None, "MAVSDK found no autopilot"
+        tel, act, mis = TelemetryAsync(system), ActionAsync(system), MissionAsync(system)
+        await _first(tel.subscribe_health(), lambda h: h.is_armable, 60, "armable")
+        await _within(mis.set_return_to_launch_after_mission(False), 10, "no RTL after")
+        await _within(mis.upload_mission(plan), 20, "mission upload")
+        out["down"] = await _within(mis.download_mission(), 20, "mission download")
+        await _within(act.arm(), 10, "arm")
+        await _within(mis.start_mission(), 10, "mission start")
+
+        async def follow():
+            async for p in mis.subscribe_mission_progress():
+                out["progress"].append((p.current, p.total))
+                if p.total and p.current == p.total:
+                    return
+        await _within(follow(), 240, "the mission's progress to its end")
+        out["finished"] = await _within(mis.is_mission_finished(), 10, "is_mission_finished")
+        await _first(tel.subscribe_armed(), lambda a: not a, 120, "landed and disarmed")
+        pos = await tel.position_velocity_ned()
+        out["end_ned"] = (pos.position.north_m, pos.position.east_m)
+    return out
+
+
+@pytest.mark.slow
+def test_mavsdk_mission_plugin_flies_a_mission_to_the_end():
+    """Issue #12: MAVSDK's mission plugin uploads, downloads, starts a mission on the
+    ground and follows its progress until the vehicle has landed at its last waypoint."""
+    from sim.mavlink.geo import Home
+
+    home = Home()
+    ne = [(15.0, 0.0), (15.0, 15.0), (0.0, 15.0)]
+    waypoints = [home.to_global(n, e, 0.0)[:2] for n, e in ne]
+    v = start_vehicle(speedup=5.0, gcs=False)
+    try:
+        out = asyncio.run(asyncio.wait_for(_mavsdk_mission(v.api_client_port, waypoints),
+                                           400))
+    finally:
+        v.stop()
+    down = out["down"].mission_items
+    got = [x for i in down for x in (i.latitude_deg, i.longitude_deg)]
+    assert got == pytest.approx([x for wp in waypoints for x in wp], abs=1e-7)
+    currents = [c for c, _ in out["progress"]]
+    assert currents == sorted(currents) and currents[-1] == out["progress"][-1][1]
+    assert out["finished"] is True
+    assert out["end_ned"] == pytest.approx(ne[-1], abs=1.0)   # landed at the last waypoint

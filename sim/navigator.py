@@ -118,6 +118,12 @@ class Navigator:
     auto-disarm after touchdown applies).
     """
 
+    @property
+    def taking_off(self) -> bool:
+        """Climbing from the ground at the start of a mission (a TAKEOFF item, or the
+        vertical takeoff before a waypoint flown from the ground)."""
+        return self.activity is not None and self.step in ("takeoff", "takeoff_then")
+
     def __init__(self, vehicle: Vehicle) -> None:
         self.vehicle = vehicle
         self.activity: str | None = None     # _MISSION, _RTL or None

@@ -20,6 +20,7 @@ from sim.mavlink.commands import (
     handle_command,
 )
 from sim.mavlink.geo import Home
+from sim.mavlink.telemetry import extended_sys_state
 from sim.mavlink.vehicle_params import build_param_table
 from sim.mission_items import MissionState, NavItem, NavKind
 from sim.modes import FlightMode
@@ -87,9 +88,13 @@ def test_square_mission_from_the_ground_to_landed_and_disarmed():
     assert v.arm().accepted and v.set_mode(FlightMode.MISSION).accepted
     reach_pos: dict[int, tuple] = {}
     samples = []
+    landed_states = []   # EXTENDED_SYS_STATE's, in the order they change
     t0 = sim.t_s
     while v.status.armed and sim.t_s - t0 < 45.0:
         sim.run_for(0.02)
+        state = extended_sys_state(SimpleNamespace(sim=sim)).landed_state
+        if not landed_states or landed_states[-1] != state:
+            landed_states.append(state)
         tr = sim.truth()
         samples.append((sim.t_s, tr.pos_ned_m, math.hypot(*tr.vel_ned_m_s[:2]),
                         sim.estimate().psi_rad))
@@ -97,6 +102,8 @@ def test_square_mission_from_the_ground_to_landed_and_disarmed():
             reach_pos.setdefault(seq, tr.pos_ned_m)
     assert not v.status.armed and v.status.landed
     assert v.reached == [0, 1, 2, 3, 4, 5]
+    assert landed_states == [m.MAV_LANDED_STATE_TAKEOFF, m.MAV_LANDED_STATE_IN_AIR,
+                             m.MAV_LANDED_STATE_LANDING, m.MAV_LANDED_STATE_ON_GROUND]
     assert v.mission_state is MissionState.COMPLETE and v.status.mode is FlightMode.MISSION
     for k, (n, e) in enumerate(corners, 1):
         pos = reach_pos[k]

@@ -82,12 +82,17 @@ def sys_status(srv):
 
 
 def extended_sys_state(srv):
-    st = srv.sim.vehicle.status
-    if st.landed and not (st.armed and st.mode is FlightMode.TAKEOFF):
+    """The landed state as PX4 reports it, also in Mission and RTL (the navigator's
+    takeoff and landing)."""
+    vehicle = srv.sim.vehicle
+    st, nav = vehicle.status, vehicle.navigator
+    auto = st.mode is FlightMode.MISSION or st.mode is FlightMode.RTL
+    taking_off = st.armed and (st.mode is FlightMode.TAKEOFF or (auto and nav.taking_off))
+    if st.landed and not taking_off:
         landed = m.MAV_LANDED_STATE_ON_GROUND
-    elif st.mode is FlightMode.TAKEOFF:
+    elif taking_off:
         landed = m.MAV_LANDED_STATE_TAKEOFF
-    elif st.mode is FlightMode.LAND:
+    elif st.mode is FlightMode.LAND or (auto and nav.landing):
         landed = m.MAV_LANDED_STATE_LANDING
     else:
         landed = m.MAV_LANDED_STATE_IN_AIR

@@ -3,7 +3,9 @@
 A :class:`Vehicle` decides, at every control tick, which setpoint the autopilot tracks:
 
 - disarmed: motors off. Armed on the ground: motors idle until a mode commands a climb.
-- HOLD (AUTO.LOITER): hold the position and heading where HOLD began.
+- HOLD (AUTO.LOITER): hold the position and heading where HOLD began; entered at speed,
+  brake along the path at ``MPC_ACC_HOR`` first and hold where it stops
+  (``sim.braking``), as PX4 does.
 - TAKEOFF (AUTO.TAKEOFF): climb at ``MPC_TKO_SPEED`` to ``MIS_TAKEOFF_ALT`` above the
   arming point, then switch to HOLD by itself.
 - LAND (AUTO.LAND): descend at ``MPC_LAND_SPEED``; the land detector (on the estimate)
@@ -33,6 +35,7 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
+from sim.braking import Brake
 from sim.geofence import CHECK_RATE_HZ, Geofence, GeofenceAction, violation
 from sim.mission_items import FenceAreas, MissionState, NavItem
 from sim.modes import FlightMode
@@ -146,6 +149,7 @@ class Vehicle:
         self.offboard_setpoint: Setpoint | None = None
         self.rejected_setpoints = 0
         self._hold_target: Setpoint | None = None
+        self._brake: Brake | None = None   # HOLD's braking leg, while it lasts
         self._takeoff_target_d: float | None = None
         self._land_xy: tuple[float, float] | None = None
         self._ground_d: float = 0.0
@@ -177,6 +181,7 @@ class Vehicle:
             self.navigator.stop()
         self.status.mode = mode
         self._hold_target = None
+        self._brake = None
         if mode is FlightMode.LAND and self._nav:
             self._land_xy = self._nav.pos_ned_m[:2]
         self._event(f"mode {mode.px4_name}" + (f" ({why})" if why else ""),
@@ -431,6 +436,13 @@ class Vehicle:
         self._set_mode(target, "geofence breach" + (": terminate not simulated"
                                                     if action == GeofenceAction.TERMINATE
                                                     else ""))
+        if target is FlightMode.HOLD and self._nav is not None:
+            # Hold at the breach, not past it: braking from here would stop the vehicle
+            # up to v²/(2·MPC_ACC_HOR) outside the fence (PX4 predicts the breach and
+            # holds before the boundary; this vehicle detects it and comes back to it).
+            nav = self._nav
+            self._hold_target = Setpoint(pos_ned_m=nav.pos_ned_m, vel_ned_m_s=(0.0, 0.0, 0.0),
+                                         yaw_rad=nav.yaw_rad)
 
     def _mode_setpoint(self, nav: NavState) -> Setpoint | None:
         st, p = self.status, self.params
@@ -469,8 +481,18 @@ class Vehicle:
         if st.landed and st.in_air_since_s is None:
             return None
         if self._hold_target is None:
-            self._hold_target = Setpoint(pos_ned_m=nav.pos_ned_m, vel_ned_m_s=(0.0, 0.0, 0.0),
-                                         yaw_rad=nav.yaw_rad)
+            if Brake.needed(nav.vel_ned_m_s):
+                self._brake = Brake(nav.t_s, nav.pos_ned_m, nav.vel_ned_m_s, nav.yaw_rad,
+                                    p.MPC_ACC_HOR)
+                self._hold_target = self._brake.stop
+            else:
+                self._hold_target = Setpoint(pos_ned_m=nav.pos_ned_m,
+                                             vel_ned_m_s=(0.0, 0.0, 0.0), yaw_rad=nav.yaw_rad)
+        if self._brake is not None:
+            sp = self._brake.setpoint(nav.t_s)
+            if sp is not None:
+                return sp
+            self._brake = None
         return self._hold_target
 
     def _land_detector(self, nav: NavState) -> None:

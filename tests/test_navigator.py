@@ -163,12 +163,22 @@ def test_pause_in_hold_and_resume_at_the_current_item():
                     NavItem(2, WP, (20.0, 3.0, d))), mission_id=1)
     assert v.arm().accepted and v.set_mode(FlightMode.MISSION).accepted
     _fly(sim, lambda s: s.truth().pos_ned_m[0] > 6.0, 20.0)
+    est = sim.estimate()
     assert v.set_mode(FlightMode.HOLD).accepted
     assert v.mission_state is MissionState.PAUSED and v.mission_seq == 1
-    hold_n = sim.truth().pos_ned_m[0]
-    sim.run_for(6.0)   # HOLD brakes, and goes back to where it began (bounded speed)
+    # HOLD at speed brakes along the leg at MPC_ACC_HOR and holds where it stops, as PX4
+    # does: never back toward where the switch happened.
+    speed = math.hypot(*est.vel_ned_m_s[:2])
+    assert speed > 3.0
+    stop_n = est.pos_ned_m[0] + speed * speed / (2 * v.params.MPC_ACC_HOR)
+    track = []
+    end = sim.t_s + 6.0
+    while sim.t_s < end:
+        sim.run_for(0.02)
+        track.append(sim.truth().pos_ned_m[0])
     held = sim.truth().pos_ned_m
-    assert held[0] < 10.0 and abs(held[0] - hold_n) < 0.6 and v.mission_seq == 1
+    assert abs(held[0] - stop_n) < 0.6 and v.mission_seq == 1
+    assert max(track) - held[0] < 0.3       # no overshoot flown back
     assert v.set_mode(FlightMode.MISSION).accepted
     sim.run_for(0.02)
     assert v.mission_state is MissionState.ACTIVE and "mission resumed at item 1" in _texts(sim)

@@ -125,6 +125,7 @@ def test_vehicle_mission_downloads_what_a_ground_station_uploaded_and_flies_it(t
     assert mis["mission_id"] is not None
     assert r["waypoints_reached"] == 5 and mis["end"] == "land"
     assert len(mis["waypoints"]) == 5 and mis["fence"]["min_margin_m"] > 5.0
+    assert r["last_waypoint_s"] == mis["waypoints"][-1]["arrival_s"]
     # the same waypoints as read from the file itself, to the centimetre of 1e-7 deg
     own = [(w.n_m, w.e_m) for w in wf.mission().waypoints]
     got = [tuple(w["pos_ned_m"][:2]) for w in mis["waypoints"]]
@@ -143,3 +144,21 @@ def test_both_sides_patch_the_same_wire_definition():
     current = b.plan_ids_dialect().MAVLink_mission_current_message
     assert current.fieldnames[-3:] == ["mission_id", "fence_id", "rally_points_id"]
     assert current.crc_extra == s.plan_ids_dialect().MAVLink_mission_current_message.crc_extra
+
+
+def test_mission_mode_is_timed_from_the_vehicles_own_reports(tmp_path):
+    """The vehicle's Mission mode flown from a ground station's upload (lockstep): the
+    analysis times it from the first MISSION_ITEM_REACHED (the takeoff) to that of the
+    last waypoint, as read from the log's messages directly here."""
+    from tools.mission_comparison import fly_mission_mode
+
+    log = tmp_path / "mission_mode.mcap"
+    fly_mission_mode(read_waypoint_file(TABLE_II), log, "mocap", 1, [("MPC_XY_CRUISE", 3.0)])
+    topic = read_log(log).topic("/mavlink/in/MISSION_ITEM_REACHED")
+    reached = [(pub / 1e9, d["seq"]) for pub, d in zip(topic.publish_ns, topic.decoded(),
+                                                        strict=True)]
+    assert [q for _, q in reached] == list(range(7))    # takeoff, 5 waypoints, land
+    r = analyze(log).result
+    assert r["last_waypoint_s"] == pytest.approx(reached[5][0] - reached[0][0], abs=1e-9)
+    assert r["vehicle_mission"]["last_waypoint_from"].startswith("MISSION_ITEM_REACHED")
+    assert 15.0 < r["last_waypoint_s"] < 60.0    # 5 legs of 10-11 m at up to 3 m/s

@@ -18,10 +18,11 @@ does):
 - **minimum time**: ``--vehicle-mission``: the bridge downloads the mission, plans
   through its waypoints (headings and speeds free), flies it in OFFBOARD.
 
-The time compared is the same span on both: from leaving the takeoff altitude's
-hover (Mission mode: the takeoff item reached; the plan: its t = 0) to the last
-waypoint (Mission mode: its MISSION_ITEM_REACHED; the plan: the arrival at the last
-waypoint, within 0.25 m). It prints both, their ratio, and writes
+The time compared is the same span on both, ``mintime analyze``'s
+``last_waypoint_s`` of each log: from leaving the takeoff altitude's hover (Mission
+mode: the takeoff item reached; the plan: its t = 0) to the last waypoint (Mission
+mode: its MISSION_ITEM_REACHED; the plan: the arrival at the last waypoint, within
+0.25 m). It prints both, their ratio, and writes
 ``DIR/mission_comparison.png`` (both paths) and both logs (``mintime analyze A B``
 compares them).
 """
@@ -69,15 +70,12 @@ def upload_file(link: VehicleLink, wf, fence: bool = True) -> None:
 
 
 def fly_mission_mode(wf, log_path: Path, profile: str, seed: int,
-                     params: list[tuple[str, float]], timeout_s: float = 900.0) -> dict:
-    """Upload, arm, start the mission; the times of the items the vehicle reports."""
+                     params: list[tuple[str, float]], timeout_s: float = 900.0) -> None:
+    """Upload, arm, start the mission, log it until the vehicle reports it complete."""
     vehicle = LockstepVehicle(profile=profile, seed=seed, params=params)
     log = FlightLog(log_path, {"mission": wf.name, "flown_by": "vehicle Mission mode",
                                **vehicle.describe()})
     link = _ground_station(vehicle, log)
-    reached: list[tuple[float, int]] = []
-    link.on_message = lambda msg, _w: reached.append((link.monotonic(), msg.seq)) \
-        if msg.get_type() == "MISSION_ITEM_REACHED" else None
     try:
         link.wait_heartbeat(10.0)
         link.wait_for(lambda: link.state.prearm_ok, 60.0, "pre-arm checks")
@@ -87,14 +85,10 @@ def fly_mission_mode(wf, log_path: Path, profile: str, seed: int,
             result, reason = link.command(cmd, *params)
             if result != m.MAV_RESULT_ACCEPTED:
                 raise RuntimeError(f"command {cmd} refused: {result} {reason}")
-        last_seq = wf.items[-1].seq + (1 if wf.home_item is not None else 0)
-        # COMPLETE, or (a mission ending in LAND/RTL) its last items reached and landed
-        link.wait_for(lambda: link.state.mission_state == 5 or (any(
-            q >= last_seq - 1 for _, q in reached) and not link.state.armed), timeout_s,
-            "the mission's end")
+        # MISSION_STATE_COMPLETE: past the last waypoint (landed, or on to RTL)
+        link.wait_for(lambda: link.state.mission_state == 5, timeout_s, "the mission's end")
     finally:
         log.close()
-    return {"reached": reached, "log": str(log_path)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -114,14 +108,10 @@ def main(argv: list[str] | None = None) -> int:
     params = [("MPC_XY_CRUISE", vmax)]
     if not args.px4_defaults:   # the same terms as the plan: its acceleration and arrival
         params += [("MPC_ACC_HOR", SMALL_QUADROTOR.accel_max_m_s2), ("NAV_ACC_RAD", 0.25)]
-    a = fly_mission_mode(wf, args.out / "mission_mode.mcap", args.profile, args.seed, params)
-    offset = 1 if wf.home_item is not None else 0
-    wp_seqs = [i.seq + offset for i in wf.items if i.command == 16]
-    takeoff = [i.seq + offset for i in wf.items if i.command == 22]
-    times = dict((q, t) for t, q in reversed(a["reached"]))
-    t_start = times.get(takeoff[0]) if takeoff else min(times.values())
-    t_end = times.get(wp_seqs[-1])
-    mission_mode_s = None if t_start is None or t_end is None else t_end - t_start
+    a_log = args.out / "mission_mode.mcap"
+    fly_mission_mode(wf, a_log, args.profile, args.seed, params)
+    # both times are mintime analyze's ``last_waypoint_s`` of the two logs
+    mission_mode_s = analyze(a_log).result["last_waypoint_s"]
     # 2. the minimum-time plan through the same uploaded mission
     vehicle = LockstepVehicle(profile=args.profile, seed=args.seed)
     gcs = _ground_station(vehicle)
@@ -131,15 +121,14 @@ def main(argv: list[str] | None = None) -> int:
     result = fly_lockstep(None, b_log, vehicle, FlyConfig(),
                           prepare=lambda link: prepare_vehicle_plan(link, SMALL_QUADROTOR))
     rb = analyze(b_log).result
-    wps = rb["vehicle_mission"].get("waypoints", [])
-    plan_s = wps[-1]["arrival_s"] if wps and wps[-1]["reached"] else None
+    plan_s = rb["last_waypoint_s"]
     out = {"mission": wf.name, "cruise_m_s": vmax, "mission_mode_params": dict(params),
            "mission_mode_s": mission_mode_s,
            "minimum_time_s": plan_s, "minimum_time_exit": int(result.code),
            "planned_s": rb["planned_time_s"],
            "ratio": (plan_s / mission_mode_s) if plan_s and mission_mode_s else None,
-           "logs": [a["log"], str(b_log)]}
-    _figure(args.out / "mission_comparison.png", a["log"], str(b_log), out)
+           "logs": [str(a_log), str(b_log)]}
+    _figure(args.out / "mission_comparison.png", str(a_log), str(b_log), out)
     print(json.dumps(out, indent=2))
     return 0
 

@@ -91,6 +91,9 @@ class FlightData:
     vehicle_mission: dict | None = None
     #: (vehicle time s, seq) of every MISSION_ITEM_REACHED the vehicle sent
     items_reached: list[tuple[float, int]] = field(default_factory=list)
+    #: seq -> MAV_CMD of the mission items the log saw go either way (an upload's or a
+    #: download's MISSION_ITEM_INT)
+    item_commands: dict[int, int] = field(default_factory=dict)
     events: list[tuple[float, str, str]] = field(default_factory=list)
     missing: dict[str, str] = field(default_factory=dict)
 
@@ -165,6 +168,11 @@ def _mission(fd: FlightData) -> None:
     docs = fd.log.decoded("/mission/vehicle")
     if docs and isinstance(docs[-1], dict):
         fd.vehicle_mission = docs[-1]
+    for topic in ("/mavlink/out/MISSION_ITEM_INT", "/mavlink/in/MISSION_ITEM_INT"):
+        for d in fd.log.decoded(topic):
+            seq, cmd = _i(d.get("seq")), _i(d.get("command"))
+            if seq is not None and cmd is not None and not _i(d.get("mission_type"), 0):
+                fd.item_commands[seq] = cmd
     reached = fd.log.topic("/mavlink/in/MISSION_ITEM_REACHED")
     if reached is not None:
         for pub, d in zip(reached.publish_ns, reached.decoded(), strict=True):

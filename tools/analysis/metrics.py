@@ -33,6 +33,8 @@ import numpy as np
 from planner.geodetic import EARTH_RADIUS_M
 from tools.analysis.flight_data import FlightData, Series, source
 
+NAV_WAYPOINT = 16   # MAV_CMD_NAV_WAYPOINT
+
 #: Limits checked: (mission key, what, unit factor for display, display unit).
 CHECKS = (
     ("speed_max_m_s", "speed", 1.0, "m/s"),
@@ -409,6 +411,17 @@ def flown_time_s(fd: FlightData) -> float | None:
     return float(sp.t_s[-1] - fd.execution.t0_vehicle_s)
 
 
+def _reported_waypoint_span_s(fd: FlightData) -> float | None:
+    """Vehicle seconds from the first MISSION_ITEM_REACHED to that of the mission's last
+    NAV_WAYPOINT (its items' commands as the log saw them), or None."""
+    waypoints = [seq for seq, cmd in fd.item_commands.items() if cmd == NAV_WAYPOINT]
+    if not fd.items_reached or not waypoints:
+        return None
+    last = max(waypoints)
+    at = [t for t, seq in fd.items_reached if seq == last]
+    return at[0] - fd.items_reached[0][0] if at else None
+
+
 def mission(fd: FlightData, segment_rows: list[dict]) -> dict:
     """The ground-station mission of a ``--vehicle-mission`` (or ``.plan``) flight: each
     waypoint with the flown arrival (plan time, s) and miss distance (m) of its segment
@@ -421,7 +434,12 @@ def mission(fd: FlightData, segment_rows: list[dict]) -> dict:
     doc = fd.vehicle_mission
     if doc is None and not fd.items_reached:
         return {}
-    out: dict = {"items_reached": [{"t_s": t, "seq": q} for t, q in fd.items_reached]}
+    out: dict = {"items_reached": [{"t_s": t, "seq": q} for t, q in fd.items_reached],
+                 "last_waypoint_s": None, "last_waypoint_from": None}
+    span = _reported_waypoint_span_s(fd)
+    if span is not None:
+        out.update(last_waypoint_s=span, last_waypoint_from="MISSION_ITEM_REACHED: from "
+                   "the first item reached (the takeoff) to the last waypoint")
     if doc is None:
         return out
     ends = {s["end"]: s for s in segment_rows}
@@ -435,6 +453,10 @@ def mission(fd: FlightData, segment_rows: list[dict]) -> dict:
     out.update(source=doc.get("source"), end=doc.get("end"), items=len(doc.get("items", [])),
                skipped=doc.get("skipped", []), mission_id=doc.get("mission_id"),
                waypoints=wps, plan_fence_check=doc.get("fence_check"))
+    if out["last_waypoint_s"] is None and wps and wps[-1]["reached"]:
+        out.update(last_waypoint_s=wps[-1]["arrival_s"], last_waypoint_from="the plan: "
+                   "from its start (the hover at the takeoff altitude) to the arrival at "
+                   "the last waypoint")
     try:
         fence = Fence.from_dict(doc.get("fence") or {})
     except (KeyError, TypeError, ValueError):

@@ -11,7 +11,9 @@ reference), ``vertical_rms_m``, ``heading_rms_deg``, ``estimate_tracking_rms_m``
 truth), ``estimation_inside_2sigma`` (position, mean over N/E/D), ``setpoint_rate_hz``,
 ``setpoint_jitter_ms``, ``link_loss_fraction``, ``segments``, ``vehicle_mission`` (a
 ground-station mission's waypoints, fence margin and MISSION_ITEM_REACHED; {} without
-one), ``waypoints_reached`` (segment ends reached), ``fence_margin_m``, ``constraints``,
+one), ``waypoints_reached`` (segment ends reached), ``fence_margin_m``,
+``last_waypoint_s`` (a mission's time from the takeoff hover to its last waypoint: the
+vehicle's MISSION_ITEM_REACHED, or the plan's arrival), ``constraints``,
 ``violations``, ``tracking``, ``estimation``, ``link``, ``timeline``, ``missing``.
 """
 
@@ -91,6 +93,7 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
         "vehicle_mission": vehicle_mission,
         "waypoints_reached": sum(1 for s in segments if s["reached"]) if segments else None,
         "fence_margin_m": vehicle_mission.get("fence", {}).get("min_margin_m"),
+        "last_waypoint_s": vehicle_mission.get("last_waypoint_s"),
         "constraints": cons,
         "violations": [c for c in cons if c["violated"]],
         "tracking": track,
@@ -132,6 +135,7 @@ HEADLINE = (
     ("recovered (share of plan)", "recovered_fraction", "%", 100.0, 1),
     ("planned time", "planned_time_s", "s", 1.0, 2),
     ("flown time", "flown_time_s", "s", 1.0, 2),
+    ("time to the last waypoint", "last_waypoint_s", "s", 1.0, 2),
     ("tracking RMS (horizontal)", "tracking_rms_m", "cm", 100.0, 2),
     ("tracking max (horizontal)", "tracking_max_m", "cm", 100.0, 2),
     ("  at plan time", "tracking_max_at_s", "s", 1.0, 1),

@@ -247,13 +247,12 @@ def test_the_same_campaign_on_a_dask_scheduler_and_two_workers(embedded, tmp_pat
 
 @pytest.mark.slow
 def test_a_scheduler_that_does_not_answer_is_one_line_and_exit_2(tmp_path):
-    t0 = time.monotonic()
     proc = _campaign(_spec(tmp_path), tmp_path / "out", "--scheduler",
-                     f"tcp://127.0.0.1:{free_udp_port()}", timeout=120)
+                     f"tcp://127.0.0.1:{free_udp_port()}", "--connect-timeout", "1",
+                     timeout=120)
     assert proc.returncode == 2, proc.stderr[-3000:]
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and "does not answer" in lines[0]
-    assert time.monotonic() - t0 < 60
+    assert len(lines) == 1 and "does not answer within 1 s" in lines[0]
 
 
 @pytest.mark.slow

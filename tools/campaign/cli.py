@@ -35,6 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "core count)")
     parser.add_argument("--scheduler", metavar="ADDRESS",
                         help="run on an existing Dask cluster (tcp://host:8786) instead")
+    parser.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
+                        help="give up on --scheduler if it does not answer within S "
+                             "seconds (default 10)")
     parser.add_argument("--keep-logs", action="store_true",
                         help="keep every flight's MCAP log (those not ok are always kept)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -48,10 +51,14 @@ def run(args: argparse.Namespace) -> int:
     if args.workers < 1:
         print("mintime campaign: error: --workers must be at least 1", file=sys.stderr)
         return 2
+    if not 0.1 <= args.connect_timeout <= 600:
+        print("mintime campaign: error: --connect-timeout must be in 0.1..600 s",
+              file=sys.stderr)
+        return 2
     try:
         spec = load_spec(args.spec)
         rows, interrupted = run_campaign(spec, args.out, args.workers, args.scheduler,
-                                         args.keep_logs, Progress())
+                                         args.keep_logs, Progress(), args.connect_timeout)
     except (SpecError, SchedulerError) as exc:
         print(f"mintime campaign: error: {exc}", file=sys.stderr)
         return 2

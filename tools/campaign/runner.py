@@ -105,17 +105,18 @@ def _json_default(v):
     raise TypeError(f"not JSON: {type(v).__name__}")
 
 
-def connect(scheduler: str | None, workers: int):
-    """A Dask client: to ``scheduler`` (SchedulerError within CONNECT_TIMEOUT_S if it does
-    not answer), or to a new LocalCluster of ``workers`` processes on 127.0.0.1."""
+def connect(scheduler: str | None, workers: int,
+            connect_timeout_s: float = CONNECT_TIMEOUT_S):
+    """A Dask client: to ``scheduler`` (SchedulerError within ``connect_timeout_s`` if it
+    does not answer), or to a new LocalCluster of ``workers`` processes on 127.0.0.1."""
     from distributed import Client, LocalCluster
 
     if scheduler:
         try:
-            return Client(scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False), None
+            return Client(scheduler, timeout=connect_timeout_s, set_as_default=False), None
         except (OSError, TimeoutError, ValueError) as exc:
-            raise SchedulerError(f"the Dask scheduler at {scheduler} does not answer: "
-                                 f"{exc}") from None
+            raise SchedulerError(f"the Dask scheduler at {scheduler} does not answer within "
+                                 f"{connect_timeout_s:g} s: {exc}") from None
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                            host="127.0.0.1", dashboard_address=None,
                            silence_logs=logging.ERROR)
@@ -123,7 +124,8 @@ def connect(scheduler: str | None, workers: int):
 
 
 def run_campaign(spec: CampaignSpec, out: Path, workers: int, scheduler: str | None,
-                 keep_logs: bool, progress) -> tuple[list[dict], bool]:
+                 keep_logs: bool, progress,
+                 connect_timeout_s: float = CONNECT_TIMEOUT_S) -> tuple[list[dict], bool]:
     """Fly what is missing; (every row, in order; whether it was interrupted)."""
     from distributed import as_completed
 
@@ -142,7 +144,7 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int, scheduler: str | N
     interrupted = False
     futures = []
     try:
-        client, cluster = connect(scheduler, workers)
+        client, cluster = connect(scheduler, workers, connect_timeout_s)
         [shipped] = client.scatter([traj], broadcast=True)
         fp = spec.fingerprint()
         futures = [client.submit(fly_case, case, shipped, name, spec.vehicle_time_limit_s,

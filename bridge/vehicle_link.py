@@ -122,7 +122,7 @@ class VehicleLink:
     def publish_ns(self, msg=None) -> int:
         """Vehicle-clock time (ns) of ``msg`` (its own stamp) or of the latest stamp."""
         if msg is not None:
-            stamp = _stamp_s(msg)
+            stamp = stamp_s(msg)
             if stamp is not None:
                 return int(stamp * 1e9)
         last = self._last_stamp_s
@@ -198,7 +198,7 @@ class VehicleLink:
         clock, newest = self.clock, None
         for msg in msgs:
             if self._from_vehicle(msg):
-                stamp = _stamp_s(msg)
+                stamp = stamp_s(msg)
                 if stamp is not None:
                     clock.observe(stamp, arrival)
                     if newest is None or stamp > newest:
@@ -225,7 +225,7 @@ class VehicleLink:
         from_vehicle = self._from_vehicle(msg)
         if from_vehicle:
             self._track_loss(msg.get_seq())
-            stamp = _stamp_s(msg)
+            stamp = stamp_s(msg)
             if stamp is not None:
                 self._last_stamp_s = stamp
             self._update_state(msg, wall)
@@ -414,7 +414,7 @@ _MISSION_TRANSFER = frozenset(("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITE
                                "MISSION_ACK", "MISSION_REQUEST_INT", "MISSION_REQUEST"))
 
 
-def _stamp_s(msg) -> float | None:
+def stamp_s(msg) -> float | None:
     """The message's own vehicle-clock stamp (s), if it has one."""
     t = getattr(msg, "time_boot_ms", None)
     if t is not None:

@@ -212,7 +212,13 @@ def test_without_truth_or_reference_it_says_what_it_cannot_compute(lockstep_log,
     assert proc.returncode == 0, proc.stderr
     assert "not computed: reference: no /plan/trajectory channel" in proc.stdout
     r = analyze(no_ref).result
-    assert r["tracking_rms_m"] is None and r["segments"] == [] and r["constraints"] == []
+    assert r["segments"] == [] and r["constraints"] == []
+    # Without a plan, the headline tracking is against the setpoints the log holds: the
+    # same figure as the plan tracking of the whole log, up to the plan's hover ends.
+    assert r["tracking_against"] == "SET_POSITION_TARGET_LOCAL_NED (truth)"
+    full = analyze(lockstep_log).result
+    assert r["tracking_max_m"] == pytest.approx(full["tracking_max_m"], rel=0.1, abs=0.01)
+    assert r["setpoint_tracking"] == full["setpoint_tracking"]
     assert r["recovered_fraction"] == 1.0
     assert r["estimation_rms_m"] == pytest.approx(analyze(lockstep_log).result[
         "estimation_rms_m"], rel=0.15)  # over the whole log now, not the plan window
@@ -227,7 +233,7 @@ def test_files_that_are_not_logs_get_a_clear_error(tmp_path):
     text.write_text("this is not a flight log\n")
     magic_only = tmp_path / "magic.mcap"
     magic_only.write_bytes(b"\x89MCAP0\r\n")
-    for path, needle in ((empty, "empty"), (text, "not an MCAP file"),
+    for path, needle in ((empty, "empty"), (text, "not a flight log: neither MCAP"),
                          (tmp_path / "missing.mcap", "cannot read"),
                          (magic_only, "no readable records")):
         proc = _analyze_cli(str(path), timeout=60)

@@ -6,6 +6,9 @@ fields: nested objects flattened with dots (``pose.position.x``), short arrays s
 over ``name[0]``, ``name[1]``..., anything bigger (the stored plan) as one JSON cell.
 ``tracking.csv`` adds the derived series: plan time, reference, truth and estimate in
 local NED (m), truth at the estimate's stamps.
+
+A PX4 ULog: one file per topic instance as pyulog's ``ulog2csv`` names them
+(``vehicle_local_position_0.csv``), its own columns (``timestamp`` in µs first).
 """
 
 from __future__ import annotations
@@ -45,6 +48,8 @@ def write_csv(fd: FlightData, out_dir) -> list[Path]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
+    if fd.log.format == "ulog" and fd.log.native is not None:
+        return _ulog_csv(fd.log.native, out)
     for name, topic in sorted(fd.log.topics.items()):
         rows = []
         columns: dict[str, None] = {}
@@ -65,6 +70,19 @@ def write_csv(fd: FlightData, out_dir) -> list[Path]:
     tracking = _tracking_csv(fd, out / "tracking.csv")
     if tracking is not None:
         written.append(tracking)
+    return written
+
+
+def _ulog_csv(ulog, out: Path) -> list[Path]:
+    written = []
+    for d in sorted(ulog.data_list, key=lambda d: (d.name, d.multi_id)):
+        names = ["timestamp"] + [k for k in d.data if k != "timestamp"]
+        path = out / file_name(f"{d.name}_{d.multi_id}")
+        with open(path, "w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f)
+            w.writerow(names)
+            w.writerows(zip(*(d.data[k].tolist() for k in names), strict=True))
+        written.append(path)
     return written
 
 

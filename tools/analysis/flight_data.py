@@ -15,7 +15,14 @@ Where each series comes from:
 - reference: ``/plan/trajectory`` (``planner.Trajectory``) shifted by the execution
   record's N/E offset;
 - setpoints: ``/mavlink/out/SET_POSITION_TARGET_LOCAL_NED`` (vehicle time_boot_ms, and the
-  wall time they were sent).
+  wall time they were sent);
+- position targets (the reference of setpoint tracking, ``setpoint_tracking``): the
+  setpoints sent, else the vehicle's own ``POSITION_TARGET_LOCAL_NED`` reports; an axis
+  the type mask ignores is NaN; attitude targets: ``ATTITUDE_TARGET``'s quaternion;
+- modes: HEARTBEAT's custom_mode and armed flag from the vehicle (``flight_modes``).
+
+A tlog (``tlog_reader``) arrives in the same channels; a PX4 ULog fills the same fields
+from its own topics (``ulog_flight``). ``sources`` names what each series came from.
 
 Anything missing is None, with the reason in ``missing``; nothing here raises on a log
 that lacks a channel.
@@ -32,6 +39,7 @@ from bridge.px4_modes import mode_name
 from bridge.vehicle_link import RESULT_NAMES
 from planner.geodetic import global_to_ned
 from planner.trajectory import Trajectory, TrajectoryFileError
+from tools.analysis.flight_modes import POSITION_MODES, ModeChange
 from tools.analysis.log_reader import RecoveredLog
 
 _NS = 1e-9
@@ -95,6 +103,18 @@ class FlightData:
     #: download's MISSION_ITEM_INT)
     item_commands: dict[int, int] = field(default_factory=dict)
     events: list[tuple[float, str, str]] = field(default_factory=list)
+    #: the mode timeline (vehicle clock), and the reference of setpoint tracking
+    modes: list[ModeChange] = field(default_factory=list)
+    #: (vehicle time s, landed) at each change of the vehicle's landed state
+    landed: list[tuple[float, bool]] = field(default_factory=list)
+    #: position targets: "pos" [N, 3] local NED (m, NaN where not set), "yaw" [N] (rad)
+    position_targets: Series | None = None
+    #: attitude targets: "att" [N, 3] roll, pitch, yaw (rad)
+    attitude_targets: Series | None = None
+    #: the vehicle and its software as the log names them
+    info: dict[str, str] = field(default_factory=dict)
+    #: series name -> the topics / messages it was read from
+    sources: dict[str, str] = field(default_factory=dict)
     missing: dict[str, str] = field(default_factory=dict)
 
     @property
@@ -153,6 +173,8 @@ def _arr(rows, keys) -> np.ndarray:
 def load_flight(log: RecoveredLog) -> FlightData:
     """Assemble the series of ``log``; what cannot be built is named in ``missing``."""
     fd = FlightData(log)
+    if log.format == "mcap":
+        _vehicle(fd)
     _trajectory(fd)
     _execution(fd)
     _events(fd)
@@ -160,8 +182,25 @@ def load_flight(log: RecoveredLog) -> FlightData:
     _truth(fd)
     _estimate(fd)
     _setpoints(fd)
+    _targets(fd)
+    _info(fd)
     _mission(fd)
     return fd
+
+
+#: EXTENDED_SYS_STATE.landed_state: on the ground
+_MAV_LANDED_STATE_ON_GROUND = 1
+#: HEARTBEAT.autopilot of a component that is not an autopilot (a GCS, a companion)
+_MAV_AUTOPILOT_INVALID = 8
+
+
+def _vehicle(fd: FlightData) -> None:
+    """The vehicle's (system, component): the first autopilot HEARTBEAT's source."""
+    for d in fd.log.decoded("/mavlink/in/HEARTBEAT"):
+        if _i(d.get("autopilot")) not in (None, _MAV_AUTOPILOT_INVALID) and \
+                source(d) != (0, 0):
+            fd.log.vehicle = source(d)
+            return
 
 
 def _mission(fd: FlightData) -> None:
@@ -184,7 +223,10 @@ def _mission(fd: FlightData) -> None:
 def _trajectory(fd: FlightData) -> None:
     docs = fd.log.decoded("/plan/trajectory")
     if not docs:
-        fd.missing["reference"] = "no /plan/trajectory channel in the log"
+        fd.missing["reference"] = ("no /plan/trajectory channel in the log" if
+                                   fd.log.format == "mcap" else "a MAVLink telemetry log "
+                                   "has no minimum-time plan: tracking is against the "
+                                   "setpoints")
         return
     try:
         fd.trajectory = Trajectory.from_dict(docs[-1], "/plan/trajectory")
@@ -236,14 +278,29 @@ def _events(fd: FlightData) -> None:
     if hb is not None:
         last = None
         for pub, d in zip(hb.publish_ns, hb.decoded(), strict=True):
-            if source(d)[1] != 1:
+            if source(d) != fd.log.vehicle:
                 continue  # another component's heartbeat (a GCS, the bridge's own echo)
             state = (_i(d.get("custom_mode")), bool(_i(d.get("base_mode"), 0) & 128))
             if state != last:
                 mode = mode_name(state[0])
                 fd.events.append((pub * _NS, "mode", f"vehicle: {mode}, "
                                   f"{'armed' if state[1] else 'disarmed'}"))
+                fd.modes.append(ModeChange(pub * _NS, mode, state[1],
+                                           mode in POSITION_MODES))
                 last = state
+        if fd.modes:
+            fd.sources["modes"] = "HEARTBEAT (custom_mode, base_mode's armed flag)"
+    ess = fd.log.topic("/mavlink/in/EXTENDED_SYS_STATE")
+    if ess is not None:
+        for pub, d in zip(ess.publish_ns, ess.decoded(), strict=True):
+            state = _i(d.get("landed_state"))
+            if source(d) != fd.log.vehicle or not state:
+                continue  # MAV_LANDED_STATE_UNDEFINED
+            landed = state == _MAV_LANDED_STATE_ON_GROUND
+            if not fd.landed or fd.landed[-1][1] != landed:
+                fd.landed.append((pub * _NS, landed))
+        if fd.landed:
+            fd.sources["landed"] = "EXTENDED_SYS_STATE (landed_state)"
     ack = fd.log.topic("/mavlink/in/COMMAND_ACK")
     if ack is not None:
         for pub, d in zip(ack.publish_ns, ack.decoded(), strict=True):
@@ -287,6 +344,7 @@ def _truth(fd: FlightData) -> None:
         vel.append(tuple(_num(r, k) for k in ("vn", "ve", "vd")))
         att.append(tuple(_num(r, k) for k in ("roll", "pitch", "yaw")))
         acc.append(tuple(_num(r, k) for k in ("xacc", "yacc", "zacc")))
+    fd.sources["truth"] = "SIM_STATE (the simulator's truth) around HOME_POSITION"
     fd.truth = Series.clean(t[keep], {"pos": np.array(pos, float).reshape(-1, 3),
                                 "vel": np.array(vel, float).reshape(-1, 3),
                                 "att": np.array(att, float).reshape(-1, 3),
@@ -306,11 +364,13 @@ def _estimate(fd: FlightData) -> None:
         t = _arr(rows, ["time_boot_ms"])[:, 0] / 1000.0
         fd.estimate = Series.clean(t, {"pos": _arr(rows, ["x", "y", "z"]),
                                  "vel": _arr(rows, ["vx", "vy", "vz"])})
+        fd.sources["estimate"] = "LOCAL_POSITION_NED"
     at = fd.log.topic("/mavlink/in/ATTITUDE")
     if at is not None:
         rows = at.decoded()
         fd.attitude = Series.clean(_arr(rows, ["time_boot_ms"])[:, 0] / 1000.0,
                              {"att": _arr(rows, ["roll", "pitch", "yaw"])})
+        fd.sources["attitude"] = "ATTITUDE"
     od = fd.log.topic("/mavlink/in/ODOMETRY")
     if od is None:
         fd.missing["sigma"] = "no ODOMETRY in the log: the EKF's own uncertainty is unknown"
@@ -341,3 +401,83 @@ def _setpoints(fd: FlightData) -> None:
     fd.setpoints = Series.clean(_arr(rows, ["time_boot_ms"])[:, 0] / 1000.0,
                           {"wall_s": np.array(sp.log_ns, float) * _NS,
                            "pos": _arr(rows, ["x", "y", "z"])})
+
+
+#: SET_POSITION_TARGET_LOCAL_NED / POSITION_TARGET_LOCAL_NED type_mask bits
+_IGNORE_X, _IGNORE_Y, _IGNORE_Z, _IGNORE_YAW = 1, 2, 4, 1024
+#: ATTITUDE_TARGET type_mask: the attitude is ignored (a rates-only target)
+_IGNORE_ATTITUDE = 128
+
+
+def _masked_positions(rows) -> tuple[np.ndarray, np.ndarray]:
+    pos = _arr(rows, ["x", "y", "z"])
+    yaw = _arr(rows, ["yaw"])[:, 0]
+    mask = np.array([_i(r.get("type_mask"), 0) for r in rows], dtype=np.int64)
+    for axis, bit in enumerate((_IGNORE_X, _IGNORE_Y, _IGNORE_Z)):
+        pos[(mask & bit) != 0, axis] = math.nan
+    yaw[(mask & _IGNORE_YAW) != 0] = math.nan
+    return pos, yaw
+
+
+def _targets(fd: FlightData) -> None:
+    """Position targets (sent, else reported by the vehicle) and attitude targets."""
+    for topic, what in (("/mavlink/out/SET_POSITION_TARGET_LOCAL_NED",
+                         "SET_POSITION_TARGET_LOCAL_NED (sent to the vehicle)"),
+                        ("/mavlink/in/POSITION_TARGET_LOCAL_NED",
+                         "POSITION_TARGET_LOCAL_NED (the vehicle's report)")):
+        t = fd.log.topic(topic)
+        if t is None:
+            continue
+        rows = t.decoded()
+        pos, yaw = _masked_positions(rows)
+        fd.position_targets = Series.clean(_arr(rows, ["time_boot_ms"])[:, 0] / 1000.0,
+                                           {"pos": pos, "yaw": yaw})
+        fd.sources["position_setpoints"] = what
+        break
+    at = fd.log.topic("/mavlink/in/ATTITUDE_TARGET")
+    if at is not None:
+        rows = at.decoded()
+        q = np.array([r.get("q") if isinstance(r.get("q"), list) and len(r["q"]) == 4
+                      else [math.nan] * 4 for r in rows], float).reshape(-1, 4)
+        mask = np.array([_i(r.get("type_mask"), 0) for r in rows], dtype=np.int64)
+        q[(mask & _IGNORE_ATTITUDE) != 0] = math.nan
+        fd.attitude_targets = Series.clean(_arr(rows, ["time_boot_ms"])[:, 0] / 1000.0,
+                                           {"att": euler_from_quaternion(q)})
+        fd.sources["attitude_setpoints"] = "ATTITUDE_TARGET"
+
+
+def euler_from_quaternion(q: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw (rad, ZYX) of Hamilton quaternions [N, 4] (w, x, y, z)."""
+    w, x, y, z = (q[:, k] for k in range(4))
+    with np.errstate(invalid="ignore"):
+        roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+        pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+        yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.column_stack([roll, pitch, yaw])
+
+
+_AUTOPILOTS = {12: "PX4", 3: "ArduPilot", 0: "generic"}
+
+
+def _info(fd: FlightData) -> None:
+    """The vehicle (HEARTBEAT) and its software (AUTOPILOT_VERSION), when logged."""
+    for d in fd.log.decoded("/mavlink/in/HEARTBEAT"):
+        if source(d) == fd.log.vehicle:
+            fd.info["vehicle"] = (f"{_AUTOPILOTS.get(_i(d.get('autopilot')), 'autopilot')}"
+                                  f" (MAV_TYPE {d.get('type')}), system {fd.log.vehicle[0]}")
+            break
+    for d in fd.log.decoded("/mavlink/in/AUTOPILOT_VERSION"):
+        v = _i(d.get("flight_sw_version"))
+        if v is not None:
+            fd.info["software"] = release_name(v)
+            break
+
+
+def release_name(v: int) -> str:
+    """A PX4 release number (0xMMmmPPTT: major, minor, patch, type) as "v1.15.0"; the
+    type is MAVLink's FIRMWARE_VERSION_TYPE (0 dev, 64 alpha, 128 beta, 192 rc, 255
+    official)."""
+    kind = v & 0xFF
+    tag = ("" if kind == 255 else " (dev)" if kind < 64 else " (alpha)" if kind < 128
+           else " (beta)" if kind < 192 else " (rc)")
+    return f"v{v >> 24 & 0xFF}.{v >> 16 & 0xFF}.{v >> 8 & 0xFF}{tag}"

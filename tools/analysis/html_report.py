@@ -2,8 +2,9 @@
 inline, no script, nothing fetched), readable offline and mailable.
 
 Sections: the headline figures (one column per log when comparing), then per log the
-segments, the constraint checks, the estimation consistency, the link, the figures and
-the timeline of modes, commands and events.
+flight summary (as Flight Review shows it, with the mode timeline), the tracking against
+the vehicle's own setpoints, the segments, the constraint checks, the estimation
+consistency, the link, the figures and the timeline of modes, commands and events.
 """
 
 from __future__ import annotations
@@ -65,6 +66,10 @@ def _log_section(a: Analysis, label: str, figures: list[Path]) -> str:
     if r["missing"]:
         parts.append("<ul>" + "".join(f"<li>not computed: <b>{_e(k)}</b>: {_e(v)}</li>"
                                       for k, v in r["missing"].items()) + "</ul>")
+    for note in r.get("reader_notes") or []:
+        parts.append(f"<p class='note'>reader: {_e(note)}</p>")
+    parts += _flight_section(r.get("flight") or {})
+    parts += _setpoint_section(r.get("setpoint_tracking") or {})
     if r["segments"]:
         parts.append("<h3>Segments: planned against flown</h3>")
         parts.append(html_table(["segment", "planned (s)", "flown (s)", "difference (s)",
@@ -127,6 +132,68 @@ def _log_section(a: Analysis, label: str, figures: list[Path]) -> str:
                             [e["kind"] in ("warning", "error", "fatal")
                              for e in r["timeline"]]))
     return "\n".join(parts)
+
+
+def _flight_section(f: dict) -> list[str]:
+    if not f:
+        return []
+    rows = [[label, value] for label, value in (
+        ("vehicle", f.get("vehicle") or "n/a"), ("software", f.get("software") or "n/a"),
+        ("airframe", f.get("airframe") or "n/a"),
+        ("log duration", fmt(f["log_duration_s"], "s", digits=1)),
+        ("flight time (armed)", fmt(f["flight_time_s"], "s", digits=1)),
+        ("distance", fmt(f["distance_m"], "m", digits=1)),
+        ("max speed", fmt(f["max_speed_m_s"], "m/s")),
+        ("max speed horizontal", fmt(f["max_speed_horizontal_m_s"], "m/s")),
+        ("max speed up", fmt(f["max_speed_up_m_s"], "m/s")),
+        ("max speed down", fmt(f["max_speed_down_m_s"], "m/s")),
+        ("max tilt", fmt(f["max_tilt_deg"], "deg", digits=1)))]
+    parts = ["<h3>Flight</h3>", html_table(["", "value"], rows)]
+    if f.get("sources"):
+        parts.append("<p class='note'>from: " + _e("; ".join(
+            f"{k}: {v}" for k, v in f["sources"].items())) + "</p>")
+    if f["modes"]:
+        parts.append(html_table(["mode", "armed", "from (s)", "to (s)", "duration (s)",
+                                 "position-controlled"],
+                                [[m["mode"], fmt(m["armed"]), fmt(m["from_s"], digits=2),
+                                  fmt(m["to_s"], digits=2), fmt(m["duration_s"], digits=2),
+                                  fmt(m["position_controlled"])] for m in f["modes"]]))
+    events = f["failsafes"] + f["warnings"]
+    if events:
+        parts.append(html_table(["time (s)", "level", "failsafe or warning"],
+                                [[fmt(e["t_s"], digits=2), e["level"], e["text"]]
+                                 for e in sorted(events, key=lambda e: e["t_s"])],
+                                [True] * len(events)))
+    return parts
+
+
+def _setpoint_section(sp: dict) -> list[str]:
+    parts = []
+    pos = sp.get("position")
+    if pos:
+        parts.append("<h3>Tracking against the vehicle's setpoints</h3>")
+        parts.append(f"<p class='note'>reference: {_e(pos['reference'])}; counted while "
+                     f"{_e(pos['counted'])}; {_e(pos['interpolation'])}</p>")
+        rows = []
+        for name in ("truth", "estimate"):
+            b = pos.get(name)
+            if not b:
+                continue
+            for axis in ("n", "e", "d", "horizontal", "vertical"):
+                rows.append([f"{name} {axis}", fmt(b[axis]["rms_m"], "cm", 100.0),
+                             fmt(b[axis]["max_m"], "cm", 100.0),
+                             fmt(b[axis]["max_at_s"], digits=2)])
+        parts.append(html_table(["", "RMS", "max", "at (s)"], rows))
+    att = sp.get("attitude")
+    if att:
+        parts.append(f"<p class='note'>attitude: {_e(att['source'])} against "
+                     f"{_e(att['reference'])}, while {_e(att['counted'])}</p>")
+        parts.append(html_table(["", "RMS", "max", "at (s)"],
+                                [[a, fmt(att[a]["rms_deg"], "deg"),
+                                  fmt(att[a]["max_deg"], "deg"),
+                                  fmt(att[a]["max_at_s"], digits=2)]
+                                 for a in ("roll", "pitch", "yaw")]))
+    return parts
 
 
 def write_report(analyses: list[Analysis], labels: list[str], path: str | Path) -> Path:

@@ -22,11 +22,10 @@ from mcap.exceptions import McapError
 from mcap.records import Channel, DataEnd, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-MAGIC = b"\x89MCAP0\r\n"
+from tools.analysis.log_format import MCAP_MAGIC as MAGIC
+from tools.analysis.log_format import LogFileError
 
-
-class LogFileError(Exception):
-    """The file is not a flight log that can be read at all (missing, empty, not MCAP)."""
+__all__ = ["LogFileError", "RecoveredLog", "Topic", "read_log"]
 
 
 @dataclass
@@ -63,7 +62,8 @@ class Topic:
 
 @dataclass
 class RecoveredLog:
-    """What was read from one log file.
+    """What was read from one log file: our MCAP, or a tlog (``tlog_reader``) put in the
+    same channels; a ULog (``ulog_reader``) fills only the file's figures here.
 
     Attributes:
         path: the file.
@@ -73,6 +73,11 @@ class RecoveredLog:
         stopped_at: why reading stopped early (None for a complete file).
         bytes_total, bytes_read: the file size and how far the readable records reach.
         messages: messages recovered.
+        format: ``"mcap"``, ``"tlog"`` or ``"ulog"`` (``log_format.detect``).
+        vehicle: the (system, component) whose messages are the vehicle's.
+        notes: what the reader noticed and skipped (corrupt bytes, unknown messages).
+        native: the reader's own object when it is not MCAP channels (pyulog's ``ULog``),
+            for the exports.
     """
 
     path: Path
@@ -83,6 +88,10 @@ class RecoveredLog:
     bytes_total: int
     bytes_read: int
     messages: int
+    format: str = "mcap"
+    vehicle: tuple[int, int] = (1, 1)
+    notes: list[str] = field(default_factory=list)
+    native: object = None
 
     def topic(self, name: str) -> Topic | None:
         t = self.topics.get(name)

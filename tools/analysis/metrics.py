@@ -331,7 +331,7 @@ def link(fd: FlightData) -> dict:
         if not name.startswith("/mavlink/in/") or not len(topic):
             continue
         rows = topic.decoded()
-        mine = [i for i, r in enumerate(rows) if source(r) == (1, 1)]
+        mine = [i for i, r in enumerate(rows) if source(r) == fd.log.vehicle]
         if not mine:
             continue
         pub = np.array([topic.publish_ns[i] for i in mine], float) * 1e-9
@@ -377,11 +377,12 @@ def packet_loss(seqs: list[int]) -> tuple[int, int]:
 
 
 def recovered_fraction(fd: FlightData) -> float | None:
-    """Share of the planned flight time the recovered messages cover (1.0: complete)."""
+    """Share of the planned flight time the recovered messages cover (1.0: complete);
+    for a cut log without a plan (a ULog, a tlog), the share of the file that was read."""
     if fd.log.complete:
         return 1.0
     if fd.trajectory is None:
-        return None
+        return fd.log.bytes_read / fd.log.bytes_total if fd.log.bytes_total else None
     if fd.execution is None:
         return 0.0
     t0, t1 = fd.plan_window
@@ -394,12 +395,26 @@ def recovered_fraction(fd: FlightData) -> float | None:
     return float(min(1.0, max(0.0, (min(last, t1) - t0) / (t1 - t0))))
 
 
-def duration_s(fd: FlightData) -> float:
-    """Vehicle-clock span the telemetry covers."""
+def time_span_s(fd: FlightData) -> tuple[float, float]:
+    """(first, last) vehicle-clock time (s) of the telemetry; (inf, -inf) if none."""
     lo, hi = math.inf, -math.inf
     for series in (fd.truth, fd.estimate, fd.attitude, fd.sigma):
         if series is not None and len(series):
             lo, hi = min(lo, float(series.t_s[0])), max(hi, float(series.t_s[-1]))
+    return lo, hi
+
+
+def duration_end_s(fd: FlightData) -> float:
+    """The vehicle-clock end of the telemetry (of the mode timeline if it has none)."""
+    hi = time_span_s(fd)[1]
+    if not math.isfinite(hi):
+        hi = fd.modes[-1].t_s if fd.modes else 0.0
+    return hi
+
+
+def duration_s(fd: FlightData) -> float:
+    """Vehicle-clock span the telemetry covers."""
+    lo, hi = time_span_s(fd)
     return hi - lo if hi > lo else 0.0
 
 

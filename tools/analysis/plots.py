@@ -11,7 +11,11 @@ solid, estimate thin; times are plan time, s):
   (mean slopes over 1 s), and the collective thrust per unit mass u/m from SIM_STATE's
   specific force (Eq. 2);
 * ``estimation.png``: estimate minus truth per axis with the EKF's ±2σ band;
-* ``link.png``: setpoint intervals on the vehicle clock, with the mode changes.
+* ``link.png``: setpoint intervals on the vehicle clock, with the mode changes;
+* ``setpoints.png`` (a log without a plan: a PX4 ULog, a tlog): north, east, altitude
+  against the vehicle's own position setpoints, beside the errors, the spans where the
+  tracking is counted (armed, position-controlled) shaded; the path plot then shows the
+  setpoints as its reference, and the attitude plot the attitude setpoints.
 
 ``write_comparison_plots(datas, labels, out_dir)``: the paths and the tracking errors of
 several logs on common axes. Agg canvas only: no display, no pyplot state.
@@ -25,11 +29,21 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from tools.analysis import flight_modes
 from tools.analysis.flight_data import FlightData
-from tools.analysis.metrics import _slope, in_plan, truth_resolution_std_m, unwrap, wrap
+from tools.analysis.metrics import (
+    _slope,
+    duration_end_s,
+    in_plan,
+    truth_resolution_std_m,
+    unwrap,
+    wrap,
+)
+from tools.analysis.setpoint_tracking import interpolate
 
 DPI = 100
 REF = {"color": "k", "linestyle": "--", "linewidth": 1.0, "label": "reference"}
+SETPOINT = {**REF, "label": "setpoint"}
 TRUTH = {"color": "tab:blue", "linewidth": 1.3, "label": "flown (truth)"}
 EST = {"color": "tab:orange", "linewidth": 0.8, "label": "estimate"}
 
@@ -50,8 +64,12 @@ def _save(fig: Figure, path: Path) -> Path:
 
 
 def _time_label(fd: FlightData) -> str:
-    """The x axis: plan time when the plan's start is known, else the vehicle clock."""
-    return "plan time (s)" if fd.plan_window else "vehicle time (s)"
+    """The x axis: plan time when the plan's start is known, else the vehicle clock (a
+    ULog: time since the log's start)."""
+    if fd.plan_window:
+        return "plan time (s)"
+    return "time since the log's start (s)" if fd.log.format == "ulog" else \
+        "vehicle time (s)"
 
 
 def _ref_grid(fd: FlightData, n: int = 2000):
@@ -83,6 +101,9 @@ def write_flight_plots(fd: FlightData, out_dir) -> list[Path]:
         written.append(_estimation(fd, t_of, out / "estimation.png"))
     if fd.setpoints is not None and len(fd.setpoints) > 2:
         written.append(_link(fd, t_of, out / "link.png"))
+    if not have_ref and fd.position_targets is not None and len(fd.position_targets) > 1 \
+            and (truth is not None or est is not None):
+        written.append(_setpoint_position(fd, truth, est, out / "setpoints.png"))
     return written
 
 
@@ -100,6 +121,9 @@ def _path(fd, truth, est, have_ref, path: Path) -> Path:
         first = fd.trajectory.segments[0]
         ax.annotate(first.start, (first.states[0][1] + off[1], first.states[0][0] + off[0]),
                     textcoords="offset points", xytext=(4, 4), fontsize=8)
+    elif fd.position_targets is not None and len(fd.position_targets):
+        sp = fd.position_targets["pos"]
+        ax.plot(sp[:, 1], sp[:, 0], **SETPOINT)
     if truth is not None:
         ax.plot(truth["pos"][:, 1], truth["pos"][:, 0], **TRUTH)
     if est is not None:
@@ -143,6 +167,41 @@ def _position(fd, truth, est, path: Path) -> Path:
     return _save(fig, path)
 
 
+def _setpoint_position(fd, truth, est, path: Path) -> Path:
+    fig = Figure(figsize=(11, 8))
+    names = ("north (m)", "east (m)", "altitude (m)")
+    sign = (1.0, 1.0, -1.0)
+    sp = fd.position_targets
+    spans = flight_modes.windows(fd.modes, duration_end_s(fd)) if fd.modes else []
+    if spans and fd.landed:
+        spans = flight_modes.intersect(spans, flight_modes.airborne(fd.landed,
+                                                                    duration_end_s(fd)))
+    for i in range(3):
+        ax = fig.add_subplot(3, 2, 2 * i + 1)
+        err_ax = fig.add_subplot(3, 2, 2 * i + 2)
+        ax.plot(sp.t_s, sign[i] * sp["pos"][:, i], **SETPOINT)
+        for series, style in ((truth, TRUTH), (est, EST)):
+            if series is None:
+                continue
+            ax.plot(series.t_s, sign[i] * series["pos"][:, i], **style)
+            ref = interpolate(sp, "pos", series.t_s)
+            err_ax.plot(series.t_s, sign[i] * (series["pos"][:, i] - ref[:, i]) * 100.0,
+                        **{**style, "label": f"{style['label']} - setpoint"})
+        for a in (ax, err_ax):
+            for lo, hi in spans:
+                a.axvspan(lo, hi, color="tab:green", alpha=0.08, linewidth=0)
+            a.grid(True, alpha=0.3)
+        ax.set_ylabel(names[i])
+        err_ax.set_ylabel("error (cm)")
+        if i == 0:
+            ax.legend(fontsize=8)
+            err_ax.legend(fontsize=8, title="shaded: counted", title_fontsize=7)
+        if i == 2:
+            ax.set_xlabel(_time_label(fd))
+            err_ax.set_xlabel(_time_label(fd))
+    return _save(fig, path)
+
+
 def _heading(fd, truth, path: Path) -> Path:
     fig = Figure(figsize=(10, 6))
     ax, ax2 = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
@@ -173,6 +232,11 @@ def _attitude(fd, truth, t_of, path: Path) -> Path:
             if fd.plan_window:
                 att = att.window(*fd.plan_window)
             ax.plot(t_of(att.t_s), np.degrees(att["att"][:, k]), **EST)
+        if fd.attitude_targets is not None and len(fd.attitude_targets):
+            at = fd.attitude_targets
+            if fd.plan_window:
+                at = at.window(*fd.plan_window)
+            ax.plot(t_of(at.t_s), np.degrees(at["att"][:, k]), **SETPOINT)
         _style_row(ax, name, legend=i == 0)
     ax.set_xlabel(_time_label(fd))
     return _save(fig, path)
@@ -278,6 +342,11 @@ def write_comparison_plots(datas: list[FlightData], labels: list[str], out_dir) 
             drew_ref = True
         truth = in_plan(fd, fd.truth)
         if truth is None:
+            # no plan (a ULog, a tlog): its whole flown path, on the map only
+            flown = fd.truth if fd.truth is not None else fd.estimate
+            if fd.trajectory is None and flown is not None and len(flown):
+                ax.plot(flown["pos"][:, 1], flown["pos"][:, 0], linewidth=1.2,
+                        label=f"{label} ({'truth' if flown is fd.truth else 'estimate'})")
             continue
         ax.plot(truth["pos"][:, 1], truth["pos"][:, 0], linewidth=1.2, label=label)
         _, ref_pos = fd.reference(truth.t_s)

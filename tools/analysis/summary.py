@@ -15,6 +15,15 @@ one), ``waypoints_reached`` (segment ends reached), ``fence_margin_m``,
 ``last_waypoint_s`` (a mission's time from the takeoff hover to its last waypoint: the
 vehicle's MISSION_ITEM_REACHED, or the plan's arrival), ``constraints``,
 ``violations``, ``tracking``, ``estimation``, ``link``, ``timeline``, ``missing``.
+
+And for every log kind (our MCAP, a PX4 ULog, a MAVLink tlog; ``log_format``): ``format``,
+``reader_notes`` (what the reader skipped), ``flight`` (``flight_summary``: duration,
+flight time, distance, speeds, tilt, vehicle, software, mode timeline, failsafes,
+warnings), ``setpoint_tracking`` (``setpoint_tracking``: position and attitude against
+the vehicle's own setpoints), ``sources`` (the topics each series came from) and
+``tracking_against``: what the headline ``tracking_*`` figures compare, ``"plan
+(truth)"`` for our MCAP, else the setpoints against the truth (a SITL's ground truth) or
+the estimate.
 """
 
 from __future__ import annotations
@@ -25,7 +34,10 @@ from pathlib import Path
 
 from tools.analysis import metrics
 from tools.analysis.flight_data import FlightData, load_flight
-from tools.analysis.log_reader import read_log
+from tools.analysis.flight_summary import flight_summary
+from tools.analysis.flight_summary import text_lines as flight_text_lines
+from tools.analysis.log_format import detect
+from tools.analysis.setpoint_tracking import setpoint_tracking
 
 
 @dataclass
@@ -36,8 +48,8 @@ class Analysis:
 
 def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) -> Analysis:
     """Read and analyse one log (LogFileError if it cannot be read at all)."""
-    log = read_log(path)
-    fd = load_flight(log)
+    fd = read_flight(path)
+    log = fd.log
     failed: dict[str, str] = {}
 
     def guarded(name: str, fn, *args, default=None):
@@ -55,12 +67,32 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
     cons = guarded("constraints", metrics.constraints, fd, window_s, tolerance, default=[])
     segments = guarded("segments", metrics.segments, fd, default=[])
     vehicle_mission = guarded("mission", metrics.mission, fd, segments)
+    flight = guarded("flight", flight_summary, fd)
+    sp_track = guarded("setpoint_tracking", setpoint_tracking, fd)
     missing = {**fd.missing, **failed}
-    if "truth" not in track and "reference" not in missing and "truth" not in missing:
+    if log.format != "mcap":
+        # Our own vehicle's autopilot (the paper's, Eq. 27-32) commands torques, not an
+        # attitude setpoint: only other logs lack something here.
+        if "attitude" not in sp_track and "attitude_setpoints" not in missing:
+            missing["attitude_tracking"] = ("no attitude setpoints and attitude estimate "
+                                            "to compare while armed")
+        if "position" not in sp_track and "position_setpoints" not in missing:
+            missing["setpoint_tracking"] = ("no position setpoint brackets a flown sample "
+                                            "while armed in a position-controlled mode")
+    if "truth" not in track and fd.trajectory is not None and "truth" not in missing:
         missing["tracking"] = "no truth samples inside the plan window"
     if not est and "truth" not in missing:
         missing["estimation"] = "no estimate and truth samples to compare"
     h = track.get("truth", {}).get("horizontal", {})
+    against = "plan (truth)" if h else None
+    sp_pos = sp_track.get("position", {})
+    if not h and fd.trajectory is None:
+        for name in ("truth", "estimate"):
+            if name in sp_pos:
+                h = sp_pos[name]["horizontal"]
+                # the topic's name, without what the loader says about it
+                against = f"{str(sp_pos['reference']).split(' (')[0]} ({name})"
+                break
     eh = track.get("estimate", {}).get("horizontal", {})
     pos = est.get("position", {})
     inside = [pos[a]["inside_2sigma"] for a in "ned" if "inside_2sigma" in pos.get(a, {})]
@@ -68,6 +100,7 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
     t0 = fd.execution.t0_vehicle_s if fd.execution else None
     result = {
         "log": str(log.path),
+        "format": log.format,
         "complete": log.complete,
         "stopped_at": log.stopped_at,
         "messages": log.messages,
@@ -78,10 +111,12 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
         "planned_time_s": fd.trajectory.duration_s if fd.trajectory else None,
         "flown_time_s": metrics.flown_time_s(fd),
         "recovered_fraction": metrics.recovered_fraction(fd),
+        "tracking_against": against,
         "tracking_rms_m": h.get("rms_m"),
         "tracking_max_m": h.get("max_m"),
         "tracking_max_at_s": h.get("max_at_s"),
-        "vertical_rms_m": track.get("truth", {}).get("vertical", {}).get("rms_m"),
+        "vertical_rms_m": (track.get("truth") or sp_pos.get("truth") or sp_pos.get(
+            "estimate") or {}).get("vertical", {}).get("rms_m") if against else None,
         "heading_rms_deg": track.get("truth", {}).get("heading", {}).get("rms_deg"),
         "estimate_tracking_rms_m": eh.get("rms_m"),
         "estimation_rms_m": pos.get("rms_3d_m"),
@@ -101,9 +136,31 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
         "link": link,
         "timeline": [{"t_s": t, "plan_t_s": (t - t0) if t0 is not None else None,
                       "kind": kind, "text": text} for t, kind, text in fd.events],
+        "flight": flight,
+        "setpoint_tracking": sp_track,
+        "sources": fd.sources,
+        "reader_notes": log.notes,
         "missing": missing,
     }
     return Analysis(fd, _json_safe(result))
+
+
+def read_flight(path: str | Path) -> FlightData:
+    """The series of one log of any kind (``log_format.detect``); LogFileError if it is
+    none, or cannot be read at all."""
+    kind = detect(path)
+    if kind == "ulog":
+        from tools.analysis.ulog_flight import load_ulog_flight
+        from tools.analysis.ulog_reader import read_ulog
+
+        return load_ulog_flight(*read_ulog(path))
+    if kind == "tlog":
+        from tools.analysis.tlog_reader import read_tlog
+
+        return load_flight(read_tlog(path))
+    from tools.analysis.log_reader import read_log
+
+    return load_flight(read_log(path))
 
 
 def _json_safe(v):
@@ -130,15 +187,17 @@ def fmt(v, unit: str = "", scale: float = 1.0, digits: int = 2) -> str:
 
 #: The headline rows: (label, key, unit, scale, digits), shared by text, HTML, comparison.
 HEADLINE = (
+    ("log format", "format", "", 1.0, 0),
     ("mission", "mission", "", 1.0, 0),
     ("log complete", "complete", "", 1.0, 0),
     ("recovered (share of plan)", "recovered_fraction", "%", 100.0, 1),
     ("planned time", "planned_time_s", "s", 1.0, 2),
     ("flown time", "flown_time_s", "s", 1.0, 2),
     ("time to the last waypoint", "last_waypoint_s", "s", 1.0, 2),
+    ("tracking against", "tracking_against", "", 1.0, 0),
     ("tracking RMS (horizontal)", "tracking_rms_m", "cm", 100.0, 2),
     ("tracking max (horizontal)", "tracking_max_m", "cm", 100.0, 2),
-    ("  at plan time", "tracking_max_at_s", "s", 1.0, 1),
+    ("  when (plan / log time)", "tracking_max_at_s", "s", 1.0, 1),
     ("vertical RMS", "vertical_rms_m", "cm", 100.0, 2),
     ("heading RMS", "heading_rms_deg", "deg", 1.0, 2),
     ("estimate vs reference RMS", "estimate_tracking_rms_m", "cm", 100.0, 2),
@@ -163,6 +222,9 @@ def text_summary(r: dict) -> str:
     lines = [f"{r['log']}: {r['messages']} messages"
              + ("" if r["complete"] else f" recovered; {r['stopped_at']}")]
     lines += [f"  {label:28s} {cells[0]}" for label, cells in headline_rows([r])]
+    if r.get("flight"):
+        lines += flight_text_lines(r["flight"])
+    lines += _setpoint_lines(r.get("setpoint_tracking") or {})
     if r["segments"]:
         lines.append("  segments (planned -> flown, miss):")
         for s in r["segments"]:
@@ -205,6 +267,30 @@ def text_summary(r: dict) -> str:
             lines.append(f"    {when:>12s}  {e['kind']:7s} {e['text']}")
         if len(shown) > MAX_TIMELINE_LINES:
             lines.append(f"    ... {len(shown) - MAX_TIMELINE_LINES} more in --json / --report")
+    for note in r.get("reader_notes") or []:
+        lines.append(f"  reader: {note}")
     for what, why in r["missing"].items():
         lines.append(f"  not computed: {what}: {why}")
     return "\n".join(lines)
+
+
+def _setpoint_lines(sp: dict) -> list[str]:
+    lines = []
+    pos = sp.get("position")
+    if pos:
+        lines.append(f"  against the setpoints ({pos['reference']}; {pos['counted']}):")
+        for name in ("truth", "estimate"):
+            b = pos.get(name)
+            if b:
+                lines.append(
+                    f"    {name:9s} horizontal RMS {fmt(b['horizontal']['rms_m'], 'cm', 100.0)}"
+                    f", max {fmt(b['horizontal']['max_m'], 'cm', 100.0)} at "
+                    f"{fmt(b['horizontal']['max_at_s'], 's', digits=1)}; vertical RMS "
+                    f"{fmt(b['vertical']['rms_m'], 'cm', 100.0)} over "
+                    f"{fmt(b['counted_s'], 's', digits=1)}")
+    att = sp.get("attitude")
+    if att:
+        lines.append(f"  attitude against {att['reference']}: " + ", ".join(
+            f"{a} RMS {fmt(att[a]['rms_deg'], 'deg')} (max {fmt(att[a]['max_deg'], 'deg')})"
+            for a in ("roll", "pitch", "yaw")))
+    return lines

@@ -1,0 +1,111 @@
+"""Read a MAVLink telemetry log (``.tlog``: QGroundControl, MAVProxy) with pymavlink's own
+log reader, into the channels of our MCAP logs, so the rest of the analysis reads both.
+
+A tlog is records of an 8-byte big-endian timestamp (µs, the recorder's wall clock)
+followed by one MAVLink frame. pymavlink's ``mavlogfile`` reads it (``robust_parsing``:
+a damaged frame comes back as ``BAD_DATA`` and parsing resyncs on the next one), with
+the plan-id dialect the bridge parses with (``bridge.mavlink_dialect``).
+
+Channels, as the bridge writes them (``bridge.flight_log``):
+
+- the vehicle is the (system, component) of the first HEARTBEAT of an autopilot
+  (``autopilot`` not ``MAV_AUTOPILOT_INVALID``); its messages go to
+  ``/mavlink/in/<MSG>``, everyone else's (a ground station's, a companion's, forwarded
+  by MAVProxy) to ``/mavlink/out/<MSG>``: what was sent *to* the vehicle;
+- payloads are the bridge's JSON (``bridge.schemas.mavlink_json``: fields, ``_src``,
+  ``_seq``); ``log_time`` is the record's stamp; ``publish_time`` the message's own
+  vehicle-clock stamp (``time_boot_ms`` / ``time_usec``) or, for a message without one,
+  the last stamp the vehicle sent before it, as the bridge does;
+- the record sequence is the record's index: receipt order, for the loss count.
+
+What could not be read is counted in ``notes`` (corrupt bytes, messages of a dialect we
+do not know); a file cut inside a frame is a partial log (``complete`` False, the bytes
+after the last whole frame lost).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as m
+
+from bridge.mavlink_dialect import plan_ids_dialect
+from bridge.schemas import mavlink_json
+from bridge.vehicle_link import stamp_s
+from tools.analysis.log_format import LogFileError
+from tools.analysis.log_reader import RecoveredLog, Topic
+
+
+def read_tlog(path: str | Path) -> RecoveredLog:
+    """Read ``path`` (LogFileError if no MAVLink message in it can be read)."""
+    path = Path(path)
+    try:
+        size = os.path.getsize(path)
+        conn = mavutil.mavlogfile(str(path), robust_parsing=True)
+    except OSError as exc:
+        raise LogFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    # Parse with the bridge's dialect; no switching of pymavlink's global dialect on the
+    # first byte (the v2 module reads MAVLink 1 frames too).
+    conn.mav = plan_ids_dialect().MAVLink(conn)
+    conn.mav.robust_parsing = True
+    conn.first_byte = False
+    msgs, bad_bytes, unknown = [], 0, {}
+    try:
+        while True:
+            msg = conn.recv_msg()
+            if msg is None:
+                break
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
+                bad_bytes += len(msg.get_msgbuf())
+            elif kind.startswith("UNKNOWN_"):
+                unknown[kind] = unknown.get(kind, 0) + 1
+            else:
+                msgs.append((msg._timestamp, msg))
+        leftover = len(conn.mav.buf) - conn.mav.buf_index
+        read_to = conn.f.tell() - leftover
+    finally:
+        conn.close()
+    if not msgs:
+        raise LogFileError(f"{path}: no MAVLink message could be read from it "
+                           f"({size} bytes, {bad_bytes} of them corrupt)")
+    vehicle = _vehicle(msgs)
+    topics: dict[str, Topic] = {}
+    last_stamp = None
+    for k, (wall_s, msg) in enumerate(msgs):
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        own = stamp_s(msg) if src == vehicle else None
+        if own is not None:
+            last_stamp = own
+        name = f"/mavlink/{'in' if src == vehicle else 'out'}/{msg.get_type()}"
+        topic = topics.get(name)
+        if topic is None:
+            topic = topics[name] = Topic(name, f"mavlink.{msg.get_type()}", "json")
+        stamp = own if own is not None else last_stamp
+        topic.log_ns.append(int(wall_s * 1e9))
+        topic.publish_ns.append(int(stamp * 1e9) if stamp is not None else 0)
+        topic.sequence.append(k)
+        topic.raw.append(mavlink_json(msg))
+    notes = []
+    if bad_bytes:
+        notes.append(f"{bad_bytes} bytes of corrupt data skipped (frames that failed their "
+                     "checksum, or garbage between records)")
+    if unknown:
+        notes.append(f"{sum(unknown.values())} messages of a dialect pymavlink's common "
+                     f"does not define skipped ({', '.join(sorted(unknown)[:5])})")
+    complete = leftover == 0
+    stopped_at = None if complete else (
+        f"the file ends inside a MAVLink frame at byte {read_to} of {size} (a log cut "
+        "short): the rest is lost")
+    return RecoveredLog(path, topics, {}, complete, stopped_at, size, read_to, len(msgs),
+                        format="tlog", vehicle=vehicle, notes=notes)
+
+
+def _vehicle(msgs) -> tuple[int, int]:
+    """The first autopilot's (system, component); (1, 1), PX4's, if no HEARTBEAT says."""
+    for _, msg in msgs:
+        if msg.get_type() == "HEARTBEAT" and msg.autopilot != m.MAV_AUTOPILOT_INVALID:
+            return msg.get_srcSystem(), msg.get_srcComponent()
+    return 1, 1

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from browser import chromium, console_errors, needs_chromium, png_ok, render
 from pyulog import ULog
 from scipy.spatial.transform import Rotation
 
@@ -243,3 +244,32 @@ def test_the_reader_is_picked_by_content_and_every_output_is_written(tmp_path):
         proc = _cli(str(path))
         assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
         assert "Traceback" not in proc.stderr and proc.stderr.count("\n") == 1
+
+
+@pytest.mark.slow
+def test_ours_and_a_px4_log_side_by_side(lockstep_log, tmp_path):
+    proc = _cli(str(lockstep_log), str(EVENTS), "--json", "--plots", str(tmp_path / "p"),
+                "--report", str(tmp_path / "report.html"))
+    assert proc.returncode == 0, proc.stderr
+    ours, px4 = json.loads(proc.stdout)
+    assert (ours["format"], px4["format"]) == ("mcap", "ulog")
+    assert ours["tracking_against"] == "plan (truth)"
+    assert px4["tracking_against"] == "trajectory_setpoint (estimate)"
+    assert {"compare_path.png", "compare_tracking.png"} <= {
+        p.name for p in (tmp_path / "p").iterdir()}
+    text = _cli(str(lockstep_log), str(EVENTS)).stdout
+    row = next(line for line in text.splitlines() if line.startswith("tracking against"))
+    assert "plan (truth)" in row and "trajectory_setpoint (estimate)" in row
+    html = (tmp_path / "report.html").read_text()
+    assert html.count("<h3>Flight</h3>") == 2 and "sample_px4_events.ulg" in html
+
+
+@needs_chromium
+def test_a_ulog_report_renders_in_headless_chromium(tmp_path):
+    browser = chromium()
+    assert browser, "MINTIME_REQUIRE_BROWSER is set but no Chromium is installed"
+    report = tmp_path / "report.html"
+    assert _cli(str(EVENTS), "--report", str(report)).returncode == 0
+    _, stderr, shot = render(browser, report, tmp_path)
+    assert console_errors(stderr) == [], stderr[-2000:]
+    png_ok(shot)

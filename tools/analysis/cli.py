@@ -1,8 +1,13 @@
-"""Analyse flight logs (MCAP from ``mintime fly`` / ``mintime demo``): tracking against the
-plan, estimation against the truth, planned against flown time per segment, the
-mission's limits, the link. One log: its figures; several (``A.mcap B.mcap``): side by
-side. A log cut short (a killed process) is read as far as it goes and the share of
-the planned flight it covers is reported (``recovered_fraction``).
+"""Analyse flight logs: our MCAP (``mintime fly`` / ``mintime demo``), PX4's ULog (``.ulg``,
+read with pyulog) and MAVLink telemetry logs (``.tlog`` from QGroundControl or MAVProxy,
+read with pymavlink), the reader picked by the file's content. For every kind: the
+flight summary as Flight Review shows it, tracking against the vehicle's own setpoints,
+estimation against the truth where the log has one (our SIM_STATE, PX4 SITL's ground
+truth), the link (MAVLink logs); for our MCAP also tracking against the plan, planned
+against flown time per segment and the mission's limits. One log: its figures; several
+(``A.mcap B.ulg``): side by side. A log cut short (a killed process) is read as far as
+it goes and the share recovered is reported (``recovered_fraction``: of the plan, or of
+the file for a log without one).
 
 Exit status: 0 analysed (even a partial log), 2 a file that is not a readable log.
 """
@@ -17,12 +22,13 @@ from pathlib import Path
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("logs", nargs="+", type=Path, metavar="LOG",
-                        help="MCAP flight log(s); two or more are compared side by side")
+                        help="flight log(s): MCAP, PX4 ULog or MAVLink tlog; two or more "
+                             "are compared side by side")
     parser.add_argument("--json", action="store_true",
                         help="print the figures as JSON (a list when comparing)")
     parser.add_argument("--plots", type=Path, metavar="DIR", help="write PNG figures here")
     parser.add_argument("--csv", type=Path, metavar="DIR",
-                        help="export every channel as CSV here (one file per channel)")
+                        help="export every channel as CSV here (one file per channel; a ULog: per topic)")
     parser.add_argument("--report", type=Path, metavar="FILE",
                         help="write a self-contained HTML report")
     parser.add_argument("--window", type=float, default=1.0, metavar="S",

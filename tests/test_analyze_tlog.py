@@ -1,0 +1,125 @@
+"""`mintime analyze` on a MAVLink telemetry log (tlog) that MAVProxy recorded of one of our
+own flights: MAVProxy sits between the vehicle and the bridge (as a ground station
+routing a companion's link does), logs what both sides sent, and the analysis of its
+tlog gives the figures of the bridge's own MCAP of that flight. Then a damaged, a cut and
+an empty tlog.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from sitl import start_vehicle, stop_client
+
+from bridge.sitl_process import free_udp_port
+from tools.analysis.summary import analyze
+
+ROOT = Path(__file__).resolve().parents[1]
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """(tlog, mcap) of fast_2d flown at 4x through MAVProxy."""
+    pytest.importorskip("MAVProxy")
+    out = tmp_path_factory.mktemp("tlog")
+    tlog, mcap = out / "flight.tlog", out / "flight.mcap"
+    vehicle = start_vehicle(speedup=4.0, gcs=False)
+    bridge_port = free_udp_port()
+    proxy = subprocess.Popen(
+        [sys.executable, "-m", "MAVProxy.mavproxy",
+         f"--master=udpin:127.0.0.1:{vehicle.api_client_port}",
+         f"--out=udpout:127.0.0.1:{bridge_port}", "--logfile", str(tlog),
+         "--state-basedir", str(out / "mavproxy"), "--nowait"],
+        stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    try:
+        fly = subprocess.run(
+            [sys.executable, "-m", "tools.cli", "fly", "fast_2d", "--url",
+             f"udpin:127.0.0.1:{bridge_port}", "--log", str(mcap), "--quiet"],
+            cwd=ROOT, capture_output=True, text=True, timeout=300)
+    finally:
+        stop_client(proxy)
+        vehicle.stop()
+    assert fly.returncode == 0, fly.stdout + fly.stderr
+    assert tlog.stat().st_size > 100_000
+    return tlog, mcap
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "tools.cli", "analyze", *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+
+
+def _close(a, b, rel):
+    """Nested figures equal to ``rel`` (floats), exactly otherwise."""
+    if isinstance(a, dict):
+        assert a.keys() == b.keys()
+        for k in a:
+            _close(a[k], b[k], rel)
+    elif isinstance(a, float):
+        assert a == pytest.approx(b, rel=rel, abs=1e-9)
+    else:
+        assert a == b
+
+
+def test_a_mavproxy_tlog_gives_the_figures_of_our_mcap(recorded):
+    tlog, mcap = recorded
+    proc = _cli(str(tlog), str(mcap), "--json")
+    assert proc.returncode == 0, proc.stderr
+    t, m = json.loads(proc.stdout)
+    assert t["format"] == "tlog" and m["format"] == "mcap" and t["complete"]
+    # The same setpoints and truth through MAVProxy: the same tracking (to 1e-4: the
+    # logs end at different times, and a sample at an edge can fall either way).
+    _close(t["setpoint_tracking"], m["setpoint_tracking"], rel=1e-4)
+    assert t["tracking_against"] == "SET_POSITION_TARGET_LOCAL_NED (truth)"
+    # Against the setpoints (the plan sampled at 50 Hz) as the MCAP is against the plan.
+    assert t["tracking_max_m"] == pytest.approx(m["tracking_max_m"], rel=0.1, abs=0.01)
+    assert t["tracking_rms_m"] == pytest.approx(m["tracking_rms_m"], rel=0.2)
+    assert t["setpoint_rate_hz"] == pytest.approx(50.0, abs=1.0)
+    assert t["link"]["telemetry"]["SIM_STATE"]["rate_hz"] == pytest.approx(30.0, abs=1.0)
+    assert t["link_loss_fraction"] == 0.0
+    modes = [(x["mode"], x["armed"]) for x in t["flight"]["modes"]]
+    assert modes[:4] == [(x["mode"], x["armed"]) for x in m["flight"]["modes"]][:4]
+    assert ("OFFBOARD", True) in modes and ("LAND", True) in modes
+    for key in ("max_speed_horizontal_m_s", "max_tilt_deg", "flight_time_s"):
+        assert t["flight"][key] == pytest.approx(m["flight"][key], rel=0.02), key
+    assert t["estimation_rms_m"] is not None and t["missing"]["reference"].startswith(
+        "a MAVLink telemetry log has no minimum-time plan")
+
+
+def test_a_damaged_or_cut_tlog_is_read_as_far_as_it_goes(recorded, tmp_path):
+    tlog, _ = recorded
+    data = bytearray(tlog.read_bytes())
+    clean = analyze(tlog).result
+    damaged = tmp_path / "damaged.tlog"
+    mid = len(data) // 2
+    data_d = data[:]
+    data_d[mid:mid + 200] = b"\xa5" * 200
+    damaged.write_bytes(bytes(data_d))
+    r = analyze(damaged).result
+    assert r["complete"] and any("corrupt" in n for n in r["reader_notes"])
+    assert clean["messages"] - 20 < r["messages"] < clean["messages"]
+    assert r["tracking_rms_m"] == pytest.approx(clean["tracking_rms_m"], rel=0.02)
+
+    cut = tmp_path / "cut.tlog"
+    cut.write_bytes(bytes(data[:mid + 5]))  # inside a frame
+    proc = _cli(str(cut), "--json")
+    assert proc.returncode == 0 and "partial log" in proc.stderr, proc.stderr
+    r = json.loads(proc.stdout)
+    assert r["complete"] is False and "ends inside a MAVLink frame" in r["stopped_at"]
+    assert r["messages"] < clean["messages"] * 0.6 and r["flight"]["modes"]
+
+    empty, text = tmp_path / "empty.tlog", tmp_path / "notes.tlog"
+    empty.write_bytes(b"")
+    text.write_text("not telemetry\n" * 50)
+    for path, needle in ((empty, "empty"), (text, "not a flight log")):
+        proc = _cli(str(path))
+        assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
+        assert "Traceback" not in proc.stderr

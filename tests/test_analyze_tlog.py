@@ -8,20 +8,21 @@ an empty tlog.
 from __future__ import annotations
 
 import json
+import math
 import os
+import struct
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from pymavlink.dialects.v20 import common as m
 from sitl import start_vehicle, stop_client
 
 from bridge.sitl_process import free_udp_port
 from tools.analysis.summary import analyze
 
 ROOT = Path(__file__).resolve().parents[1]
-
-pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
@@ -69,6 +70,7 @@ def _close(a, b, rel):
         assert a == b
 
 
+@pytest.mark.slow
 def test_a_mavproxy_tlog_gives_the_figures_of_our_mcap(recorded):
     tlog, mcap = recorded
     proc = _cli(str(tlog), str(mcap), "--json")
@@ -94,6 +96,7 @@ def test_a_mavproxy_tlog_gives_the_figures_of_our_mcap(recorded):
         "a MAVLink telemetry log has no minimum-time plan")
 
 
+@pytest.mark.slow
 def test_a_damaged_or_cut_tlog_is_read_as_far_as_it_goes(recorded, tmp_path):
     tlog, _ = recorded
     data = bytearray(tlog.read_bytes())
@@ -123,3 +126,45 @@ def test_a_damaged_or_cut_tlog_is_read_as_far_as_it_goes(recorded, tmp_path):
         proc = _cli(str(path))
         assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
         assert "Traceback" not in proc.stderr
+
+
+def test_a_ground_station_tlog_of_another_vehicle(tmp_path):
+    """A QGroundControl-style tlog: PX4 instance 1 (system 2) and the ground station's
+    own heartbeats; no setpoints were sent, so the vehicle's POSITION_TARGET_LOCAL_NED
+    reports are the reference, and ATTITUDE_TARGET is there for the attitude."""
+    path = tmp_path / "gcs.tlog"
+    vehicle = m.MAVLink(None, srcSystem=2, srcComponent=1)
+    gcs = m.MAVLink(None, srcSystem=255, srcComponent=190)
+    hold = 4 << 16 | 3 << 24  # PX4 AUTO.LOITER ("HOLD")
+    armed = m.MAV_MODE_FLAG_SAFETY_ARMED | m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    q_sp = [math.cos(0.05), math.sin(0.05), 0.0, 0.0]  # roll 0.1 rad asked
+    records, wall = [], 1.7e9
+    for k in range(200):                      # 10 s at 20 Hz
+        t_ms = 1000 + 50 * k
+        wall += 0.05
+        frames = []
+        if k % 20 == 0:
+            frames.append(vehicle.heartbeat_encode(m.MAV_TYPE_QUADROTOR,
+                                                   m.MAV_AUTOPILOT_PX4, armed, hold, 4))
+            records.append(struct.pack(">Q", int(wall * 1e6)) + gcs.heartbeat_encode(
+                m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(gcs))
+        x = 0.02 * math.sin(k / 10)           # the vehicle wanders 2 cm about its target
+        frames.append(vehicle.local_position_ned_encode(t_ms, x, 0.0, -5.0, 0, 0, 0))
+        frames.append(vehicle.attitude_encode(t_ms, 0.09, 0.0, 0.0, 0, 0, 0))
+        frames.append(vehicle.attitude_target_encode(t_ms, 0, q_sp, 0, 0, 0, 0.5))
+        frames.append(vehicle.position_target_local_ned_encode(
+            t_ms, m.MAV_FRAME_LOCAL_NED, 0b0000_1111_1111_1000, 0.0, 0.0, -5.0,
+            0, 0, 0, 0, 0, 0, 0, 0))
+        records += [struct.pack(">Q", int(wall * 1e6)) + f.pack(vehicle) for f in frames]
+    path.write_bytes(b"".join(records))
+    r = analyze(path).result
+    assert r["format"] == "tlog" and r["flight"]["vehicle"].endswith("system 2")
+    sp = r["setpoint_tracking"]
+    assert sp["position"]["reference"].startswith("POSITION_TARGET_LOCAL_NED")
+    est = sp["position"]["estimate"]
+    assert est["n"]["max_m"] == pytest.approx(0.02, abs=1e-3)
+    assert est["vertical"]["max_m"] == pytest.approx(0.0, abs=1e-6)
+    assert sp["attitude"]["roll"]["rms_deg"] == pytest.approx(math.degrees(0.01), rel=1e-3)
+    assert r["flight"]["modes"][0]["mode"] == "HOLD" and r["flight"]["modes"][0]["armed"]
+    assert r["link"]["telemetry"]["LOCAL_POSITION_NED"]["rate_hz"] == pytest.approx(20.0)
+    assert r["link_loss_fraction"] == 0.0 and r["missing"]["truth"].startswith("no SIM_STATE")

@@ -28,7 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="print the figures as JSON (a list when comparing)")
     parser.add_argument("--plots", type=Path, metavar="DIR", help="write PNG figures here")
     parser.add_argument("--csv", type=Path, metavar="DIR",
-                        help="export every channel as CSV here (one file per channel; a ULog: per topic)")
+                        help="export every channel as CSV here (one file per channel; "
+                             "a ULog: per topic)")
     parser.add_argument("--report", type=Path, metavar="FILE",
                         help="write a self-contained HTML report")
     parser.add_argument("--window", type=float, default=1.0, metavar="S",

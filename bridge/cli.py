@@ -83,6 +83,10 @@ def add_monitor_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-startup-check", action="store_true",
                         help="fly even when the start-up check finds this machine cannot "
                              "hold the pace (it then only warns)")
+    parser.add_argument("--replan", type=float, default=None, metavar="HZ",
+                        help="replan the rest of the mission in flight, HZ times a vehicle "
+                             "second, from the vehicle's estimate (warm-started IPOPT), and "
+                             "splice it into the setpoint stream (bridge.replanning)")
     parser.epilog = f"exit status: {describe()}"
 
 
@@ -92,6 +96,9 @@ def monitor_limits(args: argparse.Namespace):
 
     d = MonitorLimits()
     timing = args.max_timing_error
+    replan = getattr(args, "replan", None)
+    if replan is not None and not (0.05 <= replan <= 100.0):
+        raise ValueError(f"--replan must be in 0.05..100 Hz, got {replan:g}")
     return MonitorLimits(tracking_warn_m=min(d.tracking_warn_m, args.max_tracking_error),
                          tracking_abort_m=args.max_tracking_error,
                          timing_warn_s=None if timing is None else timing / 4,
@@ -222,7 +229,7 @@ def run(args: argparse.Namespace) -> int:
     config = FlyConfig(rate_hz=args.rate, relative=args.relative, land=not args.no_land,
                        on_interrupt=args.on_interrupt, progress=progress,
                        connect_timeout_wall_s=args.connect_timeout, limits=limits,
-                       startup_check=not args.no_startup_check)
+                       startup_check=not args.no_startup_check, replan_hz=args.replan)
     result = fly_session(traj, url, args.log, config, name, source, text,
                          parse_key(args.signing_key), prepare=prepare)
     if result.code not in (0, 130):

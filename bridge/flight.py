@@ -37,8 +37,11 @@ from pymavlink.dialects.v20 import common as m
 from bridge.exit_codes import ExitCode
 from bridge.flight_monitor import FlightMonitor, MonitorLimits
 from bridge.px4_modes import HOLD, OFFBOARD, set_mode_params
+from bridge.replanning import REPLAN_SCHEMA, VERSION_SCHEMA, InFlightReplanner
 from bridge.setpoints import setpoint_message
 from bridge.vehicle_link import RESULT_NAMES, LinkError, VehicleLink
+from planner.replan import ReplanError
+from planner.splice import SplicedReference
 
 #: ``/plan/execution``: where the plan was flown in the vehicle's frame and clock, so a
 #: log's reader can put the reference beside the telemetry (``mintime analyze``).
@@ -124,6 +127,10 @@ class FlyConfig:
     #: flying (another client uploaded a mission) ends the flight in HOLD
     mission_id: int | None = None
     on_interrupt: str = "hold"
+    #: replan the rest of the mission in flight this often (vehicle Hz; None: never),
+    #: dropping a replan later than ``replan_deadline_periods`` periods
+    replan_hz: float | None = None
+    replan_deadline_periods: float = 2.0
     progress: Callable[[str], None] | None = None
     #: set (by a SIGINT handler) to stop the flight at the next loop turn, cleanly
     interrupt: threading.Event | None = None
@@ -138,10 +145,15 @@ class FlightStats:
     planned_s: float = 0.0
     flown_s: float = 0.0
     setpoints: int = 0
+    #: ``InFlightReplanner.summary()`` of a flight with --replan
+    replan: dict | None = None
 
     def summary(self) -> dict:
-        return {"planned_time_s": self.planned_s, "flown_time_s": self.flown_s,
-                "setpoints_sent": self.setpoints}
+        out = {"planned_time_s": self.planned_s, "flown_time_s": self.flown_s,
+               "setpoints_sent": self.setpoints}
+        if self.replan is not None:
+            out.update(self.replan)
+        return out
 
 
 class Flight:
@@ -165,6 +177,10 @@ class Flight:
         self._last_progress = 0.0
         self._holding = None          # the setpoint streamed while a command is waited on
         self._keepalive_next = -math.inf
+        #: the reference streamed while the plan is flown: the plan, and every replan
+        #: spliced into it (``planner.splice``); set when the plan starts
+        self.reference: SplicedReference | None = None
+        self.replanner: InFlightReplanner | None = None
 
     # -- reporting ----------------------------------------------------------------------
 
@@ -339,6 +355,30 @@ class Flight:
                 f"{pos[1]:.2f} m ({math.hypot(*off):.2f} m away, more than "
                 f"{cfg.max_start_offset_m:g} m); move it or fly with --relative",
                 ExitCode.REFUSED)
+        if cfg.replan_hz:
+            self._setup_replanning()
+
+    def _setup_replanning(self) -> None:
+        """Build the replanner and measure a replan before arming: a rate the solver
+        cannot sustain is said here, and lowered (``bridge.replanning``)."""
+        link, cfg = self.link, self.cfg
+        try:
+            self.replanner = InFlightReplanner(
+                self.traj, cfg.replan_hz, synchronous=not link.transport.paced,
+                deadline_periods=cfg.replan_deadline_periods, offset_ne=self.offset_ne,
+                record=self._record)
+        except (ReplanError, ValueError) as exc:
+            raise FlightError(f"--replan: {exc}", ExitCode.REFUSED) from None
+        rate = link.clock.rate if link.transport.paced and link.clock.rate_fitted else 1.0
+        text = self.replanner.start(rate)
+        self.event(text, "warning" if "cannot be sustained" in text else "info")
+
+    def _record(self, topic: str, doc: dict) -> None:
+        link = self.link
+        if link.log is not None:
+            name, schema = (("mintime.replan", REPLAN_SCHEMA) if topic == "/plan/replans"
+                            else ("mintime.plan_version", VERSION_SCHEMA))
+            link.log.document(topic, name, schema, doc, link.time_ns(), link.publish_ns())
 
     def _check_limits(self) -> None:
         """The plan's demands within what the vehicle says it can do, each with margin
@@ -517,14 +557,17 @@ class Flight:
                               link.time_ns(), int(t0 * 1e9))
         self.event(f"flying the plan: {self.traj.duration_s:.1f} s, "
                    f"{len(self.traj.segments)} segments")
+        rp = self.replanner
+        reference = self.reference = rp.begin(t0) if rp is not None else \
+            SplicedReference(self.traj, t0)
         try:
             while True:
                 now = link.clock.now()
                 t_plan = now - t0
-                if t_plan > self.traj.duration_s:
+                if now > reference.end_s:
                     break
                 if t_plan >= k * period:
-                    sample = self.traj.sample(t_plan)
+                    sample = reference.sample_at(now)
                     self._send(sample, now)
                     k = int(t_plan / period) + 1
                     pos = link.state.pos_ned_m
@@ -536,13 +579,22 @@ class Flight:
                 self._check_link()
                 self._check_offboard()
                 self._watch()
+                if rp is not None:
+                    rp.tick(link.clock.now(), link.state, period, link.clock.now)
                 link.poll(max(0.0, min(0.02, link.clock.wall_delay(
                     t0 + k * period - link.clock.now()))))
         finally:
             link.on_message = None
+            if rp is not None:
+                rp.close()
+                self.stats.replan = rp.summary()
         self.stats.flown_s = link.clock.now() - t0
+        extra = ""
+        if rp is not None:
+            extra = (f"; {rp.replans} replans, {rp.failures} kept the plan being flown, "
+                     f"{len(reference.versions) - 1} spliced in")
         self.event(f"plan flown in {self.stats.flown_s:.1f} s (planned "
-                   f"{self.traj.duration_s:.1f} s)")
+                   f"{self.traj.duration_s:.1f} s){extra}")
 
     def _measure(self, msg, _wall) -> None:
         """The live tracking check: the vehicle's estimate (LOCAL_POSITION_NED) against
@@ -551,8 +603,9 @@ class Flight:
             return
         st = self.link.state
         t_plan = st.pos_stamp_s - self._t0_vehicle
-        if 0.0 <= t_plan <= self.traj.duration_s:
-            ref = self.traj.sample(t_plan).pos_ned_m
+        reference = self.reference
+        if reference is not None and 0.0 <= t_plan and st.pos_stamp_s <= reference.end_s:
+            ref = reference.sample_at(st.pos_stamp_s).pos_ned_m
             err = math.dist(st.pos_ned_m, (float(ref[0]) + self.offset_ne[0],
                                            float(ref[1]) + self.offset_ne[1],
                                            float(ref[2])))
@@ -563,7 +616,8 @@ class Flight:
         self.phase = "hold"
         # The stream goes on (the end pose, at rest) until HOLD is acknowledged: a HOLD
         # lost on the link must not leave the vehicle to its offboard-loss failsafe.
-        self._hold(at_rest(self.traj.sample(self.traj.duration_s)))
+        last = self.reference.current.trajectory if self.reference else self.traj
+        self._hold(at_rest(last.sample(last.duration_s)))
         t_hold = link.clock.now()
         try:
             link.wait_for(lambda: link.clock.now() - t_hold >= cfg.hold_s and

@@ -103,6 +103,10 @@ def _trajectory(mission: Mission, method: str, joint: bool,
         "limits": mission.limits.to_file_units(),
         "configurations": [c.to_file_units(mission.dim) for c in mission.configurations],
         "segment_times_s": [s.time_s for s in segments],
+        # what a replan in flight needs to rebuild the problem (planner.replan.mission_of)
+        "max_interval_s": mission.max_interval_s,
+        "free_interior": mission.free_interior,
+        "segment_speed_max_m_s": list(mission.segment_speed_max_m_s),
     }
     return Trajectory(pieces, meta)
 

@@ -139,10 +139,11 @@ class MultipleShooting:
     Args:
         model: the point-mass model. n_nodes: N per segment. n_segments: S.
         scheme: "rk4" (``substeps`` RK4 steps per interval) or "euler" (Eq. 22).
+        options: IPOPT options over ``IPOPT_OPTIONS`` (a replan's looser tolerance).
     """
 
     def __init__(self, model: PointMassModel, n_nodes: int, n_segments: int = 1,
-                 scheme: str = "rk4", substeps: int = 2) -> None:
+                 scheme: str = "rk4", substeps: int = 2, options: dict | None = None) -> None:
         if n_nodes < 3:
             raise ValueError(f"need at least 3 nodes per segment, got {n_nodes}")
         self.model, self.n_nodes, self.n_segments = model, n_nodes, n_segments
@@ -162,7 +163,8 @@ class MultipleShooting:
         parts += [xs[-1], *tfs]
         self._w = ca.vertcat(*parts)
         nlp = {"x": self._w, "f": ca.sum1(ca.vertcat(*tfs)), "g": ca.vertcat(*g)}
-        self._solver = ca.nlpsol(f"ms_{scheme}", "ipopt", nlp, IPOPT_OPTIONS)
+        self._solver = ca.nlpsol(f"ms_{scheme}", "ipopt", nlp,
+                                 {**IPOPT_OPTIONS, **(options or {})})
 
     @property
     def n_intervals(self) -> int:

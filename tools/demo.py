@@ -226,7 +226,7 @@ def _fly(args, traj, name, source, text, speedup: float, limits, progress):
     try:
         progress(f"vehicle up ({vehicle.banner}); flying over {vehicle.url}")
         config = FlyConfig(rate_hz=args.rate, progress=progress, limits=limits,
-                           startup_check=not args.no_startup_check)
+                           startup_check=not args.no_startup_check, replan_hz=args.replan)
         return fly_session(traj, vehicle.url, args.out / "flight.mcap", config, name, source,
                            text, extra_metadata={"seed": args.seed, "profile": args.profile,
                                                  "speedup": speedup,
@@ -251,5 +251,6 @@ def _fly_lockstep(args, traj, name, source, text, limits, progress):
         return None
     progress(f"flying in lockstep (profile {args.profile}, seed {args.seed}): the vehicle "
              "in this process, on its own clock")
-    config = FlyConfig(rate_hz=args.rate, progress=progress, limits=limits)
+    config = FlyConfig(rate_hz=args.rate, progress=progress, limits=limits,
+                       replan_hz=args.replan)
     return fly_lockstep(traj, args.out / "flight.mcap", vehicle, config, name, source, text)

@@ -111,6 +111,10 @@ class FlightData:
     position_targets: Series | None = None
     #: attitude targets: "att" [N, 3] roll, pitch, yaw (rad)
     attitude_targets: Series | None = None
+    #: ``/plan/replans`` and ``/plan/versions`` of a flight replanned in flight
+    #: (``bridge.replanning``): one record per replan, one per plan spliced in
+    replans: list[dict] = field(default_factory=list)
+    versions: list[dict] = field(default_factory=list)
     #: the vehicle and its software as the log names them
     info: dict[str, str] = field(default_factory=dict)
     #: series name -> the topics / messages it was read from
@@ -140,12 +144,22 @@ class FlightData:
         return s, s.pos_ned_m + off
 
     @property
+    def replanned_end_s(self) -> float | None:
+        """Vehicle time the last plan spliced in ends (a replanned flight), or None."""
+        ends = [_f(v.get("t0_vehicle_s")) + _f(v.get("duration_s")) for v in self.versions]
+        ends = [e for e in ends if math.isfinite(e)]
+        return max(ends) if ends else None
+
+    @property
     def plan_window(self) -> tuple[float, float] | None:
-        """[start, end] of the plan on the vehicle clock."""
+        """[start, end] of the plan on the vehicle clock (to the end of the last plan
+        spliced in, for a flight replanned in flight)."""
         if self.trajectory is None or self.execution is None:
             return None
         t0 = self.execution.t0_vehicle_s
-        return t0, t0 + self.trajectory.duration_s
+        end = t0 + self.trajectory.duration_s
+        replanned = self.replanned_end_s
+        return t0, max(end, replanned) if replanned is not None else end
 
 
 def _f(v) -> float:
@@ -185,6 +199,8 @@ def load_flight(log: RecoveredLog) -> FlightData:
     _targets(fd)
     _info(fd)
     _mission(fd)
+    fd.replans = [d for d in fd.log.decoded("/plan/replans") if isinstance(d, dict)]
+    fd.versions = [d for d in fd.log.decoded("/plan/versions") if isinstance(d, dict)]
     return fd
 
 

@@ -202,23 +202,29 @@ def segments(fd: FlightData) -> list[dict]:
     source = "truth" if fd.truth is not None else "estimate"
     prev_arrival = 0.0
     segs = traj.segments
+    # A flight replanned in flight runs late or early: its arrivals are searched on the
+    # plan's times stretched to the flown reference's length.
+    stretch = 1.0
+    if fd.execution is not None and fd.replanned_end_s is not None and traj.duration_s > 0:
+        stretch = max(1.0, (fd.replanned_end_s - fd.execution.t0_vehicle_s)
+                      / traj.duration_s)
     for k, seg in enumerate(segs):
         entry = {"segment": k + 1, "start": seg.start, "end": seg.end,
                  "planned_s": seg.duration_s, "flown_s": None, "miss_m": None,
                  "arrival_s": None, "reached": None, "source": source}
         if fd.execution is not None and track is not None and prev_arrival is not None:
-            t_end = seg.t0_s + seg.duration_s
+            t_end = (seg.t0_s + seg.duration_s) * stretch
             # The last end is searched only just past the plan: after it the vehicle is
             # sent to the end pose and held there, and closes in on it for seconds more.
             after = segs[k + 1].duration_s / 2 if k + 1 < len(segs) else LAST_END_SEARCH_S
-            lo, hi = t_end - seg.duration_s / 2, t_end + after
+            lo, hi = t_end - seg.duration_s * stretch / 2, t_end + after * stretch
             t0 = fd.execution.t0_vehicle_s
             s = track.window(t0 + lo, t0 + hi)
             # Covered: the recovered track reaches past the search window's end (a cut
             # log that stops inside it has not seen the arrival yet).
             covered = len(s) and track.t_s[-1] - t0 >= hi
-            d = np.linalg.norm(s["pos"] - fd.reference(np.array([t0 + t_end]))[1][0], axis=1) \
-                if covered else np.zeros(0)
+            end_pos = fd.reference(np.array([t0 + seg.t0_s + seg.duration_s]))[1][0]
+            d = np.linalg.norm(s["pos"] - end_pos, axis=1) if covered else np.zeros(0)
             if covered and np.isfinite(d).any():
                 i = int(np.nanargmin(d))
                 arrival = float(s.t_s[i] - t0)
@@ -486,3 +492,29 @@ def mission(fd: FlightData, segment_rows: list[dict]) -> dict:
                         "at_s": float(track.t_s[i] - t0), "breached": margins[i][0] < 0,
                         "source": "truth" if fd.truth is not None else "estimate"}
     return out
+
+
+def replanning(fd: FlightData) -> dict:
+    """The replans of a flight replanned in flight (``/plan/replans``): how many, how
+    many kept the plan being flown and why, the latency (vehicle ms) p50 / p95."""
+    if not fd.replans:
+        return {}
+    lat = np.array([_num(r, "latency_s") for r in fd.replans], float)
+    lat = lat[np.isfinite(lat)] * 1e3
+    failed = [r for r in fd.replans if not r.get("accepted")]
+    reasons: dict[str, int] = {}
+    for r in failed:
+        why = str(r.get("reason") or r.get("status"))
+        why = why.split(":")[0] if why.startswith("IPOPT") else why.split(" (")[0]
+        reasons[why] = reasons.get(why, 0) + 1
+    return {"replans": len(fd.replans), "accepted": len(fd.replans) - len(failed),
+            "failures": len(failed), "failure_reasons": reasons,
+            "latency_p50_ms": float(np.percentile(lat, 50)) if len(lat) else None,
+            "latency_p95_ms": float(np.percentile(lat, 95)) if len(lat) else None,
+            "latency_max_ms": float(np.max(lat)) if len(lat) else None,
+            "versions": len(fd.versions)}
+
+
+def _num(r: dict, key: str) -> float:
+    v = r.get(key)
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan

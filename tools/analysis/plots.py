@@ -113,6 +113,10 @@ def _path(fd, truth, est, have_ref, path: Path) -> Path:
     if have_ref:
         _, s, pos = _ref_grid(fd)
         ax.plot(pos[:, 1], pos[:, 0], **REF)
+        for k, v in enumerate(fd.versions):  # the plans spliced in by replans in flight
+            nodes = np.asarray(v.get("path_ned_m") or [], float).reshape(-1, 3)
+            ax.plot(nodes[:, 1], nodes[:, 0], color="tab:purple", linewidth=0.5, alpha=0.35,
+                    label="replans" if k == 0 else None)
         off = fd.execution.offset_ne_m
         for seg in fd.trajectory.segments:
             x, y = seg.states[-1][0] + off[0], seg.states[-1][1] + off[1]

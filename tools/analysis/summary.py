@@ -14,7 +14,10 @@ ground-station mission's waypoints, fence margin and MISSION_ITEM_REACHED; {} wi
 one), ``waypoints_reached`` (segment ends reached), ``fence_margin_m``,
 ``last_waypoint_s`` (a mission's time from the takeoff hover to its last waypoint: the
 vehicle's MISSION_ITEM_REACHED, or the plan's arrival), ``constraints``,
-``violations``, ``tracking``, ``estimation``, ``link``, ``timeline``, ``missing``.
+``violations``, ``tracking``, ``estimation``, ``link``, ``timeline``, ``missing``;
+``replans``, ``replan_failures``, ``replan_latency_p50_ms``, ``replan_latency_p95_ms``
+(vehicle ms) and ``replanning`` for a flight replanned in flight (``--replan``; None and
+{} otherwise): its headline tracking is then against the setpoints it flew.
 
 And for every log kind (our MCAP, a PX4 ULog, a MAVLink tlog; ``log_format``): ``format``,
 ``reader_notes`` (what the reader skipped), ``flight`` (``flight_summary``: duration,
@@ -68,6 +71,7 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
     segments = guarded("segments", metrics.segments, fd, default=[])
     vehicle_mission = guarded("mission", metrics.mission, fd, segments)
     flight = guarded("flight", flight_summary, fd)
+    replan = guarded("replanning", metrics.replanning, fd)
     sp_track = guarded("setpoint_tracking", setpoint_tracking, fd)
     missing = {**fd.missing, **failed}
     if log.format != "mcap":
@@ -86,6 +90,10 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
     h = track.get("truth", {}).get("horizontal", {})
     against = "plan (truth)" if h else None
     sp_pos = sp_track.get("position", {})
+    if replan.get("accepted"):
+        # Replanned in flight: the reference flown is the setpoints, not the first plan.
+        h = sp_pos.get("truth", {}).get("horizontal", {})
+        against = "setpoints, replanned (truth)" if h else None
     if not h and fd.trajectory is None:
         for name in ("truth", "estimate"):
             if name in sp_pos:
@@ -129,6 +137,11 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
         "waypoints_reached": sum(1 for s in segments if s["reached"]) if segments else None,
         "fence_margin_m": vehicle_mission.get("fence", {}).get("min_margin_m"),
         "last_waypoint_s": vehicle_mission.get("last_waypoint_s"),
+        "replans": replan.get("replans"),
+        "replan_failures": replan.get("failures"),
+        "replan_latency_p50_ms": replan.get("latency_p50_ms"),
+        "replan_latency_p95_ms": replan.get("latency_p95_ms"),
+        "replanning": replan,
         "constraints": cons,
         "violations": [c for c in cons if c["violated"]],
         "tracking": track,
@@ -206,6 +219,10 @@ HEADLINE = (
     ("setpoint rate", "setpoint_rate_hz", "Hz", 1.0, 2),
     ("setpoint jitter", "setpoint_jitter_ms", "ms", 1.0, 2),
     ("link loss", "link_loss_fraction", "%", 100.0, 2),
+    ("replans in flight", "replans", "", 1.0, 0),
+    ("  kept the plan being flown", "replan_failures", "", 1.0, 0),
+    ("  latency p50", "replan_latency_p50_ms", "ms", 1.0, 1),
+    ("  latency p95", "replan_latency_p95_ms", "ms", 1.0, 1),
 )
 
 

@@ -1,0 +1,246 @@
+"""Replanning while the plan is flown (``mintime fly --replan HZ``, issue #14).
+
+Every 1/HZ seconds of vehicle time the companion plans the rest of the mission from the
+vehicle's estimate (``planner.replan``) and splices the new plan into the reference it
+streams (``planner.splice``), so the setpoints stay continuous. One replan:
+
+1. at vehicle time t_req, take the latest estimate (position, velocity, at its stamp)
+   and extrapolate it to t_eff = t_req + budget along the reference (the deviation from
+   the reference is kept): t_eff is when the new plan will take effect;
+2. solve (IPOPT, warm-started from the current plan shifted in time). Over UDP the solve
+   runs in a worker thread (CasADi releases the GIL) while the stream goes on; in
+   lockstep it runs in line, and its measured wall time is charged as vehicle time, as
+   if the companion ran at real time beside the vehicle: a lockstep result is what a
+   real companion of this speed would see;
+3. the latency L (vehicle time from t_req to the solution) decides: L ≤ budget: the plan
+   is spliced in at t_eff; budget < L ≤ deadline: at t_req + L (late, still blended in);
+   L > deadline (two periods by default), a failure, or an infeasible problem: the plan
+   being flown is kept. Every replan is counted and logged with its reason.
+
+The budget is 1.5x the latency measured at start-up (``start``), at least one setpoint
+period, at most the deadline. A rate the solver cannot sustain (the measured latency past
+the deadline) is said at start-up and lowered to one it can.
+
+Log: ``/plan/replans`` (one record per replan: vehicle times, latency, iterations,
+status, remaining time before and after, what the soft start clipped) and
+``/plan/versions`` (each accepted plan: its t = 0 and splice on the vehicle clock, its
+blend and the path of what was replanned, vehicle NED).
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.replan import Replanner, ReplanResult, mission_of
+from planner.splice import SplicedReference, blend_time_s
+
+REPLAN_SCHEMA = {
+    "title": "mintime.replan", "type": "object",
+    "properties": {
+        "t_request_s": {"type": "number", "description": "vehicle time it was asked"},
+        "t_effect_s": {"type": ["number", "null"],
+                       "description": "vehicle time the new plan took effect (null: kept)"},
+        "latency_s": {"type": "number", "description": "vehicle seconds to the solution"},
+        "solve_wall_s": {"type": "number"}, "iterations": {"type": "integer"},
+        "status": {"type": "string"}, "accepted": {"type": "boolean"},
+        "reason": {"type": ["string", "null"]},
+        "remaining_before_s": {"type": "number"},
+        "remaining_after_s": {"type": ["number", "null"]},
+        "projected": {"type": "string"}, "version": {"type": ["integer", "null"]},
+        "blend_s": {"type": ["number", "null"]}, "jump_m": {"type": ["number", "null"]}}}
+
+VERSION_SCHEMA = {
+    "title": "mintime.plan_version", "type": "object",
+    "properties": {
+        "version": {"type": "integer"}, "t0_vehicle_s": {"type": "number"},
+        "start_vehicle_s": {"type": "number"}, "blend_s": {"type": "number"},
+        "duration_s": {"type": "number"},
+        "path_ned_m": {"type": "array", "description": "nodes of the replanned part"}}}
+
+#: the budget is this many times the latency measured at start-up
+BUDGET_FACTOR = 1.5
+
+
+@dataclass
+class _Request:
+    t_request: float
+    t_effect: float
+    future: Future | None = None
+    result: ReplanResult | None = None
+    wall_s: float = 0.0
+
+
+class InFlightReplanner:
+    """Replans a flight at ``rate_hz`` (vehicle time); see the module docstring.
+
+    Args:
+        trajectory: the plan being flown (its metadata names the mission).
+        rate_hz: replans per vehicle second. deadline_periods: a replan later than this
+            many periods is dropped. synchronous: solve in line (lockstep).
+        offset_ne: plan position + offset = vehicle local NED.
+        record: called with each record (the flight logs it).
+    """
+
+    def __init__(self, trajectory, rate_hz: float, synchronous: bool,
+                 deadline_periods: float = 2.0, offset_ne=(0.0, 0.0), record=None) -> None:
+        if not (rate_hz > 0 and math.isfinite(rate_hz)):
+            raise ValueError(f"--replan needs a rate > 0 Hz, got {rate_hz!r}")
+        self.mission = mission_of(trajectory)
+        self.planner = Replanner(self.mission)
+        self.first = trajectory
+        self.rate_hz = float(rate_hz)
+        self.deadline_periods = deadline_periods
+        self.synchronous = synchronous
+        self.offset = np.array([offset_ne[0], offset_ne[1], 0.0])
+        self.record = record or (lambda kind, doc: None)
+        self.reference: SplicedReference | None = None
+        self.latency_s = 0.0          # vehicle seconds, measured at start-up
+        self.replans = 0
+        self.failures = 0
+        self.latencies: list[float] = []
+        self._next = math.inf
+        self._pending: _Request | None = None
+        self._pool = None if synchronous else ThreadPoolExecutor(1, "mintime-replan")
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+    @property
+    def deadline_s(self) -> float:
+        return self.deadline_periods * self.period_s
+
+    def budget_s(self, setpoint_period_s: float) -> float:
+        return min(self.deadline_s, max(setpoint_period_s, BUDGET_FACTOR * self.latency_s))
+
+    # -- start-up -------------------------------------------------------------------------
+
+    def start(self, clock_rate: float) -> str:
+        """Build the transcriptions, measure a replan (three, from the plan's own states
+        at a quarter, half and three quarters) and set the rate the solver sustains.
+        ``clock_rate``: vehicle seconds per wall second (1 in lockstep: the latency is
+        charged as if at real time). Returns what it found, for the log."""
+        build = self.planner.prepare()
+        walls = []
+        for share in (0.25, 0.5, 0.75):
+            t = share * self.first.duration_s
+            s = self.first.sample(t)
+            t0 = time.perf_counter()
+            self.planner.replan(self.first, t, s.pos_ned_m, s.vel_ned_m_s)
+            walls.append(time.perf_counter() - t0)
+        rate = clock_rate if not self.synchronous else 1.0
+        self.latency_s = statistics.median(walls) * rate
+        worst = max(walls) * rate
+        text = (f"replanning at {self.rate_hz:g} Hz: a replan takes {1e3 * self.latency_s:.0f}"
+                f" ms of vehicle time (worst of 3: {1e3 * worst:.0f} ms; transcriptions "
+                f"built in {build:.2f} s)")
+        if worst > self.deadline_s:
+            sustainable = self.deadline_periods / (BUDGET_FACTOR * worst)
+            text += (f"; {self.rate_hz:g} Hz cannot be sustained (deadline "
+                     f"{1e3 * self.deadline_s:.0f} ms): replanning at {sustainable:.2g} Hz")
+            self.rate_hz = sustainable
+        return text
+
+    def begin(self, t0_vehicle: float) -> SplicedReference:
+        """The reference the flight streams, from the plan's start on the vehicle clock."""
+        self.reference = SplicedReference(self.first, t0_vehicle)
+        self._next = t0_vehicle + self.period_s
+        return self.reference
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+    # -- in flight ------------------------------------------------------------------------
+
+    def tick(self, now: float, state, setpoint_period_s: float, clock_now) -> None:
+        """Called by the flight loop every turn: collect a finished replan, start one when
+        due. ``state``: the link's VehicleState; ``clock_now``: the vehicle clock."""
+        req = self._pending
+        if req is not None and req.future is not None and req.future.done():
+            req.result, req.wall_s = req.future.result()
+            self._finish(req, clock_now())
+        if now < self._next or self._pending is not None:
+            return
+        self._next = now + self.period_s
+        if state.pos_ned_m is None or state.vel_ned_m_s is None or state.pos_stamp_s is None:
+            return
+        ref = self.reference
+        version = ref.current
+        t_eff = now + self.budget_s(setpoint_period_s)
+        if t_eff >= version.end_s:
+            return
+        # The estimate, extrapolated to t_eff along the reference, in the plan's frame.
+        a, b = ref.sample_at(state.pos_stamp_s), ref.sample_at(t_eff)
+        pos = np.asarray(state.pos_ned_m) - self.offset + (b.pos_ned_m - a.pos_ned_m)
+        vel = np.asarray(state.vel_ned_m_s) + (b.vel_ned_m_s - a.vel_ned_m_s)
+        req = _Request(now, t_eff)
+        args = (version.trajectory, t_eff - version.t0_s, pos, vel)
+        if self._pool is None:
+            req.result, req.wall_s = self._solve(*args)
+            # In lockstep no vehicle time passed: charge the wall time as vehicle time.
+            self._finish(req, now + req.wall_s)
+        else:
+            req.future = self._pool.submit(self._solve, *args)
+            self._pending = req
+
+    def _solve(self, plan, t_plan, pos, vel) -> tuple[ReplanResult, float]:
+        t0 = time.perf_counter()
+        result = self.planner.replan(plan, t_plan, pos, vel)
+        return result, time.perf_counter() - t0
+
+    def _finish(self, req: _Request, done_at: float) -> None:
+        self._pending = None
+        r = req.result
+        latency = max(0.0, done_at - req.t_request)
+        self.replans += 1
+        self.latencies.append(latency)
+        doc = {"t_request_s": req.t_request, "t_effect_s": None, "latency_s": latency,
+               "solve_wall_s": req.wall_s, "iterations": r.iterations, "status": r.status,
+               "accepted": False, "reason": r.reason,
+               "remaining_before_s": r.remaining_before_s,
+               "remaining_after_s": r.remaining_after_s, "projected": r.projected,
+               "version": None, "blend_s": None, "jump_m": None}
+        if r.status == "skipped":
+            self.replans -= 1
+            self.latencies.pop()
+            return
+        if r.success and latency > self.deadline_s:
+            doc["reason"] = (f"missed its deadline: {1e3 * latency:.0f} ms > "
+                             f"{1e3 * self.deadline_s:.0f} ms")
+        if r.success and doc["reason"] is None:
+            ref = self.reference
+            start = max(req.t_effect, done_at)
+            new = r.trajectory
+            jump = float(np.linalg.norm(new.sample(start - req.t_effect).pos_m
+                                        - ref.sample_at(start).pos_m))
+            blend = blend_time_s(jump, self.mission.limits.accel_max_m_s2,
+                                 floor_s=2.0 * self.period_s)
+            ref.add(new, req.t_effect, blend, start)
+            doc.update(accepted=True, t_effect_s=start, version=len(ref.versions) - 1,
+                       blend_s=blend, jump_m=jump)
+            self.record("/plan/versions", self._version_doc(len(ref.versions) - 1, r))
+        else:
+            self.failures += 1
+        self.record("/plan/replans", doc)
+
+    def _version_doc(self, k: int, r: ReplanResult) -> dict:
+        v = self.reference.versions[k]
+        nodes = [s.states[:, :3] for s in v.trajectory.segments[:r.segments]]
+        path = np.vstack(nodes) * np.array([1.0, 1.0, -1.0]) + self.offset
+        return {"version": k, "t0_vehicle_s": v.t0_s, "start_vehicle_s": v.from_s,
+                "blend_s": v.blend_s, "duration_s": v.trajectory.duration_s,
+                "path_ned_m": np.round(path, 4).tolist()}
+
+    def summary(self) -> dict:
+        lat = sorted(self.latencies)
+        return {"replans": self.replans, "replan_failures": self.failures,
+                "replan_latency_p50_ms": 1e3 * float(np.percentile(lat, 50)) if lat else None,
+                "replan_latency_p95_ms": 1e3 * float(np.percentile(lat, 95)) if lat else None,
+                "replan_hz": self.rate_hz}

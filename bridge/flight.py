@@ -131,6 +131,9 @@ class FlyConfig:
     #: dropping a replan later than ``replan_deadline_periods`` periods
     replan_hz: float | None = None
     replan_deadline_periods: float = 2.0
+    #: with replanning, a pause (HOLD while the plan is flown) may last this long (vehicle
+    #: s) before the flight is ended as having left OFFBOARD
+    pause_timeout_s: float = 600.0
     progress: Callable[[str], None] | None = None
     #: set (by a SIGINT handler) to stop the flight at the next loop turn, cleanly
     interrupt: threading.Event | None = None
@@ -181,6 +184,7 @@ class Flight:
         #: spliced into it (``planner.splice``); set when the plan starts
         self.reference: SplicedReference | None = None
         self.replanner: InFlightReplanner | None = None
+        self._pause_measure = False   # no live tracking check while paused
 
     # -- reporting ----------------------------------------------------------------------
 
@@ -577,6 +581,9 @@ class Flight:
                             pos, (float(ref[0]) + self.offset_ne[0],
                                   float(ref[1]) + self.offset_ne[1], float(ref[2]))))
                 self._check_link()
+                if rp is not None and link.state.custom_mode == HOLD:
+                    self._pause(reference, rp)   # the pilot paused; resumes replanned
+                    continue
                 self._check_offboard()
                 self._watch()
                 if rp is not None:
@@ -596,10 +603,78 @@ class Flight:
         self.event(f"plan flown in {self.stats.flown_s:.1f} s (planned "
                    f"{self.traj.duration_s:.1f} s){extra}")
 
+    def _pause(self, reference: SplicedReference, rp: InFlightReplanner) -> None:
+        """The vehicle was put in HOLD while the plan was flown (a pilot's pause): stream
+        where it holds until it is switched back to OFFBOARD, then replan the rest of the
+        mission from there (``InFlightReplanner.resume``) and go on. Any other mode, or a
+        pause longer than ``pause_timeout_s``, ends the flight as leaving OFFBOARD does;
+        a rest that cannot be replanned ends it in HOLD."""
+        link, cfg = self.link, self.cfg
+        now = link.clock.now()
+        version = reference.current
+        t_plan = now - version.t0_s
+        self.phase = "paused (HOLD)"
+        self._pause_measure = True
+        self.event(f"paused: the vehicle was switched to {link.state.mode_name} at plan time "
+                   f"{t_plan:.1f} s; streaming where it holds until it is back in "
+                   "OFFBOARD, then the rest of the mission is replanned from there",
+                   "warning")
+        pose = at_rest(reference.sample_at(now))
+
+        def hold_pose():
+            st = link.state
+            if st.pos_ned_m is None:
+                return pose
+            p = np.asarray(st.pos_ned_m) - np.array([*self.offset_ne, 0.0])
+            return dataclasses.replace(pose, pos_m=p * np.array([1.0, 1.0, -1.0]))
+
+        def back() -> bool:
+            mode = link.state.custom_mode
+            if mode not in (HOLD, OFFBOARD):
+                self._check_offboard()   # raises: another mode took the vehicle
+            return mode == OFFBOARD
+
+        self._stream_hold_live(hold_pose, back, cfg.pause_timeout_s,
+                               "the vehicle to be switched back to OFFBOARD")
+        self.phase = "replanning after the pause"
+        pose = hold_pose()
+        r = rp.resume(t_plan, link.state, link.clock.now,
+                      lambda done: self._stream_hold_live(lambda: pose, done, 30.0,
+                                                          "the replan after the pause",
+                                                          watch_offboard=True))
+        self._pause_measure = False
+        if not r.success:
+            raise _Degraded(f"the rest of the mission could not be replanned from where "
+                            f"the vehicle is after the pause: {r.reason}")
+        self.phase = "the plan"
+        self.event(f"resumed: the rest of the mission replanned from where the vehicle "
+                   f"is, {r.remaining_after_s:.1f} s (it had {r.remaining_before_s:.1f} s "
+                   "left when paused)")
+
+    def _stream_hold_live(self, pose_fn, until, timeout_s: float, what: str,
+                          watch_offboard: bool = False) -> None:
+        """``_stream_hold`` of a pose that may move (``pose_fn()`` at each setpoint)."""
+        link, period = self.link, 1.0 / self.cfg.rate_hz
+        t_end = link.clock.now() + timeout_s
+        next_t = link.clock.now()
+        while not until():
+            now = link.clock.now()
+            if now > t_end:
+                raise FlightError(f"timed out after {timeout_s:g} s (vehicle time) "
+                                  f"waiting for {what}", ExitCode.WAIT_TIMEOUT)
+            if now >= next_t:
+                self._send(pose_fn(), now)
+                next_t = max(next_t + period, now)
+            self._check_link()
+            if watch_offboard:
+                self._check_offboard()
+            link.poll(max(0.0, min(0.02, link.clock.wall_delay(next_t - link.clock.now()))))
+
     def _measure(self, msg, _wall) -> None:
         """The live tracking check: the vehicle's estimate (LOCAL_POSITION_NED) against
         the plan at the estimate's own stamp."""
-        if self._t0_vehicle is None or msg.get_type() != "LOCAL_POSITION_NED":
+        if self._t0_vehicle is None or msg.get_type() != "LOCAL_POSITION_NED" or \
+                self._pause_measure:
             return
         st = self.link.state
         t_plan = st.pos_stamp_s - self._t0_vehicle

@@ -190,10 +190,57 @@ class InFlightReplanner:
             req.future = self._pool.submit(self._solve, *args)
             self._pending = req
 
-    def _solve(self, plan, t_plan, pos, vel) -> tuple[ReplanResult, float]:
+    def _solve(self, plan, t_plan, pos, vel, resume=False) -> tuple[ReplanResult, float]:
         t0 = time.perf_counter()
-        result = self.planner.replan(plan, t_plan, pos, vel)
+        result = self.planner.replan(plan, t_plan, pos, vel, resume=resume)
         return result, time.perf_counter() - t0
+
+    # -- a pause ----------------------------------------------------------------------------
+
+    def resume(self, t_plan: float, state, clock_now, wait) -> ReplanResult:
+        """After a pause (HOLD, then OFFBOARD again): the rest of the plan from plan time
+        ``t_plan`` of the current version (where the pause began), from the vehicle's
+        state now. ``wait(done)`` streams the hold pose until ``done()``. The new plan is
+        spliced in (no blend: the vehicle is at rest where it starts) when the solution
+        arrives; a failure is returned for the flight to end in HOLD."""
+        if self._pending is not None:   # a replan from before the pause: stale
+            self._pending.future.cancel()
+            self._pending = None
+        version = self.reference.current
+        pos = np.asarray(state.pos_ned_m) - self.offset
+        vel = np.asarray(state.vel_ned_m_s)
+        now = clock_now()
+        req = _Request(now, now)
+        args = (version.trajectory, t_plan, pos, vel, True)
+        if self._pool is None:
+            req.result, req.wall_s = self._solve(*args)
+            done_at = now + req.wall_s      # charged as vehicle time, as in flight
+            wait(lambda: clock_now() >= done_at)
+        else:
+            future = self._pool.submit(self._solve, *args)
+            wait(future.done)
+            req.result, req.wall_s = future.result()
+            done_at = clock_now()
+        r = req.result
+        self.replans += 1
+        self.latencies.append(done_at - now)
+        doc = {"t_request_s": now, "t_effect_s": None, "latency_s": done_at - now,
+               "solve_wall_s": req.wall_s, "iterations": r.iterations, "status": r.status,
+               "accepted": False, "reason": r.reason, "remaining_before_s":
+               r.remaining_before_s, "remaining_after_s": r.remaining_after_s,
+               "projected": r.projected, "version": None, "blend_s": None, "jump_m": None,
+               "resume": True}
+        if r.success:
+            ref = self.reference
+            ref.add(r.trajectory, done_at, 0.0, done_at)
+            doc.update(accepted=True, t_effect_s=done_at, version=len(ref.versions) - 1,
+                       blend_s=0.0, jump_m=0.0)
+            self.record("/plan/versions", self._version_doc(len(ref.versions) - 1, r))
+            self._next = done_at + self.period_s
+        else:
+            self.failures += 1
+        self.record("/plan/replans", doc)
+        return r
 
     def _finish(self, req: _Request, done_at: float) -> None:
         self._pending = None

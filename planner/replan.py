@@ -193,11 +193,21 @@ class Replanner:
 
     # -- replanning -------------------------------------------------------------------
 
-    def replan(self, plan: Trajectory, t_eff: float, pos_ned, vel_ned) -> ReplanResult:
-        """The rest of ``plan`` from plan time ``t_eff``, starting at this state."""
-        remaining = plan.duration_s - t_eff
+    def replan(self, plan: Trajectory, t_eff: float, pos_ned, vel_ned,
+               resume: bool = False) -> ReplanResult:
+        """The rest of ``plan`` from plan time ``t_eff``, starting at this state.
+
+        ``resume``: the flight was paused and the plan is no longer flyable as it is (a
+        resume after HOLD): the freeze and the detour rule do not apply, and a segment
+        all but flown hands over to the next one."""
         seg_k = int(plan.sample(min(max(t_eff, 0.0), plan.duration_s)).segment)
         seg = plan.segments[seg_k]
+        if resume and seg.t0_s + seg.duration_s - t_eff <= MIN_REMAINING_S \
+                and seg_k + 1 < len(plan.segments):
+            seg_k += 1
+            seg = plan.segments[seg_k]
+            t_eff = seg.t0_s + 1e-9
+        remaining = plan.duration_s - t_eff
         seg_left = seg.t0_s + seg.duration_s - t_eff
 
         def failed(reason: str, status: str = "not solved") -> ReplanResult:
@@ -215,7 +225,7 @@ class Replanner:
                           "to replan", "skipped")
         mission = self.mission
         joint = mission.free_interior and seg_k + 1 < len(plan.segments)
-        if not joint and seg_left < self.freeze_s:
+        if not joint and seg_left < self.freeze_s and not resume:
             return failed(f"the approach to {seg.end} ({seg_left:.2f} s left, under "
                           f"{self.freeze_s:.2f} s) is flown as planned", "skipped")
         limits = mission.segment_limits(end_index - 1)
@@ -272,7 +282,7 @@ class Replanner:
         meta = dict(plan.metadata)
         meta["replanned_at_plan_s"] = t_eff
         new = Trajectory(pieces, meta)
-        if new.duration_s > remaining * (1.0 + DETOUR_SHARE) + DETOUR_S:
+        if new.duration_s > remaining * (1.0 + DETOUR_SHARE) + DETOUR_S and not resume:
             return ReplanResult(None, False, "detour", iters, solve_s, remaining,
                                 new.duration_s, len(ends), n, projected,
                                 f"the new plan takes {new.duration_s:.2f} s where the current "

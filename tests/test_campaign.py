@@ -71,10 +71,11 @@ def _spec(tmp_path: Path, text: str = SPEC) -> Path:
 
 def test_the_help_example_is_a_valid_spec():
     spec = parse_spec(tomllib.loads(EXAMPLE), Path("example.toml"))
-    assert spec.size == 100 * 2 * 2 * 2 * 2
+    assert spec.size == 100 * 2 * 2 * 2 * 2 * 2
     cases = spec.cases()
     assert len({c.flight_id for c in cases}) == spec.size
     assert cases[0].seed == 1 and cases[-1].params == (("MT_K_PHI1", 1.5),)
+    assert (cases[0].replan_hz, cases[-1].replan_hz) == (0.0, 10.0)
 
 
 def test_weather_lists_wind_and_gust_pairs(tmp_path):
@@ -100,6 +101,9 @@ def test_weather_lists_wind_and_gust_pairs(tmp_path):
     ('mission = "fast_2d"\nparams = [{ NO_SUCH = 1 }]', "unknown parameter NO_SUCH"),
     ('mission = "fast_2d"\nparams = [{ MT_K_PHI1 = 1e9 }]', "MT_K_PHI1"),
     ('mission = "fast_2d"\nmethod = "fast"', "method"),
+    ('mission = "fast_2d"\nreplan_hz = [0, 0.01]', "replan_hz: a rate is 0"),
+    ('mission = "fast_2d"\nreplan_hz = [500]', "replan_hz: must be in"),
+    ('mission = "fast_2d"\nreplan_hz = []', "replan_hz: must not be empty"),
     ('mission = "fast_2d"\nweather = [{ wind_ned_m_s = [2, 0, 0] }]\ngust_std_m_s = [0.5]',
      "gust_std_m_s: give either weather"),
     ('mission = "fast_2d"\nweather = [{ wind = [2, 0, 0] }]', "weather: each entry"),

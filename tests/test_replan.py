@@ -179,3 +179,52 @@ def test_a_gusty_lockstep_flight_replanned_at_10_hz(fast, tmp_path):
     assert np.max(np.linalg.norm(np.diff(v, axis=0), axis=1)) < 0.5
     versions = rec.decoded("/plan/versions")
     assert len(versions) == r["replans"] - r["replan_failures"]
+
+
+@pytest.mark.slow
+def test_a_pause_in_hold_resumes_by_replanning_from_where_the_vehicle_holds(fast, tmp_path):
+    """A pilot switches the vehicle to HOLD 8 s into the plan and back to OFFBOARD 6 s
+    later (as a ground station does): the flight goes on from where the vehicle stopped,
+    replanned, and reaches every configuration, without landing in between."""
+    from bridge.flight import FlyConfig
+    from sim.modes import FlightMode
+    from tools.analysis.summary import analyze
+    from tools.lockstep import LockstepVehicle, fly_lockstep
+
+    class PilotPauses(LockstepVehicle):
+        def __init__(self, **kw):
+            super().__init__(**kw)
+            self.offboard_since = self.paused_at = self.resumed_at = None
+
+        def advance(self, timeout_s):
+            super().advance(timeout_s)
+            v, t = self.sim.vehicle, self.sim.t_s
+            mode = v.status.mode
+            if mode is FlightMode.OFFBOARD and self.offboard_since is None:
+                self.offboard_since = t
+            if self.paused_at is None and self.offboard_since is not None and \
+                    t > self.offboard_since + 14.0:   # ~5 s of climb and settling, 9 s in
+                assert v.set_mode(FlightMode.HOLD).accepted
+                self.paused_at = t
+            elif self.paused_at is not None and self.resumed_at is None and \
+                    t > self.paused_at + 6.0:
+                assert v.set_mode(FlightMode.OFFBOARD).accepted
+                self.resumed_at = t
+
+    mission, traj = fast
+    log = tmp_path / "flight.mcap"
+    vehicle = PilotPauses(seed=1)
+    result = fly_lockstep(traj, log, vehicle, FlyConfig(replan_hz=5.0),
+                          mission_name="fast_2d")
+    assert vehicle.paused_at is not None and vehicle.resumed_at is not None
+    assert result.message.startswith("flight complete"), result.message
+    r = analyze(log).result
+    modes = [(m["mode"], m["armed"]) for m in r["flight"]["modes"]]
+    assert modes[1:5] == [("OFFBOARD", True), ("HOLD", True), ("OFFBOARD", True),
+                          ("HOLD", True)], modes
+    assert r["waypoints_reached"] == 5 and all(s["miss_m"] < 0.25 for s in r["segments"])
+    texts = [e["text"] for e in r["timeline"]]
+    assert any("paused: the vehicle was switched to HOLD" in t for t in texts)
+    assert any(t.startswith("bridge: resumed: the rest of the mission replanned") for t in texts)
+    # about the pause longer than planned (6 s paused, plus braking and the restart)
+    assert traj.duration_s + 4.0 < r["flown_time_s"] < traj.duration_s + 12.0

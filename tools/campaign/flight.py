@@ -17,7 +17,11 @@ from pathlib import Path
 
 #: the row's figures from ``mintime analyze --json`` (same keys)
 FIGURES = ("planned_time_s", "flown_time_s", "tracking_rms_m", "tracking_max_m",
-           "vertical_rms_m", "estimation_rms_m", "setpoint_rate_hz")
+           "vertical_rms_m", "estimation_rms_m", "setpoint_rate_hz", "replans",
+           "replan_failures", "replan_latency_p95_ms")
+#: limit checks kept as the flown worst over the bound, less one (0.05: 5 % over)
+EXCESS = {"speed_max_m_s": "speed_excess", "accel_max_m_s2": "accel_excess",
+          "heading_rate_max_deg_s": "heading_rate_excess"}
 
 
 def default_time_limit_s(planned_s: float) -> float:
@@ -29,11 +33,13 @@ def default_time_limit_s(planned_s: float) -> float:
 def fly_case(case, trajectory, mission_name: str, time_limit_s: float | None,
              keep_log: bool) -> dict:
     """The row of one flight (``FlightCase``), with ``log_bytes`` when kept."""
+    from bridge.flight import FlyConfig
     from tools.analysis.summary import analyze
     from tools.lockstep import LockstepVehicle, VehicleTimeLimit, fly_lockstep
 
     row = {**case.as_row(), "status": "error", "error": "", "exit_code": None,
-           **dict.fromkeys(FIGURES), "waypoints_reached": None, "waypoints": None,
+           **dict.fromkeys(FIGURES), **dict.fromkeys(EXCESS.values()),
+           "waypoints_reached": None, "waypoints": None, "max_miss_m": None,
            "wall_s": None, "vehicle_s": None}
     limit = default_time_limit_s(trajectory.duration_s) if time_limit_s is None \
         else time_limit_s
@@ -45,7 +51,8 @@ def fly_case(case, trajectory, mission_name: str, time_limit_s: float | None,
             vehicle = LockstepVehicle(profile=case.profile, seed=case.seed,
                                       params=case.params, wind_ned_m_s=case.wind_ned_m_s,
                                       gust_std_m_s=case.gust_std_m_s, time_limit_s=limit)
-            result = fly_lockstep(trajectory, log, vehicle, mission_name=mission_name,
+            config = FlyConfig(replan_hz=getattr(case, "replan_hz", 0.0) or None)
+            result = fly_lockstep(trajectory, log, vehicle, config, mission_name=mission_name,
                                   extra_metadata={"campaign_flight": case.flight_id},
                                   argv=["mintime", "campaign"])
             row["exit_code"] = int(result.code)
@@ -79,6 +86,12 @@ def _add_analysis(row: dict, log: Path, analyze) -> None:
     segments = r.get("segments") or []
     row["waypoints"] = len(segments)
     row["waypoints_reached"] = r.get("waypoints_reached") or 0
+    misses = [s["miss_m"] for s in segments if isinstance(s.get("miss_m"), (int, float))]
+    row["max_miss_m"] = max(misses) if misses else None
+    for c in r.get("constraints") or []:
+        key = EXCESS.get(c.get("limit"))
+        if key and isinstance(c.get("worst"), (int, float)) and c.get("bound"):
+            row[key] = c["worst"] / c["bound"] - 1.0
 
 
 def _where(exc: BaseException) -> str:

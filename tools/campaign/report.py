@@ -36,6 +36,8 @@ def repro_command(spec, row: dict) -> str:
         args += ["--gusts", f"{row['gust_std_m_s']:g}"]
     for name, value in sorted((row.get("params") or {}).items()):
         args += ["--param", f"{name}={value:g}"]
+    if row.get("replan_hz"):
+        args += ["--replan", f"{row['replan_hz']:g}"]
     return shlex.join(args)
 
 
@@ -49,7 +51,9 @@ def _png(fig: Figure) -> str:
 def _wind_label(row: dict) -> str:
     w = row.get("wind_ned_m_s") or [0, 0, 0]
     g = row.get("gust_std_m_s") or 0.0
-    return f"{math.hypot(*w):g} m/s" + (f" + {g:g} gusts" if g else "")
+    hz = row.get("replan_hz") or 0.0
+    return f"{math.hypot(*w):g} m/s" + (f" + {g:g} gusts" if g else "") + \
+        (f", replan {hz:g} Hz" if hz else "")
 
 
 def _distributions(rows: list[dict], key: str, unit: str, scale: float) -> str:

@@ -15,13 +15,16 @@ from tools.campaign.runner import write_atomic
 
 #: the table's columns, in order
 COLUMNS = ("flight_id", "seed", "profile", "wind_ned_m_s", "gust_std_m_s", "params",
-           "status", "error", "exit_code", "planned_time_s", "flown_time_s",
+           "replan_hz", "status", "error", "exit_code", "planned_time_s", "flown_time_s",
            "tracking_rms_m", "tracking_max_m", "vertical_rms_m", "estimation_rms_m",
-           "setpoint_rate_hz", "waypoints_reached", "waypoints", "wall_s", "vehicle_s", "log")
+           "setpoint_rate_hz", "waypoints_reached", "waypoints", "max_miss_m",
+           "speed_excess", "accel_excess", "heading_rate_excess", "replans",
+           "replan_failures", "replan_latency_p95_ms", "wall_s", "vehicle_s", "log")
 #: figures summarised: key, unit, scale for the terminal
 FIGURES = (("tracking_rms_m", "cm", 100.0), ("tracking_max_m", "cm", 100.0),
            ("vertical_rms_m", "cm", 100.0), ("estimation_rms_m", "cm", 100.0),
-           ("flown_time_s", "s", 1.0), ("wall_s", "s", 1.0))
+           ("max_miss_m", "cm", 100.0), ("speed_excess", "%", 100.0),
+           ("accel_excess", "%", 100.0), ("flown_time_s", "s", 1.0), ("wall_s", "s", 1.0))
 
 
 def write_tables(rows: list[dict], out: Path) -> list[Path]:
@@ -51,6 +54,10 @@ def summarise(rows: list[dict], total: int) -> dict:
            "failed": statuses.count("failed"), "error": statuses.count("error"),
            "all_waypoints_reached": sum(1 for r in rows if r.get("waypoints") and
                                         r.get("waypoints_reached") == r.get("waypoints")),
+           "all_within_25cm": sum(1 for r in rows if r.get("waypoints") and
+                                  r.get("waypoints_reached") == r.get("waypoints") and
+                                  isinstance(r.get("max_miss_m"), float) and
+                                  r["max_miss_m"] <= 0.25),
            "figures": {}}
     for key, _unit, _scale in FIGURES:
         have = [r for r in rows if isinstance(r.get(key), (int, float))]

@@ -9,6 +9,7 @@ Example (``mintime campaign --help`` prints it)::
     wind_ned_m_s = [[0, 0, 0], [2, 0, 0]]   # steady wind, N E D (m/s)
     gust_std_m_s = [0.0, 0.5]         # gusts: standard deviation (m/s)
     params = [{}, { MT_K_PHI1 = 1.5 }]      # vehicle parameters, as PARAM_SET sets them
+    replan_hz = [0, 10]               # replanning in flight: 0 = none (fly --replan HZ)
     vehicle_time_limit_s = 900        # optional: a flight still going then has failed
 
 Instead of the product of ``wind_ned_m_s`` and ``gust_std_m_s``, ``weather`` lists the
@@ -34,7 +35,8 @@ from pathlib import Path
 EXAMPLE = __doc__[__doc__.index("    mission ="):__doc__.index("\n\nInstead of")]
 
 KEYS = {"mission", "method", "seeds", "profiles", "wind_ned_m_s", "gust_std_m_s", "weather",
-        "params", "vehicle_time_limit_s"}
+        "params", "replan_hz", "vehicle_time_limit_s"}
+MAX_REPLAN_HZ = 100.0
 METHODS = ("accurate", "paper")
 MAX_FLIGHTS = 1_000_000
 MAX_WIND_M_S = 30.0
@@ -55,6 +57,8 @@ class FlightCase:
     wind_ned_m_s: tuple[float, float, float]
     gust_std_m_s: float
     params: tuple[tuple[str, float], ...]
+    #: replans per vehicle second in flight (0: none)
+    replan_hz: float = 0.0
 
     def as_row(self) -> dict:
         d = asdict(self)
@@ -75,22 +79,27 @@ class CampaignSpec:
     weather: tuple[tuple[tuple[float, float, float], float], ...]
     params: tuple[tuple[tuple[str, float], ...], ...]
     vehicle_time_limit_s: float | None
+    replan_hz: tuple[float, ...] = (0.0,)
 
     def cases(self) -> list[FlightCase]:
         """The Cartesian product, in a fixed order: flight ids are stable across runs."""
-        grid = itertools.product(self.profiles, self.weather, self.params, self.seeds)
-        return [FlightCase(f"f{k:06d}", seed, prof, wind, gust, params)
-                for k, (prof, (wind, gust), params, seed) in enumerate(grid)]
+        grid = itertools.product(self.replan_hz, self.profiles, self.weather, self.params,
+                                 self.seeds)
+        return [FlightCase(f"f{k:06d}", seed, prof, wind, gust, params, hz)
+                for k, (hz, prof, (wind, gust), params, seed) in enumerate(grid)]
 
     @property
     def size(self) -> int:
-        return len(self.seeds) * len(self.profiles) * len(self.weather) * len(self.params)
+        return len(self.seeds) * len(self.profiles) * len(self.weather) * len(self.params) \
+            * len(self.replan_hz)
 
     def fingerprint(self) -> str:
         """What makes two runs the same campaign (resuming one into the other)."""
         doc = {"mission": self.mission_ref, "method": self.method, "seeds": self.seeds,
                "profiles": self.profiles, "weather": self.weather,
                "params": self.params, "limit": self.vehicle_time_limit_s}
+        if self.replan_hz != (0.0,):  # older campaigns (no replanning) resume as before
+            doc["replan_hz"] = self.replan_hz
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -123,12 +132,19 @@ def parse_spec(doc: dict, path: Path) -> CampaignSpec:
     profiles = _profiles(doc.get("profiles", ["mocap"]), fail)
     weather = _weather(doc, fail)
     params = tuple(_params(p, fail) for p in _nonempty_list(doc, "params", [{}], fail))
+    replan = tuple(_number(v, "replan_hz", 0.0, MAX_REPLAN_HZ, fail)
+                   for v in _nonempty_list(doc, "replan_hz", [0.0], fail))
+    if any(0.0 < v < 0.05 for v in replan):
+        fail("replan_hz", "a rate is 0 (no replanning) or in 0.05..100 Hz")
+    if len(set(replan)) != len(replan):
+        fail("replan_hz", "a rate is listed twice")
     limit = doc.get("vehicle_time_limit_s")
     if limit is not None:
         limit = _number(limit, "vehicle_time_limit_s", 1.0, 1e6, fail)
     ref = _mission_ref(mission, path)
     _check_mission(ref, fail)
-    spec = CampaignSpec(path, mission, ref, method, seeds, profiles, weather, params, limit)
+    spec = CampaignSpec(path, mission, ref, method, seeds, profiles, weather, params, limit,
+                        replan)
     if spec.size > MAX_FLIGHTS:
         fail("seeds", f"the campaign has {spec.size} flights; at most {MAX_FLIGHTS}")
     return spec

@@ -134,6 +134,10 @@ class FlyConfig:
     #: with replanning, a pause (HOLD while the plan is flown) may last this long (vehicle
     #: s) before the flight is ended as having left OFFBOARD
     pause_timeout_s: float = 600.0
+    #: with replanning and a vehicle mission: makes the plan again on the vehicle's new
+    #: mission, from where it is (``bridge.session``; a ``PreparedPlan``, or
+    #: ``MissionRefused``); a mission changed in flight is then flown, not an exit 8
+    reprepare: Callable[[], object] | None = None
     progress: Callable[[str], None] | None = None
     #: set (by a SIGINT handler) to stop the flight at the next loop turn, cleanly
     interrupt: threading.Event | None = None
@@ -375,6 +379,8 @@ class Flight:
             raise FlightError(f"--replan: {exc}", ExitCode.REFUSED) from None
         rate = link.clock.rate if link.transport.paced and link.clock.rate_fitted else 1.0
         text = self.replanner.start(rate)
+        # What queued up while the transcriptions were built is not the flight's backlog.
+        link.catch_up()
         self.event(text, "warning" if "cannot be sustained" in text else "info")
 
     def _record(self, topic: str, doc: dict) -> None:
@@ -651,6 +657,51 @@ class Flight:
                    f"is, {r.remaining_after_s:.1f} s (it had {r.remaining_before_s:.1f} s "
                    "left when paused)")
 
+    def _switch_mission(self, reason: str) -> None:
+        """The vehicle's mission changed while its plan was flown (``--vehicle-mission
+        --replan``): hold where the vehicle is, plan the new mission from there (on the
+        vehicle's own data again, fence check included), then fly it from that point.
+        A new mission that cannot be planned or flown from here leaves the vehicle in
+        HOLD and ends the flight (exit 8) with the reason: a broken plan is never flown."""
+        from bridge.vehicle_mission import MissionRefused
+
+        link, cfg = self.link, self.cfg
+        self.event(f"{reason}: holding, and planning the new mission from where the "
+                   "vehicle is", "warning")
+        self.phase = "hold (the mission changed)"
+        st = link.state
+        pose = at_rest(self.reference.sample_at(link.clock.now()))
+        if st.pos_ned_m is not None:
+            p = np.asarray(st.pos_ned_m) - np.array([*self.offset_ne, 0.0])
+            pose = dataclasses.replace(pose, pos_m=p * np.array([1.0, 1.0, -1.0]))
+        self._hold(pose)
+        try:
+            link.wait_for(lambda: st.vel_ned_m_s is not None and
+                          math.hypot(*st.vel_ned_m_s) < 0.25, 30.0 / max(link.clock.rate,
+                                                                          1e-3) + 5.0,
+                          "the vehicle to stop in HOLD")
+            prepared = cfg.reprepare()
+        except MissionRefused as exc:
+            raise FlightError(f"{reason}; the new mission cannot be flown from here: {exc};"
+                              " the vehicle holds", ExitCode.MISSION_CHANGED) from None
+        except LinkError as exc:
+            raise FlightError(f"{reason}; {exc}; the vehicle holds",
+                              ExitCode.MISSION_CHANGED) from None
+        self.traj = prepared.trajectory
+        self.offset_ne = (0.0, 0.0)   # a vehicle mission is planned in its local frame
+        self.stats.planned_s += prepared.trajectory.duration_s
+        self.event(f"the new mission ({len(self.traj.segments)} segments, "
+                   f"{self.traj.duration_s:.1f} s) is flown from where the vehicle holds")
+        self._setup_replanning()
+        start = self._start_sample()
+        self._holding = start
+        self._command("OFFBOARD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("OFFBOARD"))
+        self.phase = "switching to OFFBOARD"
+        self._stream_hold(start, lambda: link.state.custom_mode == OFFBOARD, 3.0,
+                          "the heartbeat to show OFFBOARD", watch_offboard=False)
+        self._holding = None
+        self.climb_to_start()
+
     def _stream_hold_live(self, pose_fn, until, timeout_s: float, what: str,
                           watch_offboard: bool = False) -> None:
         """``_stream_hold`` of a pose that may move (``pose_fn()`` at each setpoint)."""
@@ -745,7 +796,14 @@ class Flight:
             self.preflight()
             self.arm_and_offboard()
             self.climb_to_start()
-            self.fly_plan()
+            while True:
+                try:
+                    self.fly_plan()
+                    break
+                except _MissionChanged as exc:
+                    if self.replanner is None or self.cfg.reprepare is None:
+                        raise
+                    self._switch_mission(str(exc))   # HOLD, plan the new one, OFFBOARD
             self.hold_and_land()
         except _Degraded as exc:   # and _MissionChanged
             try:

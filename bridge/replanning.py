@@ -5,8 +5,13 @@ vehicle's estimate (``planner.replan``) and splices the new plan into the refere
 streams (``planner.splice``), so the setpoints stay continuous. One replan:
 
 1. at vehicle time t_req, take the latest estimate (position, velocity, at its stamp)
-   and extrapolate it to t_eff = t_req + budget along the reference (the deviation from
-   the reference is kept): t_eff is when the new plan will take effect;
+   and extrapolate it to t_eff = t_req + budget along the reference (its deviation from
+   the reference is kept): t_eff is when the new plan will take effect. (Two variants
+   were measured and dropped: taking the autopilot's own lag out of the deviation, so
+   that each new plan does not inherit it, ended the flights sooner, 1.6 % over the
+   plan instead of 5 %, but flew speed and acceleration further past their bounds than
+   no replanning at all; a dead band of 3 cm below which no replan is asked saved
+   0.5 % of time and gave back half the gain in speed excess. README, "Replanning".)
 2. solve (IPOPT, warm-started from the current plan shifted in time). Over UDP the solve
    runs in a worker thread (CasADi releases the GIL) while the stream goes on; in
    lockstep it runs in line, and its measured wall time is charged as vehicle time, as
@@ -176,10 +181,13 @@ class InFlightReplanner:
         t_eff = now + self.budget_s(setpoint_period_s)
         if t_eff >= version.end_s:
             return
-        # The estimate, extrapolated to t_eff along the reference, in the plan's frame.
-        a, b = ref.sample_at(state.pos_stamp_s), ref.sample_at(t_eff)
-        pos = np.asarray(state.pos_ned_m) - self.offset + (b.pos_ned_m - a.pos_ned_m)
-        vel = np.asarray(state.vel_ned_m_s) + (b.vel_ned_m_s - a.vel_ned_m_s)
+        # The estimate's deviation from the reference at its stamp, carried to t_eff.
+        a = ref.sample_at(state.pos_stamp_s)
+        dp = np.asarray(state.pos_ned_m) - self.offset - a.pos_ned_m
+        dv = np.asarray(state.vel_ned_m_s) - a.vel_ned_m_s
+        b = ref.sample_at(t_eff)
+        pos = b.pos_ned_m + dp
+        vel = b.vel_ned_m_s + dv
         req = _Request(now, t_eff)
         args = (version.trajectory, t_eff - version.t0_s, pos, vel)
         if self._pool is None:

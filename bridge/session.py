@@ -128,6 +128,28 @@ def _prepare(link: VehicleLink, log: FlightLog, config: FlyConfig, prepare):
     return prepared
 
 
+def _reprepare(link: VehicleLink, log: FlightLog, config: FlyConfig, prepare):
+    """The plan made again on the vehicle's (new) mission, from where it is, logged as
+    the first was; MissionRefused (its document logged) when it cannot be flown."""
+    from bridge.vehicle_mission import MISSION_DOC_SCHEMA, MissionRefused
+
+    try:
+        prepared = prepare(link)
+    except MissionRefused as exc:
+        if exc.document is not None:
+            log.document("/mission/vehicle", "mintime.vehicle_mission", MISSION_DOC_SCHEMA,
+                         exc.document, link.time_ns(), link.publish_ns())
+        raise
+    log.document("/mission/vehicle", "mintime.vehicle_mission", MISSION_DOC_SCHEMA,
+                 prepared.document, link.time_ns(), link.publish_ns())
+    log_plan(log, prepared.trajectory, prepared.mission_name, prepared.source, "",
+             link.time_ns())
+    config.return_to_launch = prepared.end == "rtl"
+    config.land = prepared.end != "hold"
+    config.mission_id = prepared.mission_id
+    return prepared
+
+
 def fly_session(trajectory, url: str, log_path: str | Path, config: FlyConfig,
                 mission_name: str = "", mission_source: str = "", mission_text: str = "",
                 signing_key: bytes | None = None, extra_metadata: dict | None = None,
@@ -168,6 +190,8 @@ def fly_session(trajectory, url: str, log_path: str | Path, config: FlyConfig,
                 return prepared
             trajectory = prepared.trajectory
             stats.planned_s = trajectory.duration_s
+            if config.replan_hz:
+                config.reprepare = lambda: _reprepare(link, log, config, prepare)
         flight = Flight(link, trajectory, config)
         stats = flight.stats
 

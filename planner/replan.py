@@ -13,13 +13,15 @@ fixed to that state:
 - a waypoint mission (``Mission.free_interior``: headings and speeds at the waypoints
   free): the whole rest of the mission, jointly.
 
-The approach to a configuration fixed in full (every configuration of the paper's
-missions, the last of a waypoint mission) is not replanned in its last
-``freeze_s`` = V_max / a_max (the time to change speed fully, within 0.5 .. 30 s): close
-to a configuration with a fixed heading and speed, a vehicle pushed aside can only reach
-it exactly by a loop, and the plan being flown arrives close to it without one. A replan
-that would lengthen the rest of the mission by more than ``DETOUR_SHARE`` is refused
-for the same reason.
+The approach to a configuration is not replanned in its last ``freeze_s`` = V_max /
+a_max (the time to change speed fully, within 0.5 .. 30 s): close to a configuration
+with a fixed heading and speed (every one of the paper's missions, the last of a
+waypoint mission), a vehicle pushed aside can only reach it exactly by a loop, and the
+plan being flown arrives close to it without one; at a waypoint whose heading is free,
+consecutive replans choose the turn afresh each time, and splicing turn after turn in
+makes the acceleration setpoint jitter (seen as ±6 m/s² swings on the 10-waypoint
+survey). A replan that would lengthen the rest of the mission by more than
+``DETOUR_SHARE`` is refused for the first reason.
 
 The partial segment gets nodes in proportion to the time it has left (a multiple of
 ``NODE_STEP``, at least ``MIN_NODES``, at most the mission's N): a transcription per size,
@@ -225,7 +227,7 @@ class Replanner:
                           "to replan", "skipped")
         mission = self.mission
         joint = mission.free_interior and seg_k + 1 < len(plan.segments)
-        if not joint and seg_left < self.freeze_s and not resume:
+        if seg_left < self.freeze_s and not resume:
             return failed(f"the approach to {seg.end} ({seg_left:.2f} s left, under "
                           f"{self.freeze_s:.2f} s) is flown as planned", "skipped")
         limits = mission.segment_limits(end_index - 1)

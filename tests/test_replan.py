@@ -5,6 +5,7 @@ lockstep flight through gusts with ``--replan 10``, read back from its MCAP log.
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -228,3 +229,158 @@ def test_a_pause_in_hold_resumes_by_replanning_from_where_the_vehicle_holds(fast
     assert any(t.startswith("bridge: resumed: the rest of the mission replanned") for t in texts)
     # about the pause longer than planned (6 s paused, plus braking and the restart)
     assert traj.duration_s + 4.0 < r["flown_time_s"] < traj.duration_s + 12.0
+
+
+def test_a_late_replan_keeps_the_plan_being_flown_and_says_why(fast):
+    from bridge.replanning import _Request
+
+    _, traj = fast
+    records = []
+    rp = InFlightReplanner(traj, rate_hz=10.0, synchronous=True,
+                           record=lambda topic, doc: records.append((topic, doc)))
+    ref = rp.begin(100.0)
+    s = traj.sample(5.0)
+    result, wall = rp._solve(traj, 5.2, s.pos_ned_m, s.vel_ned_m_s)
+    assert result.success
+    late = _Request(105.0, 105.2)
+    late.result, late.wall_s = result, wall
+    rp._finish(late, done_at=105.0 + 0.35)      # past two 0.1 s periods
+    assert rp.failures == 1 and len(ref.versions) == 1
+    (topic, doc), = records
+    assert topic == "/plan/replans" and not doc["accepted"]
+    assert doc["reason"].startswith("missed its deadline: 350 ms > 200 ms")
+    on_time = _Request(105.0, 105.2)
+    on_time.result, on_time.wall_s = result, wall
+    rp._finish(on_time, done_at=105.0 + 0.05)
+    assert len(ref.versions) == 2 and ref.current.from_s == pytest.approx(105.2)
+    assert [t for t, _ in records] == ["/plan/replans", "/plan/versions", "/plan/replans"]
+
+
+@pytest.mark.slow
+def test_replanning_over_udp_runs_beside_the_stream(tmp_path):
+    """Over UDP the replans run in a worker thread while the setpoints go on: at 4x a
+    replan costs four times its wall time in vehicle time, and the stream has no gap."""
+    from sitl import start_vehicle
+
+    from tools.analysis.log_reader import read_log
+    from tools.analysis.summary import analyze
+
+    vehicle = start_vehicle("--gusts", "0.5", "--seed", "2", speedup=4.0, gcs=False)
+    log = tmp_path / "flight.mcap"
+    try:
+        proc = subprocess.run([sys.executable, "-m", "tools.cli", "fly", "fast_2d",
+                               "--replan", "10", "--url", vehicle.url, "--log", str(log),
+                               "--quiet"], cwd=ROOT, capture_output=True, text=True,
+                              timeout=300)
+    finally:
+        vehicle.stop()
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    r = analyze(log).result
+    assert r["replans"] > 30 and r["waypoints_reached"] == 5
+    assert r["replan_latency_p50_ms"] > 0 and r["setpoint_rate_hz"] == pytest.approx(
+        50.0, abs=1.0)
+    assert r["link"]["setpoints"]["max_gap_s"] < 0.1   # the solves never held the stream
+    rec = read_log(log)
+    assert any("replanning at 10 Hz" in d.get("message", "")
+               for d in rec.decoded("/bridge/events"))
+
+
+def _mission_changer(new_file, after_offboard_s: float):
+    """A lockstep vehicle whose ground station uploads ``new_file``'s mission over
+    MAVLink ``after_offboard_s`` into the OFFBOARD flight (as QGroundControl would)."""
+    from sim.modes import FlightMode
+    from tools.lockstep import LockstepVehicle
+    from tools.mission_comparison import _ground_station, upload_file
+
+    class GroundStationChangesTheMission(LockstepVehicle):
+        def __init__(self, **kw):
+            super().__init__(**kw)
+            self.gcs = _ground_station(self)
+            self.offboard_since = self.changed_at = None
+            self._busy = False
+
+        def advance(self, timeout_s):
+            super().advance(timeout_s)
+            if self._busy or self.changed_at is not None:
+                return
+            t, mode = self.sim.t_s, self.sim.vehicle.status.mode
+            if mode is FlightMode.OFFBOARD and self.offboard_since is None:
+                self.offboard_since = t
+            if self.offboard_since is not None and t > self.offboard_since + after_offboard_s:
+                self._busy = True    # the upload steps this vehicle too
+                try:
+                    upload_file(self.gcs, new_file, fence=False)
+                finally:
+                    self._busy = False
+                self.changed_at = t
+
+    return GroundStationChangesTheMission
+
+
+@pytest.mark.slow
+def test_a_mission_changed_in_flight_is_flown_from_where_the_vehicle_is(tmp_path):
+    """--vehicle-mission --replan: the ground station uploads another mission 10 s into
+    the flight; the bridge holds, downloads and plans the new one from there, and flies
+    it to its end without landing in between."""
+    from bridge.flight import FlyConfig
+    from bridge.vehicle_mission import prepare_vehicle_plan
+    from planner.limits import SMALL_QUADROTOR
+    from planner.missions import MISSIONS_DIR
+    from planner.qgc_files import read_waypoint_file
+    from tools.analysis.summary import analyze
+    from tools.lockstep import fly_lockstep
+    from tools.mission_comparison import upload_file
+
+    first = read_waypoint_file(MISSIONS_DIR / "table_ii_waypoints.plan")
+    second = read_waypoint_file(MISSIONS_DIR / "survey_10wp.plan")
+    vehicle = _mission_changer(second, 12.0)(seed=4)
+    vehicle.gcs.wait_heartbeat(10.0)
+    upload_file(vehicle.gcs, first, fence=False)
+    log = tmp_path / "flight.mcap"
+    result = fly_lockstep(None, log, vehicle, FlyConfig(replan_hz=5.0),
+                          prepare=lambda link: prepare_vehicle_plan(link, SMALL_QUADROTOR))
+    assert vehicle.changed_at is not None
+    assert result.message.startswith("flight complete"), result.message
+    r = analyze(log).result
+    mis = r["vehicle_mission"]       # the analysis reads the last plan: the new mission's
+    assert len(mis["waypoints"]) == len(second.mission().waypoints)
+    assert r["waypoints_reached"] == len(r["segments"])
+    # the bridge's own account: HOLD, the new plan, OFFBOARD again, and only then the end
+    texts = [e["text"] for e in r["timeline"] if e["text"].startswith("bridge: ")]
+    changed = next(k for k, t in enumerate(texts) if "the mission on the vehicle changed"
+                   in t and "holding, and planning" in t)
+    after = [t[len("bridge: "):] for t in texts[changed + 1:]]
+    assert after[0] == "HOLD: accepted" and after[1].startswith("the new mission (10 segments")
+    assert "OFFBOARD: accepted" in after[2:4]
+    assert after[-3:] == ["HOLD: accepted", "RTL: accepted", "landed and disarmed"]
+    assert not any(t.startswith(("LAND", "RTL")) for t in after[:-3])
+
+
+@pytest.mark.slow
+def test_a_new_mission_that_cannot_be_flown_leaves_the_vehicle_holding(tmp_path):
+    from bridge.exit_codes import ExitCode
+    from bridge.flight import FlyConfig
+    from bridge.vehicle_mission import prepare_vehicle_plan
+    from planner.limits import SMALL_QUADROTOR
+    from planner.missions import MISSIONS_DIR
+    from planner.qgc_files import parse_waypoint_file, read_waypoint_file
+    from sim.modes import FlightMode
+    from tools.lockstep import fly_lockstep
+    from tools.mission_comparison import upload_file
+
+    first = read_waypoint_file(MISSIONS_DIR / "table_ii_waypoints.plan")
+    doc = json.loads((MISSIONS_DIR / "table_ii_waypoints.plan").read_text())
+    for item in doc["mission"]["items"]:   # the same waypoints 220 m north: off limits
+        if item.get("command") == 16:
+            item["params"][4] += 0.002
+    broken = parse_waypoint_file(json.dumps(doc).encode(), "far.plan")
+    vehicle = _mission_changer(broken, 8.0)(seed=4, params=[("GF_MAX_HOR_DIST", 80.0)])
+    vehicle.gcs.wait_heartbeat(10.0)
+    upload_file(vehicle.gcs, first, fence=False)
+    log = tmp_path / "flight.mcap"
+    result = fly_lockstep(None, log, vehicle, FlyConfig(replan_hz=5.0),
+                          prepare=lambda link: prepare_vehicle_plan(link, SMALL_QUADROTOR))
+    assert result.code == ExitCode.MISSION_CHANGED, result.message
+    assert "cannot be flown from here" in result.message and "holds" in result.message
+    st = vehicle.sim.vehicle.status
+    assert st.mode is FlightMode.HOLD and st.armed and not st.landed

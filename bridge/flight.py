@@ -621,8 +621,9 @@ class Flight:
         t_plan = now - version.t0_s
         self.phase = "paused (HOLD)"
         self._pause_measure = True
-        self.event(f"paused: the vehicle was switched to {link.state.mode_name} at plan time "
-                   f"{t_plan:.1f} s; streaming where it holds until it is back in "
+        self.event(f"paused: the vehicle was switched to {link.state.mode_name} "
+                   f"{now - self._t0_vehicle:.1f} s into the plan; streaming where it "
+                   "holds until it is back in "
                    "OFFBOARD, then the rest of the mission is replanned from there",
                    "warning")
         pose = at_rest(reference.sample_at(now))
@@ -742,8 +743,11 @@ class Flight:
         self.phase = "hold"
         # The stream goes on (the end pose, at rest) until HOLD is acknowledged: a HOLD
         # lost on the link must not leave the vehicle to its offboard-loss failsafe.
-        last = self.reference.current.trajectory if self.reference else self.traj
-        self._hold(at_rest(last.sample(last.duration_s)))
+        # The end pose: where the reference ends (the last plan spliced in, with any blend
+        # still closing), so the stream does not step at the hand-over.
+        end = self.reference.sample_at(self.reference.end_s) if self.reference else \
+            self.traj.sample(self.traj.duration_s)
+        self._hold(at_rest(end))
         t_hold = link.clock.now()
         try:
             link.wait_for(lambda: link.clock.now() - t_hold >= cfg.hold_s and

@@ -70,6 +70,11 @@ VERSION_SCHEMA = {
 
 #: the budget is this many times the latency measured at start-up
 BUDGET_FACTOR = 1.5
+#: a new plan that parts from the reference during its blend by more than this many
+#: times its gap at the splice (plus DIVERGE_M) is refused: blending two plans that go
+#: different ways (a turn taken the other side, a different pace) mixes neither
+DIVERGE_FACTOR = 2.0
+DIVERGE_M = 0.05
 
 
 @dataclass
@@ -275,8 +280,19 @@ class InFlightReplanner:
             new = r.trajectory
             jump = float(np.linalg.norm(new.sample(start - req.t_effect).pos_m
                                         - ref.sample_at(start).pos_m))
-            blend = blend_time_s(jump, self.mission.limits.accel_max_m_s2,
-                                 floor_s=2.0 * self.period_s)
+            # within the new plan: a blend past its end would mix in its held end pose
+            left = new.duration_s - (start - req.t_effect)
+            blend = min(blend_time_s(jump, self.mission.limits.accel_max_m_s2,
+                                     floor_s=2.0 * self.period_s),
+                        max(2.0 * self.period_s, 0.8 * left))
+            apart = max(float(np.linalg.norm(new.sample(t - req.t_effect).pos_m
+                                             - ref.sample_at(t).pos_m))
+                        for t in np.linspace(start, start + blend, 9))
+            if apart > DIVERGE_FACTOR * jump + DIVERGE_M:
+                doc["reason"] = (f"the new plan parts from the one being flown by "
+                                 f"{apart:.2f} m within its {blend:.2f} s blend (gap "
+                                 f"{jump:.2f} m at the splice): refused")
+        if r.success and doc["reason"] is None:
             ref.add(new, req.t_effect, blend, start)
             doc.update(accepted=True, t_effect_s=start, version=len(ref.versions) - 1,
                        blend_s=blend, jump_m=jump)

@@ -24,10 +24,10 @@ survey). A replan that would lengthen the rest of the mission by more than
 ``DETOUR_SHARE`` is refused for the first reason.
 
 The partial segment gets nodes in proportion to the time it has left (a multiple of
-``NODE_STEP``, at least ``MIN_NODES``, at most the mission's N): a transcription per size,
-built once (``prepare`` builds them all before the flight). IPOPT starts from the current
-plan shifted in time (its states and controls sampled at the new nodes), with a looser
-tolerance than offline planning (``REPLAN_OPTIONS``).
+``NODE_STEP``, at least ``MIN_NODES``, at most ``MAX_NODES`` or the mission's N): a
+transcription per size, built once (``prepare`` builds them all before the flight).
+IPOPT starts from the current plan shifted in time (its states and controls sampled at
+the new nodes), with a looser tolerance than offline planning (``REPLAN_OPTIONS``).
 
 Soft start: a state outside the path bounds (a gust pushed V past V_max, or θ past
 θ_max) is projected onto them (V and θ clipped) before solving, and the clipping is
@@ -58,9 +58,12 @@ from planner.transcription import MultipleShooting
 REPLAN_OPTIONS = {"ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-5,
                   "ipopt.acceptable_iter": 3, "ipopt.max_iter": 200,
                   "ipopt.mu_init": 1e-3, "ipopt.warm_start_init_point": "yes"}
-#: node counts of a partial segment: multiples of this, at least MIN_NODES
+#: node counts of a partial segment: multiples of this, at least MIN_NODES, at most
+#: MAX_NODES (or the mission's N if fewer): a replan solves in ~15 ms (p95 under 20 ms
+#: on the 2-core machine, ``tools/bench_replan.py``) where 84 nodes took 24 ms
 NODE_STEP = 8
 MIN_NODES = 8
+MAX_NODES = 64
 #: a segment with less than this left (s) is not replanned: it is all but flown
 MIN_REMAINING_S = 0.2
 #: a replan whose rest of the mission is longer than the current plan's by more than
@@ -137,7 +140,7 @@ class Replanner:
 
     def node_count(self, remaining_s: float, segment_s: float) -> int:
         """Nodes for a partial segment with ``remaining_s`` of its ``segment_s`` left."""
-        n = self.mission.nodes_per_segment
+        n = min(self.mission.nodes_per_segment, MAX_NODES)
         share = min(1.0, max(0.0, remaining_s / max(segment_s, 1e-9)))
         k = NODE_STEP * math.ceil(max(MIN_NODES, share * n) / NODE_STEP)
         return int(min(n, k))

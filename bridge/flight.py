@@ -308,7 +308,8 @@ class Flight:
 
     def _stream_hold(self, sample, until: Callable[[], bool], timeout_s: float,
                      what: str, watch_offboard: bool = True) -> None:
-        """Stream ``sample`` at the rate until ``until()`` (vehicle-time timeout)."""
+        """Stream ``sample`` at the rate until ``until()`` (vehicle-time timeout);
+        ``sample`` may be a function giving the pose to send each time (one that moves)."""
         link, period = self.link, 1.0 / self.cfg.rate_hz
         t_end = link.clock.now() + timeout_s
         next_t = link.clock.now()
@@ -318,7 +319,7 @@ class Flight:
                 raise FlightError(f"timed out after {timeout_s:g} s (vehicle time) "
                                   f"waiting for {what}", ExitCode.WAIT_TIMEOUT)
             if now >= next_t:
-                self._send(sample, now)
+                self._send(sample() if callable(sample) else sample, now)
                 next_t += period
                 if next_t < now:
                     next_t = now + period
@@ -629,11 +630,7 @@ class Flight:
         pose = at_rest(reference.sample_at(now))
 
         def hold_pose():
-            st = link.state
-            if st.pos_ned_m is None:
-                return pose
-            p = np.asarray(st.pos_ned_m) - np.array([*self.offset_ne, 0.0])
-            return dataclasses.replace(pose, pos_m=p * np.array([1.0, 1.0, -1.0]))
+            return self._where_it_is(pose)
 
         def back() -> bool:
             mode = link.state.custom_mode
@@ -641,14 +638,13 @@ class Flight:
                 self._check_offboard()   # raises: another mode took the vehicle
             return mode == OFFBOARD
 
-        self._stream_hold_live(hold_pose, back, cfg.pause_timeout_s,
-                               "the vehicle to be switched back to OFFBOARD")
+        self._stream_hold(hold_pose, back, cfg.pause_timeout_s,
+                          "the vehicle to be switched back to OFFBOARD", watch_offboard=False)
         self.phase = "replanning after the pause"
         pose = hold_pose()
         r = rp.resume(t_plan, link.state, link.clock.now,
-                      lambda done: self._stream_hold_live(lambda: pose, done, 30.0,
-                                                          "the replan after the pause",
-                                                          watch_offboard=True))
+                      lambda done: self._stream_hold(pose, done, 30.0,
+                                                     "the replan after the pause"))
         self._pause_measure = False
         if not r.success:
             raise _Degraded(f"the rest of the mission could not be replanned from where "
@@ -671,11 +667,7 @@ class Flight:
                    "vehicle is", "warning")
         self.phase = "hold (the mission changed)"
         st = link.state
-        pose = at_rest(self.reference.sample_at(link.clock.now()))
-        if st.pos_ned_m is not None:
-            p = np.asarray(st.pos_ned_m) - np.array([*self.offset_ne, 0.0])
-            pose = dataclasses.replace(pose, pos_m=p * np.array([1.0, 1.0, -1.0]))
-        self._hold(pose)
+        self._hold(self._where_it_is(at_rest(self.reference.sample_at(link.clock.now()))))
         try:
             link.wait_for(lambda: st.vel_ned_m_s is not None and
                           math.hypot(*st.vel_ned_m_s) < 0.25, 30.0 / max(link.clock.rate,
@@ -703,24 +695,13 @@ class Flight:
         self._holding = None
         self.climb_to_start()
 
-    def _stream_hold_live(self, pose_fn, until, timeout_s: float, what: str,
-                          watch_offboard: bool = False) -> None:
-        """``_stream_hold`` of a pose that may move (``pose_fn()`` at each setpoint)."""
-        link, period = self.link, 1.0 / self.cfg.rate_hz
-        t_end = link.clock.now() + timeout_s
-        next_t = link.clock.now()
-        while not until():
-            now = link.clock.now()
-            if now > t_end:
-                raise FlightError(f"timed out after {timeout_s:g} s (vehicle time) "
-                                  f"waiting for {what}", ExitCode.WAIT_TIMEOUT)
-            if now >= next_t:
-                self._send(pose_fn(), now)
-                next_t = max(next_t + period, now)
-            self._check_link()
-            if watch_offboard:
-                self._check_offboard()
-            link.poll(max(0.0, min(0.02, link.clock.wall_delay(next_t - link.clock.now()))))
+    def _where_it_is(self, pose):
+        """``pose`` (at rest) moved to the vehicle's estimated position, in plan frame."""
+        st = self.link.state
+        if st.pos_ned_m is None:
+            return pose
+        p = np.asarray(st.pos_ned_m) - np.array([*self.offset_ne, 0.0])
+        return dataclasses.replace(pose, pos_m=p * np.array([1.0, 1.0, -1.0]))
 
     def _measure(self, msg, _wall) -> None:
         """The live tracking check: the vehicle's estimate (LOCAL_POSITION_NED) against

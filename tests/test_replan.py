@@ -244,14 +244,14 @@ def test_a_late_replan_keeps_the_plan_being_flown_and_says_why(fast):
 
 @pytest.mark.slow
 def test_replanning_over_udp_runs_beside_the_stream(tmp_path):
-    """Over UDP the replans run in a worker thread while the setpoints go on: at 4x a
-    replan costs four times its wall time in vehicle time, and the stream has no gap."""
+    """Over UDP the replans run in a worker thread while the setpoints go on: at 8x a
+    replan costs eight times its wall time in vehicle time, and the stream goes on."""
     from sitl import start_vehicle
 
     from tools.analysis.log_reader import read_log
     from tools.analysis.summary import analyze
 
-    vehicle = start_vehicle("--gusts", "0.5", "--seed", "2", speedup=4.0, gcs=False)
+    vehicle = start_vehicle("--gusts", "0.5", "--seed", "2", speedup=8.0, gcs=False)
     log = tmp_path / "flight.mcap"
     try:
         proc = subprocess.run([sys.executable, "-m", "tools.cli", "fly", "fast_2d",
@@ -266,7 +266,7 @@ def test_replanning_over_udp_runs_beside_the_stream(tmp_path):
     assert r["replan_latency_p50_ms"] > 0 and r["setpoint_rate_hz"] > 40.0
     rec = read_log(log)
     # The solves never held the stream: a solve in line would leave a gap of its whole
-    # latency (60-150 vehicle ms at 4x) at every replan. In the thread, the Python parts
+    # latency (~100 vehicle ms at 8x) at every replan. In the thread, the Python parts
     # of a solve and the two busy cores delay a setpoint now and then (measured on an
     # idle machine: 21 of 1257 intervals past 30 ms, the worst 86 ms; 1 without
     # replanning), and more on a loaded one, but seldom by a whole solve.

@@ -687,7 +687,14 @@ class Flight:
                    f"{self.traj.duration_s:.1f} s) is flown from where the vehicle holds")
         self._setup_replanning()
         start = self._start_sample()
+        # PX4 takes OFFBOARD only with a live setpoint stream: stream the new start first.
+        t_stream = link.clock.now()
+        self.phase = "pre-stream (the new mission)"
+        self._stream_hold(start, lambda: link.clock.now() - t_stream >= cfg.pre_stream_s,
+                          cfg.pre_stream_s + 5.0, "the setpoint stream before OFFBOARD",
+                          watch_offboard=False)
         self._holding = start
+        self._send(start, link.clock.now())
         self._command("OFFBOARD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("OFFBOARD"))
         self.phase = "switching to OFFBOARD"
         self._stream_hold(start, lambda: link.state.custom_mode == OFFBOARD, 3.0,

@@ -174,7 +174,7 @@ class InFlightReplanner:
         due. ``state``: the link's VehicleState; ``clock_now``: the vehicle clock."""
         req = self._pending
         if req is not None and req.future is not None and req.future.done():
-            req.result, req.wall_s = req.future.result()
+            req.result, req.wall_s = self._outcome(req.future)
             self._finish(req, clock_now())
         if now < self._next or self._pending is not None:
             return
@@ -196,12 +196,23 @@ class InFlightReplanner:
         req = _Request(now, t_eff)
         args = (version.trajectory, t_eff - version.t0_s, pos, vel)
         if self._pool is None:
-            req.result, req.wall_s = self._solve(*args)
+            req.result, req.wall_s = self._outcome(None, args)
             # In lockstep no vehicle time passed: charge the wall time as vehicle time.
             self._finish(req, now + req.wall_s)
         else:
             req.future = self._pool.submit(self._solve, *args)
             self._pending = req
+
+    def _outcome(self, future: Future | None, args=()) -> tuple[ReplanResult, float]:
+        """A solve's (result, wall s), in line or from its future; our own bug inside
+        becomes a failed replan that keeps the plan being flown, never a crash."""
+        t0 = time.perf_counter()
+        try:
+            return future.result() if future is not None else self._solve(*args)
+        except Exception as exc:  # noqa: BLE001 - reported as the replan's reason
+            return ReplanResult(None, False, "error", 0, 0.0, 0.0, None, 0, 0,
+                                reason=f"the replan raised {type(exc).__name__}: {exc}"), \
+                time.perf_counter() - t0
 
     def _solve(self, plan, t_plan, pos, vel, resume=False) -> tuple[ReplanResult, float]:
         t0 = time.perf_counter()
@@ -226,13 +237,13 @@ class InFlightReplanner:
         req = _Request(now, now)
         args = (version.trajectory, t_plan, pos, vel, True)
         if self._pool is None:
-            req.result, req.wall_s = self._solve(*args)
+            req.result, req.wall_s = self._outcome(None, args)
             done_at = now + req.wall_s      # charged as vehicle time, as in flight
             wait(lambda: clock_now() >= done_at)
         else:
             future = self._pool.submit(self._solve, *args)
             wait(future.done)
-            req.result, req.wall_s = future.result()
+            req.result, req.wall_s = self._outcome(future)
             done_at = clock_now()
         r = req.result
         self.replans += 1

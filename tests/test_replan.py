@@ -389,3 +389,26 @@ def test_a_new_mission_that_cannot_be_flown_leaves_the_vehicle_holding(tmp_path)
     assert "cannot be flown from here" in result.message and "holds" in result.message
     st = vehicle.sim.vehicle.status
     assert st.mode is FlightMode.HOLD and st.armed and not st.landed
+
+
+def test_a_replan_that_raises_keeps_the_plan_and_the_flight(fast):
+    """Our own bug inside a solve is a failed replan with its reason, never a crash."""
+    from types import SimpleNamespace
+
+    _, traj = fast
+    records = []
+    rp = InFlightReplanner(traj, rate_hz=10.0, synchronous=True,
+                           record=lambda topic, doc: records.append(doc))
+    ref = rp.begin(100.0)
+
+    def broken(*_args, **_kw):
+        raise KeyError("no such segment")
+
+    rp.planner.replan = broken
+    s = traj.sample(5.0)
+    state = SimpleNamespace(pos_ned_m=tuple(s.pos_ned_m), vel_ned_m_s=tuple(s.vel_ned_m_s),
+                            pos_stamp_s=105.0)
+    rp.tick(105.0, state, 0.02, lambda: 105.0)
+    assert rp.failures == 1 and len(ref.versions) == 1
+    assert records[-1]["reason"] == "the replan raised KeyError: 'no such segment'"
+    json.dumps(records[-1], allow_nan=False)   # what the log writes

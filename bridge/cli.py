@@ -87,6 +87,9 @@ def add_monitor_arguments(parser: argparse.ArgumentParser) -> None:
                         help="replan the rest of the mission in flight, HZ times a vehicle "
                              "second, from the vehicle's estimate (warm-started IPOPT), and "
                              "splice it into the setpoint stream (bridge.replanning)")
+    parser.add_argument("--replan-latency", type=float, default=None, metavar="S",
+                        help="lockstep only: charge each replan S vehicle seconds instead of "
+                             "its measured solve time, so the flight repeats exactly")
     parser.epilog = f"exit status: {describe()}"
 
 
@@ -99,6 +102,11 @@ def monitor_limits(args: argparse.Namespace):
     replan = getattr(args, "replan", None)
     if replan is not None and not (0.05 <= replan <= 100.0):
         raise ValueError(f"--replan must be in 0.05..100 Hz, got {replan:g}")
+    fixed = getattr(args, "replan_latency", None)
+    if fixed is not None and (replan is None or not getattr(args, "lockstep", False)
+                              or not 0.0 <= fixed <= 10.0):
+        raise ValueError("--replan-latency (0..10 s) goes with --replan in a lockstep flight "
+                         "(mintime demo --lockstep): over UDP a replan costs what it takes")
     return MonitorLimits(tracking_warn_m=min(d.tracking_warn_m, args.max_tracking_error),
                          tracking_abort_m=args.max_tracking_error,
                          timing_warn_s=None if timing is None else timing / 4,

@@ -131,6 +131,9 @@ class FlyConfig:
     #: dropping a replan later than ``replan_deadline_periods`` periods
     replan_hz: float | None = None
     replan_deadline_periods: float = 2.0
+    #: in lockstep: the vehicle time each replan is charged instead of its measured wall
+    #: time, for exactly repeatable flights (None: the measured time)
+    replan_latency_s: float | None = None
     #: with replanning, a pause (HOLD while the plan is flown) may last this long (vehicle
     #: s) before the flight is ended as having left OFFBOARD
     pause_timeout_s: float = 600.0
@@ -375,7 +378,7 @@ class Flight:
             self.replanner = InFlightReplanner(
                 self.traj, cfg.replan_hz, synchronous=not link.transport.paced,
                 deadline_periods=cfg.replan_deadline_periods, offset_ne=self.offset_ne,
-                record=self._record)
+                record=self._record, fixed_latency_s=cfg.replan_latency_s)
         except (ReplanError, ValueError) as exc:
             raise FlightError(f"--replan: {exc}", ExitCode.REFUSED) from None
         rate = link.clock.rate if link.transport.paced and link.clock.rate_fitted else 1.0

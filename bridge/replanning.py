@@ -95,10 +95,15 @@ class InFlightReplanner:
             many periods is dropped. synchronous: solve in line (lockstep).
         offset_ne: plan position + offset = vehicle local NED.
         record: called with each record (the flight logs it).
+        fixed_latency_s: in lockstep, charge this vehicle time per replan instead of the
+            measured wall time: a replanned lockstep flight then repeats exactly (a
+            campaign's flights can be flown again to the bit), at the price of the
+            latency no longer being this machine's.
     """
 
     def __init__(self, trajectory, rate_hz: float, synchronous: bool,
-                 deadline_periods: float = 2.0, offset_ne=(0.0, 0.0), record=None) -> None:
+                 deadline_periods: float = 2.0, offset_ne=(0.0, 0.0), record=None,
+                 fixed_latency_s: float | None = None) -> None:
         if not (rate_hz > 0 and math.isfinite(rate_hz)):
             raise ValueError(f"--replan needs a rate > 0 Hz, got {rate_hz!r}")
         self.mission = mission_of(trajectory)
@@ -107,6 +112,10 @@ class InFlightReplanner:
         self.rate_hz = float(rate_hz)
         self.deadline_periods = deadline_periods
         self.synchronous = synchronous
+        if fixed_latency_s is not None and not (synchronous and fixed_latency_s >= 0.0):
+            raise ValueError("a fixed replan latency is for lockstep flights (over UDP the "
+                             "latency is the solve's own), and >= 0")
+        self.fixed_latency_s = fixed_latency_s
         self.offset = np.array([offset_ne[0], offset_ne[1], 0.0])
         self.record = record or (lambda kind, doc: None)
         self.reference: SplicedReference | None = None
@@ -137,6 +146,10 @@ class InFlightReplanner:
         ``clock_rate``: vehicle seconds per wall second (1 in lockstep: the latency is
         charged as if at real time). Returns what it found, for the log."""
         build = self.planner.prepare()
+        if self.fixed_latency_s is not None:   # nothing measured: the flight repeats
+            self.latency_s = self.fixed_latency_s
+            return (f"replanning at {self.rate_hz:g} Hz, each replan charged a fixed "
+                    f"{1e3 * self.latency_s:g} ms of vehicle time (lockstep, repeatable)")
         walls = []
         for share in (0.25, 0.5, 0.75):
             t = share * self.first.duration_s
@@ -198,10 +211,14 @@ class InFlightReplanner:
         if self._pool is None:
             req.result, req.wall_s = self._outcome(None, args)
             # In lockstep no vehicle time passed: charge the wall time as vehicle time.
-            self._finish(req, now + req.wall_s)
+            self._finish(req, now + self._charged(req.wall_s))
         else:
             req.future = self._pool.submit(self._solve, *args)
             self._pending = req
+
+    def _charged(self, wall_s: float) -> float:
+        """The vehicle time a solve in line costs: its wall time, or the fixed latency."""
+        return wall_s if self.fixed_latency_s is None else self.fixed_latency_s
 
     def _outcome(self, future: Future | None, args=()) -> tuple[ReplanResult, float]:
         """A solve's (result, wall s), in line or from its future; our own bug inside
@@ -238,7 +255,7 @@ class InFlightReplanner:
         args = (version.trajectory, t_plan, pos, vel, True)
         if self._pool is None:
             req.result, req.wall_s = self._outcome(None, args)
-            done_at = now + req.wall_s      # charged as vehicle time, as in flight
+            done_at = now + self._charged(req.wall_s)   # as in flight
             wait(lambda: clock_now() >= done_at)
         else:
             future = self._pool.submit(self._solve, *args)

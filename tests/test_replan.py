@@ -142,10 +142,13 @@ def test_a_rate_the_solver_cannot_sustain_is_said_and_lowered(fast):
 
 @pytest.mark.slow
 def test_a_bad_replan_rate_is_refused_before_connecting():
-    proc = subprocess.run([sys.executable, "-m", "tools.cli", "fly", "fast_2d", "--replan",
-                           "0", "--url", "udpin:127.0.0.1:9", "--connect-timeout", "1"],
-                          cwd=ROOT, capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2 and "--replan must be in" in proc.stderr, proc.stderr
+    for extra, needle in ((["--replan", "0"], "--replan must be in"),
+                          (["--replan", "10", "--replan-latency", "0.02"],
+                           "goes with --replan in a lockstep flight")):
+        proc = subprocess.run([sys.executable, "-m", "tools.cli", "fly", "fast_2d", *extra,
+                               "--url", "udpin:127.0.0.1:9", "--connect-timeout", "1"],
+                              cwd=ROOT, capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
 
 
 @pytest.mark.slow
@@ -412,3 +415,30 @@ def test_a_replan_that_raises_keeps_the_plan_and_the_flight(fast):
     assert rp.failures == 1 and len(ref.versions) == 1
     assert records[-1]["reason"] == "the replan raised KeyError: 'no such segment'"
     json.dumps(records[-1], allow_nan=False)   # what the log writes
+
+
+@pytest.mark.slow
+def test_a_replanned_lockstep_flight_repeats_exactly_with_a_fixed_latency(fast, tmp_path):
+    """With each replan charged a fixed latency (--replan-latency), nothing in the flight
+    depends on this machine's speed: two runs give the same analysis to the last digit
+    (a campaign's replanned flights can then be flown again exactly)."""
+    from bridge.flight import FlyConfig
+    from tools.analysis.summary import analyze
+    from tools.lockstep import LockstepVehicle, fly_lockstep
+
+    _, traj = fast
+    runs = []
+    for k in range(2):
+        log = tmp_path / f"run{k}.mcap"
+        result = fly_lockstep(traj, log, LockstepVehicle(seed=5, gust_std_m_s=0.5),
+                              FlyConfig(replan_hz=2.0, replan_latency_s=0.02),
+                              mission_name="fast_2d")
+        assert result.message.startswith("flight complete"), result.message
+        r = analyze(log).result
+        for key in ("log", "bytes_read", "bytes_total"):   # the file's chunking is wall-timed
+            r.pop(key)
+        runs.append(r)
+    assert runs[0]["replans"] > 20 and runs[0]["replan_latency_p50_ms"] == pytest.approx(20.0)
+    assert runs[0] == runs[1]
+    with pytest.raises(ValueError, match="for lockstep flights"):
+        InFlightReplanner(traj, 10.0, synchronous=False, fixed_latency_s=0.02)

@@ -252,5 +252,5 @@ def _fly_lockstep(args, traj, name, source, text, limits, progress):
     progress(f"flying in lockstep (profile {args.profile}, seed {args.seed}): the vehicle "
              "in this process, on its own clock")
     config = FlyConfig(rate_hz=args.rate, progress=progress, limits=limits,
-                       replan_hz=args.replan)
+                       replan_hz=args.replan, replan_latency_s=args.replan_latency)
     return fly_lockstep(traj, args.out / "flight.mcap", vehicle, config, name, source, text)

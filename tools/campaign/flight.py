@@ -31,7 +31,7 @@ def default_time_limit_s(planned_s: float) -> float:
 
 
 def fly_case(case, trajectory, mission_name: str, time_limit_s: float | None,
-             keep_log: bool) -> dict:
+             keep_log: bool, replan_latency_s: float | None = None) -> dict:
     """The row of one flight (``FlightCase``), with ``log_bytes`` when kept."""
     from bridge.flight import FlyConfig
     from tools.analysis.summary import analyze
@@ -51,7 +51,9 @@ def fly_case(case, trajectory, mission_name: str, time_limit_s: float | None,
             vehicle = LockstepVehicle(profile=case.profile, seed=case.seed,
                                       params=case.params, wind_ned_m_s=case.wind_ned_m_s,
                                       gust_std_m_s=case.gust_std_m_s, time_limit_s=limit)
-            config = FlyConfig(replan_hz=getattr(case, "replan_hz", 0.0) or None)
+            hz = getattr(case, "replan_hz", 0.0) or None
+            config = FlyConfig(replan_hz=hz,
+                               replan_latency_s=replan_latency_s if hz else None)
             result = fly_lockstep(trajectory, log, vehicle, config, mission_name=mission_name,
                                   extra_metadata={"campaign_flight": case.flight_id},
                                   argv=["mintime", "campaign"])

@@ -38,6 +38,8 @@ def repro_command(spec, row: dict) -> str:
         args += ["--param", f"{name}={value:g}"]
     if row.get("replan_hz"):
         args += ["--replan", f"{row['replan_hz']:g}"]
+        if spec.replan_latency_s is not None:
+            args += ["--replan-latency", f"{spec.replan_latency_s:g}"]
     return shlex.join(args)
 
 

@@ -10,6 +10,7 @@ Example (``mintime campaign --help`` prints it)::
     gust_std_m_s = [0.0, 0.5]         # gusts: standard deviation (m/s)
     params = [{}, { MT_K_PHI1 = 1.5 }]      # vehicle parameters, as PARAM_SET sets them
     replan_hz = [0, 10]               # replanning in flight: 0 = none (fly --replan HZ)
+    replan_latency_s = 0.02           # optional: charged per replan, for exact reruns
     vehicle_time_limit_s = 900        # optional: a flight still going then has failed
 
 Instead of the product of ``wind_ned_m_s`` and ``gust_std_m_s``, ``weather`` lists the
@@ -35,7 +36,7 @@ from pathlib import Path
 EXAMPLE = __doc__[__doc__.index("    mission ="):__doc__.index("\n\nInstead of")]
 
 KEYS = {"mission", "method", "seeds", "profiles", "wind_ned_m_s", "gust_std_m_s", "weather",
-        "params", "replan_hz", "vehicle_time_limit_s"}
+        "params", "replan_hz", "replan_latency_s", "vehicle_time_limit_s"}
 MAX_REPLAN_HZ = 100.0
 METHODS = ("accurate", "paper")
 MAX_FLIGHTS = 1_000_000
@@ -80,6 +81,8 @@ class CampaignSpec:
     params: tuple[tuple[tuple[str, float], ...], ...]
     vehicle_time_limit_s: float | None
     replan_hz: tuple[float, ...] = (0.0,)
+    #: charged per replan instead of the measured solve time (None: measured)
+    replan_latency_s: float | None = None
 
     def cases(self) -> list[FlightCase]:
         """The Cartesian product, in a fixed order: flight ids are stable across runs."""
@@ -100,6 +103,7 @@ class CampaignSpec:
                "params": self.params, "limit": self.vehicle_time_limit_s}
         if self.replan_hz != (0.0,):  # older campaigns (no replanning) resume as before
             doc["replan_hz"] = self.replan_hz
+            doc["replan_latency_s"] = self.replan_latency_s
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -138,13 +142,16 @@ def parse_spec(doc: dict, path: Path) -> CampaignSpec:
         fail("replan_hz", "a rate is 0 (no replanning) or in 0.05..100 Hz")
     if len(set(replan)) != len(replan):
         fail("replan_hz", "a rate is listed twice")
+    fixed = doc.get("replan_latency_s")
+    if fixed is not None:
+        fixed = _number(fixed, "replan_latency_s", 0.0, 10.0, fail)
     limit = doc.get("vehicle_time_limit_s")
     if limit is not None:
         limit = _number(limit, "vehicle_time_limit_s", 1.0, 1e6, fail)
     ref = _mission_ref(mission, path)
     _check_mission(ref, fail)
     spec = CampaignSpec(path, mission, ref, method, seeds, profiles, weather, params, limit,
-                        replan)
+                        replan, fixed)
     if spec.size > MAX_FLIGHTS:
         fail("seeds", f"the campaign has {spec.size} flights; at most {MAX_FLIGHTS}")
     return spec

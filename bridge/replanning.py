@@ -263,42 +263,43 @@ class InFlightReplanner:
             req.result, req.wall_s = self._outcome(future)
             done_at = clock_now()
         r = req.result
-        self.replans += 1
-        self.latencies.append(done_at - now)
-        doc = {"t_request_s": now, "t_effect_s": None, "latency_s": done_at - now,
-               "solve_wall_s": req.wall_s, "iterations": r.iterations, "status": r.status,
-               "accepted": False, "reason": r.reason, "remaining_before_s":
-               r.remaining_before_s, "remaining_after_s": r.remaining_after_s,
-               "projected": r.projected, "version": None, "blend_s": None, "jump_m": None,
-               "resume": True}
+        doc = self._counted(req, done_at - now, resume=True)
         if r.success:
-            ref = self.reference
-            ref.add(r.trajectory, done_at, 0.0, done_at)
-            doc.update(accepted=True, t_effect_s=done_at, version=len(ref.versions) - 1,
-                       blend_s=0.0, jump_m=0.0)
-            self.record("/plan/versions", self._version_doc(len(ref.versions) - 1, r))
+            self._accept(r, done_at, 0.0, done_at, 0.0, doc)
             self._next = done_at + self.period_s
         else:
             self.failures += 1
         self.record("/plan/replans", doc)
         return r
 
+    def _counted(self, req: _Request, latency: float, **extra) -> dict:
+        """Count a replan and its latency; its ``/plan/replans`` record, not yet accepted."""
+        r = req.result
+        self.replans += 1
+        self.latencies.append(latency)
+        return {"t_request_s": req.t_request, "t_effect_s": None, "latency_s": latency,
+                "solve_wall_s": req.wall_s, "iterations": r.iterations, "status": r.status,
+                "accepted": False, "reason": r.reason,
+                "remaining_before_s": r.remaining_before_s,
+                "remaining_after_s": r.remaining_after_s, "projected": r.projected,
+                "version": None, "blend_s": None, "jump_m": None, **extra}
+
+    def _accept(self, r: ReplanResult, t0: float, blend: float, start: float, jump: float,
+                doc: dict) -> None:
+        """Splice ``r``'s plan (its t = 0 at vehicle time ``t0``) in from ``start``."""
+        ref = self.reference
+        ref.add(r.trajectory, t0, blend, start)
+        doc.update(accepted=True, t_effect_s=start, version=len(ref.versions) - 1,
+                   blend_s=blend, jump_m=jump)
+        self.record("/plan/versions", self._version_doc(len(ref.versions) - 1, r))
+
     def _finish(self, req: _Request, done_at: float) -> None:
         self._pending = None
         r = req.result
-        latency = max(0.0, done_at - req.t_request)
-        self.replans += 1
-        self.latencies.append(latency)
-        doc = {"t_request_s": req.t_request, "t_effect_s": None, "latency_s": latency,
-               "solve_wall_s": req.wall_s, "iterations": r.iterations, "status": r.status,
-               "accepted": False, "reason": r.reason,
-               "remaining_before_s": r.remaining_before_s,
-               "remaining_after_s": r.remaining_after_s, "projected": r.projected,
-               "version": None, "blend_s": None, "jump_m": None}
-        if r.status == "skipped":
-            self.replans -= 1
-            self.latencies.pop()
+        if r.status == "skipped":   # nothing to replan (the approach to a configuration)
             return
+        latency = max(0.0, done_at - req.t_request)
+        doc = self._counted(req, latency)
         if r.success and latency > self.deadline_s:
             doc["reason"] = (f"missed its deadline: {1e3 * latency:.0f} ms > "
                              f"{1e3 * self.deadline_s:.0f} ms")
@@ -320,12 +321,9 @@ class InFlightReplanner:
                 doc["reason"] = (f"the new plan parts from the one being flown by "
                                  f"{apart:.2f} m within its {blend:.2f} s blend (gap "
                                  f"{jump:.2f} m at the splice): refused")
-        if r.success and doc["reason"] is None:
-            ref.add(new, req.t_effect, blend, start)
-            doc.update(accepted=True, t_effect_s=start, version=len(ref.versions) - 1,
-                       blend_s=blend, jump_m=jump)
-            self.record("/plan/versions", self._version_doc(len(ref.versions) - 1, r))
-        else:
+            else:
+                self._accept(r, req.t_effect, blend, start, jump, doc)
+        if not doc["accepted"]:
             self.failures += 1
         self.record("/plan/replans", doc)
 

@@ -28,6 +28,11 @@ if TYPE_CHECKING:
     import casadi as ca
 
 
+def wrap_angle(a: float) -> float:
+    """An angle (rad) wrapped to [−π, π)."""
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
 @dataclass(frozen=True)
 class PointMassModel:
     """The point-mass model in 2 or 3 dimensions.

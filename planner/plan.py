@@ -111,7 +111,9 @@ def _trajectory(mission: Mission, method: str, joint: bool,
     return Trajectory(pieces, meta)
 
 
-def _free_indices(dim: int) -> tuple[int, ...]:
+def free_interior_indices(dim: int) -> tuple[int, ...]:
+    """State indices left free at interior configurations (joint mode): heading and
+    speed, and θ in 3D."""
     return (2, 3) if dim == 2 else (3, 4, 5)
 
 
@@ -129,7 +131,7 @@ def _solve_joint(mission: Mission, method: str, seq: list[SegmentResult],
     seg_limits = [mission.segment_limits(i) for i in range(len(seq))]
     xs, us, tfs, status, ok, iters, elapsed = tr.solve_joint(
         configs, seg_limits, mission.max_interval_s, states, controls,
-        [s.time_s for s in seq], _free_indices(mission.dim))
+        [s.time_s for s in seq], free_interior_indices(mission.dim))
     out = []
     for i, s in enumerate(seq):
         a, b = i * (n - 1), (i + 1) * (n - 1)

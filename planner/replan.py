@@ -49,7 +49,8 @@ import numpy as np
 
 from planner.limits import Limits
 from planner.mission import DEFAULT_MAX_INTERVAL_S, Configuration, Mission
-from planner.model import PointMassModel
+from planner.model import PointMassModel, wrap_angle
+from planner.plan import free_interior_indices
 from planner.trajectory import Trajectory, TrajectorySegment
 from planner.transcription import MultipleShooting
 
@@ -169,7 +170,7 @@ class Replanner:
         if speed < max(limits.speed_min_m_s, 1e-3):
             psi, theta = psi_plan, float(plan_sample.pitch_rad)
         else:
-            psi = psi_plan + _wrap(math.atan2(ve, vn) - psi_plan)
+            psi = psi_plan + wrap_angle(math.atan2(ve, vn) - psi_plan)
             theta = math.atan2(-vd, vh)
         notes = []
         lo, hi = limits.speed_min_m_s, limits.speed_max_m_s
@@ -260,7 +261,7 @@ class Replanner:
         controls = np.vstack(controls)
         tfs = [float(tt[-1] - tt[0]) for tt in times]
         configs = [x0] + [mission.configurations[k].state(self.model) for k in ends]
-        free = _free_indices(mission.dim) if joint else ()
+        free = free_interior_indices(mission.dim) if joint else ()
         t_start = time.perf_counter()
         try:
             xs, us, tf, status, ok, iters, _ = tr.solve_joint(
@@ -294,12 +295,3 @@ class Replanner:
                                 f"one has {remaining:.2f} s left: a detour, refused")
         return ReplanResult(new, True, status, iters, solve_s, remaining, new.duration_s,
                             len(ends), n, projected)
-
-
-def _free_indices(dim: int) -> tuple[int, ...]:
-    """Heading and speed (and θ in 3D) at interior configurations: free."""
-    return (2, 3) if dim == 2 else (3, 4, 5)
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner.model import wrap_angle
 from planner.trajectory import Trajectory, TrajectorySample
 
 #: the blend's acceleration may use this share of the mission's bound
@@ -67,10 +68,6 @@ def _smoothstep(s: float, blend_s: float) -> tuple[float, float, float]:
     w1 = 30.0 * s * s * (1.0 - s) ** 2 / blend_s
     w2 = 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / blend_s ** 2
     return w, w1, w2
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class SplicedReference:
@@ -120,7 +117,7 @@ class SplicedReference:
         pos = old.pos_m + w * dp
         vel = old.vel_m_s + w * dv + w1 * dp
         acc = old.acc_m_s2 + w * da + 2.0 * w1 * dv + w2 * dp
-        dyaw = _wrap(float(new.yaw_rad) - float(old.yaw_rad))
+        dyaw = wrap_angle(float(new.yaw_rad) - float(old.yaw_rad))
         dyaw_rate = float(new.yaw_rate_rad_s) - float(old.yaw_rate_rad_s)
         dpitch = float(new.pitch_rad) - float(old.pitch_rad)
         speed = float(np.linalg.norm(vel))

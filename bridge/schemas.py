@@ -10,7 +10,6 @@ as ``null`` (the schema allows it for float fields).
 from __future__ import annotations
 
 import json
-import math
 
 import orjson
 
@@ -49,36 +48,28 @@ def mavlink_schema(msg_class) -> bytes:
     return json.dumps(schema).encode()
 
 
-def clean(value):
-    """JSON-safe copy: NaN/inf → None, bytes → str, recursively."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
+def _json_default(value):
+    """What orjson does not encode itself: bytes (a char array of a message the bridge
+    built) as the text it holds."""
     if isinstance(value, (bytes, bytearray)):
         return value.decode("utf-8", "replace").rstrip("\x00")
-    if isinstance(value, dict):
-        return {k: clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [clean(v) for v in value]
-    return value
+    raise TypeError(f"{type(value).__name__} is not a MAVLink field value")
 
 
+_JSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
 
 
 def mavlink_json(msg) -> bytes:
-    """A pymavlink message as the JSON its channel's schema describes (hot path: one
-    call per message logged, so non-finite floats and bytes are cleaned only when met)."""
-    d = {}
-    for name in msg.fieldnames:
-        v = getattr(msg, name)
-        if isinstance(v, float):
-            d[name] = v if v - v == 0.0 else None   # NaN and ±inf → null
-        elif isinstance(v, (int, str)):
-            d[name] = v
-        else:
-            d[name] = clean(v)
+    """A pymavlink message as the JSON its channel's schema describes: its fields, and
+    ``_src`` (system, component) and ``_seq``. NaN and ±inf become null (orjson's
+    rule), bytes their text, numpy values numbers. Hot path: one call per message
+    logged (~270 a simulated second), so the fields are read from the message's
+    ``__dict__`` and every conversion is left to orjson."""
+    attrs = msg.__dict__
+    d = {name: attrs[name] for name in msg.fieldnames}
     d["_src"] = [msg.get_srcSystem(), msg.get_srcComponent()]
     d["_seq"] = msg.get_seq()
-    return orjson.dumps(d)
+    return orjson.dumps(d, option=_JSON_OPTIONS, default=_json_default)
 
 
 _TIME = {"type": "object", "title": "time",

@@ -18,7 +18,15 @@ is stated in (issue #11: lockstep at least 0.7x headless):
 
 It prints one JSON line per run and a summary with the medians, their ratio, and the
 lockstep flight's cost split per simulated second (the simulation, the vehicle's
-MAVLink side, the companion), from one extra profiled flight. Figures are medians on a
+MAVLink side, the companion), from one extra profiled flight.
+
+It also prints the ``floor``: what the libraries alone cost per simulated second on
+that flight's own bytes, unprofiled: pymavlink's ``decode`` of every frame the vehicle
+sent (without the stream parser around it), pymavlink's ``pack`` of the same messages,
+their JSON (``bridge.schemas.mavlink_json``, orjson) and mcap's ``Writer.add_message``
+of that JSON; beside the ``budget`` the goal leaves for everything but the simulation
+(headless ms per simulated second x (1/0.7 - 1)). When the floor is over the budget,
+no work on our side of the loop meets the goal at these message rates. Figures are medians on a
 shared, noisy machine; the runs alternate so that drift in the machine's speed falls on
 both cases alike.
 """
@@ -27,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import io
 import json
 import pstats
 import statistics
@@ -42,8 +51,18 @@ from tools.bench_sim import headless  # noqa: E402
 from tools.lockstep import LockstepVehicle, fly_lockstep  # noqa: E402
 
 
-def lockstep_flight(traj, profile: str, seed: int, log: Path, profiler=None) -> dict:
+def lockstep_flight(traj, profile: str, seed: int, log: Path, profiler=None,
+                    datagrams: list | None = None) -> dict:
+    """One flight; with ``datagrams``, every datagram the vehicle sent is appended."""
     vehicle = LockstepVehicle(profile=profile, seed=seed)
+    if datagrams is not None:
+        write = vehicle.api._write
+
+        def recording_write(data: bytes) -> None:
+            datagrams.append(data)
+            write(data)
+
+        vehicle.api._write = recording_write
     t0 = time.perf_counter()
     if profiler is not None:
         profiler.enable()
@@ -72,6 +91,56 @@ def cost_split(stats: pstats.Stats, vehicle_s: float) -> dict:
         ("companion", total - advance))}
 
 
+def _frames(datagrams: list[bytes]) -> list[bytearray]:
+    """The MAVLink 2 frames of the vehicle's datagrams (length byte + header, CRC and
+    the signature when the signed flag is set)."""
+    out = []
+    for data in datagrams:
+        i = 0
+        while i < len(data):
+            size = data[i + 1] + 12 + (13 if data[i + 2] & 0x01 else 0)
+            out.append(bytearray(data[i:i + size]))
+            i += size
+    return out
+
+
+def floor(datagrams: list[bytes], vehicle_s: float) -> dict:
+    """The libraries' own cost (ms per simulated second) of the flight's messages."""
+    from mcap.writer import CompressionType, Writer
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from bridge.mavlink_dialect import plan_ids_dialect
+    from bridge.schemas import mavlink_json
+
+    frames = _frames(datagrams)
+    decoder = plan_ids_dialect().MAVLink(None)
+    t0 = time.perf_counter()
+    msgs = [decoder.decode(f) for f in frames]
+    t1 = time.perf_counter()
+    encoder = mavlink2.MAVLink(io.BytesIO(), srcSystem=1, srcComponent=1)
+    for msg in msgs:
+        msg.pack(encoder)
+    t2 = time.perf_counter()
+    payloads = [mavlink_json(msg) for msg in msgs]
+    t3 = time.perf_counter()
+    writer = Writer(io.BytesIO(), chunk_size=256 * 1024, compression=CompressionType.ZSTD)
+    writer.start()
+    channel = writer.register_channel("/t", "json", writer.register_schema("s", "jsonschema",
+                                                                           b"{}"))
+    t4 = time.perf_counter()
+    for i, payload in enumerate(payloads):
+        writer.add_message(channel, i, payload, i, sequence=i)
+    writer.finish()
+    t5 = time.perf_counter()
+    parts = {"pymavlink_decode": t1 - t0, "pymavlink_pack": t2 - t1,
+             "json": t3 - t2, "mcap_add_message": t5 - t4}
+    out = {k: round(1000 * v / vehicle_s, 2) for k, v in parts.items()}
+    out["total"] = round(sum(out.values()), 2)
+    out["messages_per_sim_s"] = round(len(msgs) / vehicle_s, 1)
+    out["us_per_message"] = round(1e6 * sum(parts.values()) / len(msgs), 1)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3)
@@ -81,17 +150,21 @@ def main(argv: list[str] | None = None) -> int:
                     help="simulated seconds per headless run (default 30)")
     args = ap.parse_args(argv)
     traj = plan_mission(load_mission(args.mission)).trajectory
-    heads, locks = [], []
+    heads, locks, floors = [], [], []
     with tempfile.TemporaryDirectory() as d:
         for run in range(args.runs):
             h = headless(args.profile, args.seconds, 1)
             h["run"] = run
             print(json.dumps(h), flush=True)
             heads.append(h["real_time_factor"])
-            ls = lockstep_flight(traj, args.profile, run, Path(d) / f"run{run}.mcap")
+            datagrams: list[bytes] = []
+            ls = lockstep_flight(traj, args.profile, run, Path(d) / f"run{run}.mcap",
+                                 datagrams=datagrams)
             ls["run"] = run
+            ls["floor_ms_per_sim_s"] = floor(datagrams, ls["vehicle_s"])
             print(json.dumps(ls), flush=True)
             locks.append(ls["sim_s_per_wall_s"])
+            floors.append(ls["floor_ms_per_sim_s"]["total"])
         prof = cProfile.Profile()
         profiled = lockstep_flight(traj, args.profile, 0, Path(d) / "profiled.mcap", prof)
         split = cost_split(pstats.Stats(prof), profiled["vehicle_s"])
@@ -100,6 +173,11 @@ def main(argv: list[str] | None = None) -> int:
                       "profile": args.profile, "runs": args.runs,
                       "headless_sim_s_per_wall_s": h, "lockstep_sim_s_per_wall_s": ls,
                       "lockstep_over_headless": round(ls / h, 3), "target": 0.7,
+                      # what the goal leaves to all but the simulation, and what the
+                      # libraries alone take of it
+                      "budget_ms_per_sim_s": round(1000 / h * (1 / 0.7 - 1), 2),
+                      "floor_ms_per_sim_s": statistics.median(floors),
+                      "lockstep_overhead_ms_per_sim_s": round(1000 / ls - 1000 / h, 2),
                       "profiled_ms_per_sim_s": split}))
     return 0
 

@@ -251,12 +251,13 @@ def test_the_same_campaign_on_a_dask_scheduler_and_two_workers(embedded, tmp_pat
 
 @pytest.mark.slow
 def test_a_scheduler_that_does_not_answer_is_one_line_and_exit_2(tmp_path):
+    # The default timeout, as a user meets it; the address is tried before the plan is
+    # made (a plan of seconds would otherwise come first).
     proc = _campaign(_spec(tmp_path), tmp_path / "out", "--scheduler",
-                     f"tcp://127.0.0.1:{free_udp_port()}", "--connect-timeout", "1",
-                     timeout=120)
+                     f"tcp://127.0.0.1:{free_udp_port()}", timeout=120)
     assert proc.returncode == 2, proc.stderr[-3000:]
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and "does not answer within 1 s" in lines[0]
+    assert len(lines) == 1 and "does not answer within 5 s" in lines[0], lines
 
 
 @pytest.mark.slow

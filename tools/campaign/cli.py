@@ -23,6 +23,7 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from tools.campaign.runner import CONNECT_TIMEOUT_S
     from tools.campaign.spec import EXAMPLE
 
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
@@ -35,9 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "core count)")
     parser.add_argument("--scheduler", metavar="ADDRESS",
                         help="run on an existing Dask cluster (tcp://host:8786) instead")
-    parser.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
-                        help="give up on --scheduler if it does not answer within S "
-                             "seconds (default 10)")
+    parser.add_argument("--connect-timeout", type=float, default=CONNECT_TIMEOUT_S,
+                        metavar="S", help="give up on --scheduler if it does not answer "
+                        f"within S seconds (default {CONNECT_TIMEOUT_S:g})")
     parser.add_argument("--keep-logs", action="store_true",
                         help="keep every flight's MCAP log (those not ok are always kept)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")

@@ -23,7 +23,9 @@ from pathlib import Path
 
 from tools.campaign.spec import CampaignSpec, SpecError
 
-CONNECT_TIMEOUT_S = 10.0
+#: how long an address given with --scheduler may take to answer: with the start-up
+#: before it, an unreachable scheduler is refused within 10 s (issue #11)
+CONNECT_TIMEOUT_S = 5.0
 
 
 class SchedulerError(RuntimeError):
@@ -139,12 +141,14 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int, scheduler: str | N
     progress.start(spec.size, spec.size - len(todo))
     if not todo:
         return folder.rows(), False
-    traj, name, _source, _text, _plan = load_plan(spec.mission_ref, spec.method, None)
     client = cluster = None
     interrupted = False
     futures = []
     try:
+        # The cluster first: a scheduler that does not answer is said before the plan
+        # is made, not after.
         client, cluster = connect(scheduler, workers, connect_timeout_s)
+        traj, name, _source, _text, _plan = load_plan(spec.mission_ref, spec.method, None)
         [shipped] = client.scatter([traj], broadcast=True)
         fp = spec.fingerprint()
         futures = [client.submit(fly_case, case, shipped, name, spec.vehicle_time_limit_s,

@@ -22,8 +22,8 @@ MAVLink side, the companion), from one extra profiled flight.
 
 It also prints the ``floor``: what the libraries alone cost per simulated second on
 that flight's own bytes, unprofiled: pymavlink's ``decode`` of every frame the vehicle
-sent (without the stream parser around it), pymavlink's ``pack`` of the same messages,
-their JSON (``bridge.schemas.mavlink_json``, orjson) and mcap's ``Writer.add_message``
+sent (without the stream parser around it), the vehicle's framing of the same messages
+(``sim.mavlink.link.frame_v2``: the payload from pymavlink's ``pack``), their JSON (``bridge.schemas.mavlink_json``, orjson) and mcap's ``Writer.add_message``
 of that JSON; beside the ``budget`` the goal leaves for everything but the simulation
 (headless ms per simulated second x (1/0.7 - 1)). When the floor is over the budget,
 no work on our side of the loop meets the goal at these message rates. Figures are medians on a
@@ -107,19 +107,18 @@ def _frames(datagrams: list[bytes]) -> list[bytearray]:
 def floor(datagrams: list[bytes], vehicle_s: float) -> dict:
     """The libraries' own cost (ms per simulated second) of the flight's messages."""
     from mcap.writer import CompressionType, Writer
-    from pymavlink.dialects.v20 import common as mavlink2
 
     from bridge.mavlink_dialect import plan_ids_dialect
     from bridge.schemas import mavlink_json
+    from sim.mavlink.link import frame_v2
 
     frames = _frames(datagrams)
     decoder = plan_ids_dialect().MAVLink(None)
     t0 = time.perf_counter()
     msgs = [decoder.decode(f) for f in frames]
     t1 = time.perf_counter()
-    encoder = mavlink2.MAVLink(io.BytesIO(), srcSystem=1, srcComponent=1)
-    for msg in msgs:
-        msg.pack(encoder)
+    for i, msg in enumerate(msgs):
+        frame_v2(msg, i & 0xFF, 1, 1)
     t2 = time.perf_counter()
     payloads = [mavlink_json(msg) for msg in msgs]
     t3 = time.perf_counter()
@@ -132,7 +131,7 @@ def floor(datagrams: list[bytes], vehicle_s: float) -> dict:
         writer.add_message(channel, i, payload, i, sequence=i)
     writer.finish()
     t5 = time.perf_counter()
-    parts = {"pymavlink_decode": t1 - t0, "pymavlink_pack": t2 - t1,
+    parts = {"pymavlink_decode": t1 - t0, "vehicle_frame": t2 - t1,
              "json": t3 - t2, "mcap_add_message": t5 - t4}
     out = {k: round(1000 * v / vehicle_s, 2) for k, v in parts.items()}
     out["total"] = round(sum(out.values()), 2)

@@ -29,10 +29,12 @@ transcription per size, built once (``prepare`` builds them all before the fligh
 IPOPT starts from the current plan shifted in time (its states and controls sampled at
 the new nodes), with a looser tolerance than offline planning (``REPLAN_OPTIONS``).
 
-Soft start: a state outside the path bounds (a gust pushed V past V_max, or θ past
-θ_max) is projected onto them (V and θ clipped) before solving, and the clipping is
-reported: the plan then respects every bound from its first instant, and the problem is
-always feasible from where the vehicle is. (Fixing the raw state and bounding from the
+The start state is the vehicle's position and speed with the plan's heading and
+flight-path angle at that instant (``_start_state`` says why not the course). Soft
+start: a speed outside the bounds (a gust pushed V past V_max) is projected onto them
+(V clipped) before solving, and the clipping is reported: the plan then respects every
+bound from its first instant, and the problem is always feasible from where the
+vehicle is. (Fixing the raw state and bounding from the
 first interval on would be feasible too, but with the paper's 0.01 m/s² it forces an
 interval of seconds to shed a few cm/s, and every interval of the segment with it.)
 Units: m, m/s, rad, s; NED in, the planner frame (x north, y east, z up) inside.
@@ -49,7 +51,7 @@ import numpy as np
 
 from planner.limits import Limits
 from planner.mission import DEFAULT_MAX_INTERVAL_S, Configuration, Mission
-from planner.model import PointMassModel, wrap_angle
+from planner.model import PointMassModel
 from planner.plan import free_interior_indices
 from planner.trajectory import Trajectory, TrajectorySegment
 from planner.transcription import MultipleShooting
@@ -162,25 +164,27 @@ class Replanner:
     # -- the state --------------------------------------------------------------------
 
     def _start_state(self, pos_ned, vel_ned, plan_sample, limits) -> tuple[np.ndarray, str]:
+        """The model state a replan starts from: position and speed from the vehicle's
+        state, heading ψ and flight-path angle θ the plan's at that instant.
+
+        The direction is the reference's, not the vehicle's course: ψ is the yaw the
+        vehicle is commanded to (the autopilot turns the body with it), and its rate
+        bound is a bound on what is commanded. Under gusts the course swings by
+        degrees about the heading; restarting ψ on it made every replan turn the
+        heading setpoint back, and the heading-rate setpoints of replanned flights rose
+        past ψ̇_max (71 against 60 deg/s on fast_2d in 0.5 m/s gusts; 60.0 with the
+        plan's heading, and the flown heading rate back to the open loop's). Where the
+        vehicle is and how fast it goes are what replanning takes up; the direction it
+        is pushed is left to the autopilot's feedback."""
         n, e, d = (float(v) for v in pos_ned)
         vn, ve, vd = (float(v) for v in vel_ned)
-        vh = math.hypot(vn, ve)
-        speed = math.sqrt(vh * vh + vd * vd)
-        psi_plan = float(plan_sample.yaw_rad)
-        if speed < max(limits.speed_min_m_s, 1e-3):
-            psi, theta = psi_plan, float(plan_sample.pitch_rad)
-        else:
-            psi = psi_plan + wrap_angle(math.atan2(ve, vn) - psi_plan)
-            theta = math.atan2(-vd, vh)
+        speed = math.sqrt(vn * vn + ve * ve + vd * vd)
+        psi, theta = float(plan_sample.yaw_rad), float(plan_sample.pitch_rad)
         notes = []
         lo, hi = limits.speed_min_m_s, limits.speed_max_m_s
         if not lo <= speed <= hi:
             notes.append(f"V {speed:.3f} m/s clipped to [{lo:g}, {hi:g}]")
             speed = min(max(speed, lo), hi)
-        if self.model.dim == 3 and abs(theta) > limits.pitch_max_rad:
-            notes.append(f"θ {math.degrees(theta):.1f} deg clipped to ±"
-                         f"{math.degrees(limits.pitch_max_rad):.1f}")
-            theta = math.copysign(limits.pitch_max_rad, theta)
         if self.model.dim == 2:
             return np.array([n, e, psi, speed]), "; ".join(notes)
         return np.array([n, e, -d, theta, psi, speed]), "; ".join(notes)

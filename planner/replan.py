@@ -29,14 +29,14 @@ transcription per size, built once (``prepare`` builds them all before the fligh
 IPOPT starts from the current plan shifted in time (its states and controls sampled at
 the new nodes), with a looser tolerance than offline planning (``REPLAN_OPTIONS``).
 
-The start state is the vehicle's position and speed with the plan's heading and flight-
-path angle at that instant (``_start_state`` says why not the course). Soft start: a
-speed outside the bounds (a gust pushed V past V_max) is projected onto them (V clipped)
-before solving, and the clipping is reported: the plan then respects every bound from
-its first instant, and the problem is always feasible from where the vehicle is. (Fixing
-the raw state and bounding from the first interval on would be feasible too, but with
-the paper's 0.01 m/s² it forces an interval of seconds to shed a few cm/s, and every
-interval of the segment with it.)
+The start state is the vehicle's position and speed with the plan's heading and
+flight-path angle at that instant (``_start_state`` says why not the course). Soft
+start: a speed outside the bounds (a gust pushed V past V_max) is projected onto them (V
+clipped) before solving, and the clipping is reported: the plan then respects every
+bound from its first instant, and the problem is always feasible from where the vehicle
+is. (Fixing the raw state and bounding from the first interval on would be feasible too,
+but with the paper's 0.01 m/s² it forces an interval of seconds to shed a few cm/s, and
+every interval of the segment with it.)
 Units: m, m/s, rad, s; NED in, the planner frame (x north, y east, z up) inside.
 """
 

@@ -216,6 +216,12 @@ def test_a_gusty_flight_replanned_at_10_hz_and_paused_by_the_pilot(fast, tmp_pat
     step = np.linalg.norm(np.diff(p, axis=0), axis=1)
     paused = (t >= vehicle.paused_at) & (t <= vehicle.resumed_at + 1.5)
     assert np.max(step[~paused]) < 1.5 * mission.limits.speed_max_m_s * 0.02
+    # The heading-rate setpoints stay within the bound the plans keep: a replan starts
+    # on the plan's heading, not on the course the gusts swing (which sent 71.6 against
+    # 60 deg/s). A little over it is the blends' own yaw rate.
+    yaw_rate = np.abs([d["yaw_rate"] for d in flown])[1:][~paused]
+    assert np.max(yaw_rate) <= 1.05 * mission.limits.heading_rate_max_rad_s, \
+        np.degrees(np.max(yaw_rate))
     versions = rec.decoded("/plan/versions")
     assert len(versions) == r["replans"] - r["replan_failures"]
 

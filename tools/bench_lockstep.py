@@ -20,13 +20,14 @@ It prints one JSON line per run and a summary with the medians, their ratio, and
 lockstep flight's cost split per simulated second (the simulation, the vehicle's
 MAVLink side, the companion), from one extra profiled flight.
 
-It also prints the ``floor``: what the libraries alone cost per simulated second on
-that flight's own bytes, unprofiled: pymavlink's ``decode`` of every frame the vehicle
-sent (without the stream parser around it), the vehicle's framing of the same messages
-(``sim.mavlink.link.frame_v2``: the payload from pymavlink's ``pack``), their JSON (``bridge.schemas.mavlink_json``, orjson) and mcap's ``Writer.add_message``
-of that JSON; beside the ``budget`` the goal leaves for everything but the simulation
-(headless ms per simulated second x (1/0.7 - 1)). When the floor is over the budget,
-no work on our side of the loop meets the goal at these message rates. Figures are medians on a
+It also prints the ``floor``: what the libraries alone cost per simulated second on that
+flight's own bytes, unprofiled: pymavlink's ``decode`` of every frame the vehicle sent
+(without the stream parser around it), the vehicle's framing of the same messages
+(``sim.mavlink.link.frame_v2``: the payload from pymavlink's ``pack``), their JSON
+(``bridge.schemas.mavlink_json``, orjson) and mcap's ``Writer.add_message`` of that
+JSON; beside the ``budget`` the goal leaves for everything but the simulation (headless
+ms per simulated second x (1/0.7 - 1)). When the floor is over the budget, no work on
+our side of the loop meets the goal at these message rates. Figures are medians on a
 shared, noisy machine; the runs alternate so that drift in the machine's speed falls on
 both cases alike.
 """
@@ -92,16 +93,13 @@ def cost_split(stats: pstats.Stats, vehicle_s: float) -> dict:
 
 
 def _frames(datagrams: list[bytes]) -> list[bytearray]:
-    """The MAVLink 2 frames of the vehicle's datagrams (length byte + header, CRC and
-    the signature when the signed flag is set)."""
-    out = []
-    for data in datagrams:
-        i = 0
-        while i < len(data):
-            size = data[i + 1] + 12 + (13 if data[i + 2] & 0x01 else 0)
-            out.append(bytearray(data[i:i + size]))
-            i += size
-    return out
+    """The MAVLink frames of the vehicle's datagrams, as pymavlink's parser splits them
+    (each message's own bytes, ``get_msgbuf``)."""
+    from bridge.mavlink_dialect import plan_ids_dialect
+
+    parser = plan_ids_dialect().MAVLink(None)
+    return [bytearray(msg.get_msgbuf()) for data in datagrams
+            for msg in parser.parse_buffer(data) or ()]
 
 
 def floor(datagrams: list[bytes], vehicle_s: float) -> dict:

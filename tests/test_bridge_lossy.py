@@ -2,9 +2,12 @@
 within twice the clean figure (issue #5).
 
 The mission is Table II's first turn, shortened to 4 m x 2 m (34.7 s): the loss and
-the delay act on every setpoint and every command alike, and 2x keeps the relay's 50 ms
-of wall-clock delay to 0.1 s of vehicle time (at 4x the lossy flight tracked 2.4x the
-clean figure, from the delay alone)."""
+the delay act on every setpoint and every command alike. The delay is the link's in the
+vehicle's time, 0 to 50 ms: the vehicle runs at 4x, so the relay holds a datagram up to
+12.5 ms of wall time (measured: 1.62 cm RMS lossy against 1.13 clean, 1.4x). A relay
+that held 50 ms of wall time gave the vehicle twice (at 2x) to four times (at 4x) the
+link the issue describes, and the lossy flight tracked 2.0x to 2.4x the clean figure
+from that delay alone (once over the line in CI: 2.39 against 1.18 cm)."""
 
 from __future__ import annotations
 
@@ -20,6 +23,9 @@ from pymavlink.dialects.v20 import common as mavlink2
 from bridge.sitl_process import free_udp_port, start_sitl
 
 pytestmark = pytest.mark.slow
+
+#: the link's delay, at most, in the vehicle's time (s)
+LINK_DELAY_MAX_S = 0.05
 
 SHORT_MISSION = """
 [mission]
@@ -42,12 +48,12 @@ speed_m_s = 0.1
 """
 
 
-def _start(mission, log, lossy: bool, speedup: float = 2.0):
+def _start(mission, log, lossy: bool, speedup: float = 4.0):
     """A vehicle (behind the lossy relay if ``lossy``) and `mintime fly` on it, started."""
     companion = free_udp_port()
     relay = None
     if lossy:
-        relay = LossyRelay(companion)
+        relay = LossyRelay(companion, max_delay_s=LINK_DELAY_MAX_S / speedup)
         relay.start()
         vehicle = start_sitl("--api-remote-port", str(relay.vehicle_side_port),
                              speedup=speedup)
@@ -78,7 +84,8 @@ def _finish(vehicle, relay, proc) -> dict:
 def test_lossy_link(tmp_path):
     mission = tmp_path / "short.toml"
     mission.write_text(SHORT_MISSION)
-    # Both flights at once (each needs a tenth of a core at 2x), on their own vehicles.
+    # Both flights at once, on their own vehicles (each with its bridge takes about a
+    # third of a core at 4x).
     flights = [_start(mission, tmp_path / "clean.mcap", lossy=False)]
     try:
         flights.append(_start(mission, tmp_path / "lossy.mcap", lossy=True))

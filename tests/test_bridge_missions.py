@@ -1,9 +1,12 @@
-"""Every shipped mission beyond Table II (issues #15 and #16), flown in lockstep (the
-bridge's flight code on the vehicle's clock: deterministic, and fast): Table III
-(`paper_3d_v02`, the flight that diverged at 20x over UDP while reporting "flight
-complete"), fast_2d (3 m/s) and survey_3d (5 m/s, climbs), the missions at a real
-vehicle's limits, with both sensor profiles. Bounds are the measured figures with
-margin (the numbers measured are in each case's comment).
+"""The missions at a real vehicle's limits (issue #16), flown in lockstep (the bridge's
+flight code on the vehicle's clock: deterministic, and fast): fast_2d (3 m/s) and
+survey_3d (5 m/s, climbs), with both sensor profiles. Bounds are the measured figures
+with margin (the numbers measured are in each case's comment).
+
+Table III (issue #15, the flight that diverged at 20x over UDP while reporting "flight
+complete") is flown on the vehicle alone in tests/test_simulation.py: in lockstep it
+took a minute, a tenth of the suite. The causes of that divergence have their own tests
+(tests/test_vehicle_link.py, tests/test_dynamics.py, tests/test_bridge_overload.py).
 """
 
 from __future__ import annotations
@@ -58,25 +61,3 @@ def test_missions_at_real_vehicle_speeds(tmp_path, mission, profile, rms_bound, 
     rest_fields = ("vx", "vy", "vz", "afx", "afy", "afz", "yaw_rate")
     assert all(d[k] == 0.0 for d in before for k in rest_fields)
     assert max(abs(d["afx"]) + abs(d["afy"]) for d in during) > 1.0   # 2 m/s² plans
-
-
-def test_table_iii_is_tracked(tmp_path, plan_3d_accurate):
-    """Issue #15: the flight of Table III's 1044 s within 5 cm RMS and 15 cm max on mocap,
-    in lockstep (the bridge's flight code on the vehicle's clock: a minute here, where
-    over UDP at 10x it took two). Measured: 1.3 cm RMS, 3.9 cm max over UDP at 10x (it
-    was 356 cm RMS at 20x on an overloaded machine, reported as complete; the causes
-    have their own tests: tests/test_vehicle_link.py, tests/test_dynamics.py,
-    tests/test_bridge_overload.py). UDP at a speed-up is flown by the demo's test."""
-    from tools.analysis.summary import analyze
-    from tools.lockstep import LockstepVehicle, fly_lockstep
-
-    traj = plan_3d_accurate.trajectory
-    log = tmp_path / "flight.mcap"
-    result = fly_lockstep(traj, log, LockstepVehicle(), mission_name="paper_3d_v02")
-    assert result.message == "flight complete", result.message
-    s = analyze(log).result
-    print({k: s[k] for k in ("flown_time_s", "setpoint_rate_hz", "tracking_rms_m",
-                             "tracking_max_m")})
-    assert abs(s["flown_time_s"] - s["planned_time_s"]) < 0.5
-    assert s["tracking_rms_m"] <= 0.05 and s["tracking_max_m"] <= 0.15
-    assert all(seg["reached"] for seg in s["segments"])

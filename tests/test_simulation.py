@@ -8,7 +8,6 @@ import math
 import numpy as np
 import pytest
 
-from planner import plan_mission
 from sim.modes import FlightMode
 from sim.setpoint import Setpoint
 from sim.simulation import SimConfig, Simulation
@@ -93,48 +92,29 @@ def _fly_plan(sim: Simulation, trajectory, rate_hz: float = 50.0):
     return np.array(horiz), np.array(vert)
 
 
-@pytest.fixture(scope="module")
-def paper_2d_trajectory():
-    from planner import load_mission
-
-    return plan_mission(load_mission("paper_2d")).trajectory
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("profile, rms_bound, max_bound", [("mocap", 0.05, 0.15),
-                                                           ("gnss", 0.5, None)])
-def test_paper_2d_mission_is_tracked(paper_2d_trajectory, profile, rms_bound, max_bound):
-    sim = _airborne(profile, seed=3)
-    horiz, vert = _fly_plan(sim, paper_2d_trajectory)
-    rms = float(np.sqrt(np.mean(horiz ** 2)))
-    print(f"paper_2d on {profile}: horizontal RMS {rms * 100:.2f} cm, max "
-          f"{horiz.max() * 100:.2f} cm, vertical RMS {np.sqrt(np.mean(vert ** 2)) * 100:.2f} cm"
-          f" over {paper_2d_trajectory.duration_s:.1f} s")
-    assert rms <= rms_bound
-    if max_bound is not None:
-        assert horiz.max() <= max_bound
-
-
-@pytest.mark.parametrize("mission, profile, rms_bound, max_bound", [
-    # Measured (seeds 1-3): mocap 5.8-5.9 cm RMS, 13.6-15.9 cm max; gnss 12-16 cm RMS,
-    # 22-31 cm max, where the estimate itself is 9-15 cm off (GNSS noise): the bounds
-    # leave ~1.7x. The issue's target at 3 m/s is 10 cm RMS on mocap.
-    ("fast_2d", "mocap", 0.10, 0.25), ("fast_2d", "gnss", 0.25, 0.50),
-    ("survey_3d", "mocap", 0.10, 0.25), ("survey_3d", "gnss", 0.25, 0.50)])
-def test_missions_at_real_vehicle_speeds_are_tracked(mission, profile, rms_bound, max_bound):
-    """Issue #16: 3 m/s (fast_2d) and 5 m/s with climbs (survey_3d), 2 m/s², 30-60 deg/s."""
-    from planner import load_mission
-
-    trajectory = plan_mission(load_mission(mission)).trajectory
+@pytest.mark.parametrize("plan, profile, rms_bound, max_bound", [
+    # Table II on gnss; on mocap it is the demo's flight, over UDP with the same bounds
+    # (tests/test_bridge_flight.py).
+    ("plan_2d_accurate", "gnss", 0.5, None),
+    # Table III (1044 s, climbs) on mocap: 1.3 cm RMS, 3.9 cm max over UDP at 10x. Here,
+    # on the vehicle alone (a quarter of a lockstep flight's cost: no MAVLink bytes to
+    # encode, parse and log); the bridge's flight code over MAVLink is exercised in 3D by
+    # survey_3d in lockstep on both profiles (tests/test_bridge_missions.py).
+    ("plan_3d_accurate", "mocap", 0.05, 0.15)])
+def test_the_paper_missions_are_tracked(plan, profile, rms_bound, max_bound, request):
+    """Tables II and III, planned by the accurate method (session fixtures)."""
+    trajectory = request.getfixturevalue(plan).trajectory
     sim = _airborne(profile, seed=3)
     horiz, vert = _fly_plan(sim, trajectory)
     rms = float(np.sqrt(np.mean(horiz ** 2)))
-    print(f"{mission} on {profile}: horizontal RMS {rms * 100:.2f} cm, max "
-          f"{horiz.max() * 100:.2f} cm, vertical max {vert.max() * 100:.2f} cm")
-    assert rms <= rms_bound and horiz.max() <= max_bound
-    assert vert.max() <= 0.10
-    # the hold hands over at rest: the worst error is not at the start
-    assert horiz[:5].max() < 0.5 * max_bound
+    print(f"{plan} on {profile}: horizontal RMS {rms * 100:.2f} cm, max "
+          f"{horiz.max() * 100:.2f} cm, vertical RMS {np.sqrt(np.mean(vert ** 2)) * 100:.2f} cm"
+          f" over {trajectory.duration_s:.1f} s")
+    assert rms <= rms_bound
+    if max_bound is not None:
+        assert horiz.max() <= max_bound
+        assert vert.max() <= 0.10
 
 
 def test_same_seed_same_run_bit_for_bit():

@@ -1,18 +1,83 @@
 """Shared fixtures: plans are solved once per test session (each takes ~0.1-5 s), the demo
 is flown once (its log feeds the bridge tests and the analysis's figure checks), and one
-lockstep flight gives the analysis tests a smaller complete log."""
+lockstep flight gives the analysis tests a smaller complete log.
+
+Two lanes on two pytest-xdist workers (``-n 2 --dist loadgroup`` in pyproject.toml). The
+realtime lane holds every test that runs against the wall clock (marked ``realtime`` or
+``alone``, or using the demo's flight): one xdist group, so one worker runs them one at
+a time, at normal priority. The cpu lane holds the rest (planner, headless and lockstep
+flights, analysis of files, Dask campaigns of lockstep flights), deterministic whatever
+CPU they get: each goes to whichever worker is free, which then runs at nice 19
+(inherited by the processes it starts). So cpu tests run beside the realtime lane's
+light tests (fake vehicles, protocol checks, the analysis of the demo's log), never
+beside a vehicle flying at a speed-up against the wall clock (those run ``alone()``,
+tests/lanes.py, as in a serial suite), and once the realtime lane is done, two at a
+time. (Beside a nice-19 cpu lane and no lock, the demo at 10x fell 0.2 s behind and
+tracked 25 cm at worst against its 15 cm bound: priority does not share out memory
+bandwidth or a core's hyperthreads.) ``-n 0`` runs everything in one process.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import subprocess
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from lanes import alone, beside
 
 from planner import load_mission, plan_mission
+
+#: fixtures whose use puts a test in the realtime lane (they fly over UDP)
+REALTIME_FIXTURES = frozenset({"demo_flight"})
+_niced = False
+
+
+def _lane(item: pytest.Item) -> str:
+    realtime = any(item.get_closest_marker(m) is not None for m in ("realtime", "alone")) \
+        or not REALTIME_FIXTURES.isdisjoint(item.fixturenames)
+    return "realtime" if realtime else "cpu"
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    """The realtime lane is one xdist group (one worker, in order); cpu tests go one by
+    one to whichever worker is free."""
+    for item in items:
+        if _lane(item) == "realtime":
+            item.add_marker(pytest.mark.xdist_group("realtime"))
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """Setup, call and teardown of each test inside its lane's lock (tests/lanes.py)."""
+    if _lane(item) == "cpu":
+        lock = beside()
+    elif item.get_closest_marker("alone") is not None:
+        lock = alone()
+    else:
+        lock = contextlib.nullcontext()
+    with lock:
+        yield
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item) -> None:
+    """In an xdist worker, the first cpu test lowers the worker's priority, before its
+    first fixture; the realtime group, sent first, has then been run whole."""
+    global _niced
+    if os.environ.get("PYTEST_XDIST_WORKER") is None:
+        return
+    lane = _lane(item)
+    if lane == "cpu" and not _niced:
+        os.nice(19)
+        _niced = True
+    elif lane == "realtime" and _niced:
+        pytest.fail("a realtime test was scheduled in the nice-19 lane (pytest-xdist "
+                    "must run with --dist loadgroup)", pytrace=False)
 
 
 @pytest.fixture(scope="session")
@@ -53,8 +118,9 @@ def demo_flight(tmp_path_factory) -> DemoFlight:
     """`mintime demo` run once, as a user runs it: the paper's 2D mission at the speed-up
     it picks (10x where the machine holds it)."""
     out = tmp_path_factory.mktemp("demo")
-    proc = subprocess.run([sys.executable, "-m", "tools.cli", "demo", "--out", str(out),
-                           "--json"], capture_output=True, text=True, timeout=400)
+    with alone():
+        proc = subprocess.run([sys.executable, "-m", "tools.cli", "demo", "--out", str(out),
+                               "--json"], capture_output=True, text=True, timeout=400)
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads(proc.stdout[proc.stdout.index("{"):proc.stdout.rindex("}") + 1])
     return DemoFlight(out, out / "flight.mcap", summary, proc.stdout)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import socket
 import struct
 import subprocess
 import sys
@@ -22,16 +23,30 @@ from sitl import start_vehicle, stop_client
 from bridge.sitl_process import free_udp_port
 from tools.analysis.summary import analyze
 
+pytestmark = pytest.mark.alone  # flies a vehicle against the wall clock (tests/lanes.py)
+
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def _first_datagram(port: int, timeout_s: float = 60.0) -> None:
+    """Wait for MAVProxy to forward the vehicle's telemetry to ``port``: its start-up
+    (a second or two of a core's time) is over before the bridge's own start-up check
+    measures the link's timing."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", port))
+        s.settimeout(timeout_s)
+        s.recvfrom(2048)
 
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
-    """(tlog, mcap) of fast_2d flown at 4x through MAVProxy."""
+    """(tlog, mcap) of fast_2d flown at 2x through MAVProxy. (At 4x the bridge's start-up
+    check refused the flight in three of five runs with other test files: telemetry relayed by
+    MAVProxy 0.19-0.21 s of vehicle time late, "about 3x would hold here".)"""
     pytest.importorskip("MAVProxy")
     out = tmp_path_factory.mktemp("tlog")
     tlog, mcap = out / "flight.tlog", out / "flight.mcap"
-    vehicle = start_vehicle(speedup=4.0, gcs=False)
+    vehicle = start_vehicle(speedup=2.0, gcs=False)
     bridge_port = free_udp_port()
     proxy = subprocess.Popen(
         [sys.executable, "-m", "MAVProxy.mavproxy",
@@ -41,6 +56,7 @@ def recorded(tmp_path_factory):
         stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
     try:
+        _first_datagram(bridge_port)
         fly = subprocess.run(
             [sys.executable, "-m", "tools.cli", "fly", "fast_2d", "--url",
              f"udpin:127.0.0.1:{bridge_port}", "--log", str(mcap), "--quiet"],

@@ -12,7 +12,8 @@ from mcap.reader import make_reader
 
 from bridge.sitl_process import free_udp_port
 
-pytestmark = pytest.mark.slow  # each starts a process (a vehicle or mintime fly)
+# each starts a process (a vehicle or mintime fly)
+pytestmark = [pytest.mark.slow, pytest.mark.realtime]
 
 
 @pytest.fixture(scope="module")

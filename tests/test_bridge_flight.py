@@ -17,7 +17,7 @@ from sitl import HOLD, Client, read_until
 
 from bridge.sitl_process import start_sitl
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.alone]
 
 
 def _read_complete(path):

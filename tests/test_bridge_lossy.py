@@ -22,7 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.sitl_process import free_udp_port, start_sitl
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.alone]
 
 #: the link's delay, at most, in the vehicle's time (s)
 LINK_DELAY_MAX_S = 0.05

@@ -23,7 +23,7 @@ from sitl import HOLD, read_until
 from bridge.exit_codes import ExitCode
 from bridge.sitl_process import start_sitl
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.alone]
 
 
 class Starver(threading.Thread):

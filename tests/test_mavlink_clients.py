@@ -16,6 +16,8 @@ import time
 import pytest
 from sitl import read_until, start_vehicle, stop_client
 
+pytestmark = pytest.mark.alone  # flies a vehicle against the wall clock (tests/lanes.py)
+
 mavsdk = pytest.importorskip("mavsdk")
 
 

@@ -25,6 +25,8 @@ from sim.mavlink.server import (
     sleep_plan,
 )
 
+pytestmark = pytest.mark.alone  # flies a vehicle against the wall clock (tests/lanes.py)
+
 
 def _stamp_ms(msg) -> float | None:
     if hasattr(msg, "time_boot_ms"):

@@ -11,6 +11,8 @@ import pytest
 from pymavlink.dialects.v20 import common as m
 from sitl import HOLD, Client, start_vehicle, wait_ready
 
+pytestmark = pytest.mark.realtime  # against the wall clock (tests/conftest.py)
+
 
 def _frames(n: int) -> list[bytes]:
     """Valid MAVLink 2 frames from a GCS (245/190), of a few kinds."""

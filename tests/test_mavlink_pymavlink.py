@@ -14,7 +14,8 @@ from sitl import HOLD, LAND, OFFBOARD, TAKEOFF, Client, free_udp_port, start_veh
 
 from bridge.px4_modes import set_mode_params
 
-pytestmark = pytest.mark.slow  # each starts a process (a vehicle or mintime fly)
+# each starts a process (a vehicle or mintime fly)
+pytestmark = [pytest.mark.slow, pytest.mark.realtime]
 
 @pytest.fixture
 def vehicle():

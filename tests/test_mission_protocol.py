@@ -30,6 +30,8 @@ from sim.mavlink.server import MAX_BATCH_S, ServerConfig, VehicleServer
 from sim.mission_items import FenceAreas, MissionState, NavKind
 from sim.simulation import SimConfig, Simulation
 
+pytestmark = pytest.mark.realtime  # against the wall clock (tests/conftest.py)
+
 D = plan_ids_dialect()
 HOME = Home()
 MISSION, FENCE, RALLY = (m.MAV_MISSION_TYPE_MISSION, m.MAV_MISSION_TYPE_FENCE,

@@ -252,6 +252,7 @@ def test_a_late_replan_keeps_the_plan_being_flown_and_says_why(fast):
 
 
 @pytest.mark.slow
+@pytest.mark.alone
 def test_replanning_over_udp_runs_beside_the_stream(tmp_path):
     """Over UDP the replans run in a worker thread while the setpoints go on: at 8x a
     replan costs eight times its wall time in vehicle time, and the stream goes on."""

@@ -7,6 +7,8 @@ import pytest
 
 from bridge.sitl_process import offboard_loss_timeout_s, start_sitl
 
+pytestmark = pytest.mark.realtime  # against the wall clock (tests/conftest.py)
+
 
 def test_offboard_loss_headroom_stays_in_px4s_range():
     """0.5 s of wall time at the speed-up, at least PX4's 1 s, at most its 60 s (the

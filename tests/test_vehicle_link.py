@@ -11,11 +11,14 @@ import socket
 import time
 import types
 
+import pytest
 from pymavlink.dialects.v20 import common as m
 
 import bridge.transport as transport
 from bridge.sitl_process import free_udp_port
 from bridge.vehicle_link import VehicleLink
+
+pytestmark = pytest.mark.realtime  # against the wall clock (tests/conftest.py)
 
 
 def _queue_attitudes(port: int, n: int, link: VehicleLink, per_datagram: int = 1) -> None:

@@ -20,6 +20,8 @@ from planner.missions import MISSIONS_DIR
 from planner.qgc_files import read_waypoint_file
 from tools.mission_comparison import upload_file
 
+pytestmark = pytest.mark.alone  # flies a vehicle against the wall clock (tests/lanes.py)
+
 
 @pytest.mark.slow
 def test_a_mission_changed_in_flight_ends_the_flight_in_hold(tmp_path):

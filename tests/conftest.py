@@ -13,8 +13,8 @@ light tests (fake vehicles, protocol checks, the analysis of the demo's log), ne
 beside a vehicle flying at a speed-up against the wall clock (those run ``alone()``,
 tests/lanes.py, as in a serial suite), and once the realtime lane is done, two at a
 time. (Beside a nice-19 cpu lane and no lock, the demo at 10x fell 0.2 s behind and
-tracked 25 cm at worst against its 15 cm bound: priority does not share out memory
-bandwidth or a core's hyperthreads.) ``-n 0`` runs everything in one process.
+tracked 25 cm at worst against its 15 cm bound: priority alone did not protect it.)
+``-n 0`` runs everything in one process.
 """
 
 from __future__ import annotations

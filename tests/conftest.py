@@ -34,6 +34,8 @@ from planner import load_mission, plan_mission
 
 #: fixtures whose use puts a test in the realtime lane (they fly over UDP)
 REALTIME_FIXTURES = frozenset({"demo_flight"})
+#: each test's lane, decided once at collection
+LANE = pytest.StashKey[str]()
 _niced = False
 
 
@@ -47,14 +49,15 @@ def pytest_collection_modifyitems(config, items) -> None:
     """The realtime lane is one xdist group (one worker, in order); cpu tests go one by
     one to whichever worker is free."""
     for item in items:
-        if _lane(item) == "realtime":
+        item.stash[LANE] = _lane(item)
+        if item.stash[LANE] == "realtime":
             item.add_marker(pytest.mark.xdist_group("realtime"))
 
 
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
     """Setup, call and teardown of each test inside its lane's lock (tests/lanes.py)."""
-    if _lane(item) == "cpu":
+    if item.stash[LANE] == "cpu":
         lock = beside()
     elif item.get_closest_marker("alone") is not None:
         lock = alone()
@@ -71,7 +74,7 @@ def pytest_runtest_setup(item) -> None:
     global _niced
     if os.environ.get("PYTEST_XDIST_WORKER") is None:
         return
-    lane = _lane(item)
+    lane = item.stash[LANE]
     if lane == "cpu" and not _niced:
         os.nice(19)
         _niced = True

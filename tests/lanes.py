@@ -45,15 +45,11 @@ def alone() -> Iterator[None]:
     """Nothing of the cpu lane runs inside this block."""
     global _depth
     files = _files()
-    if files is None or _depth:
-        _depth += 1
-        try:
-            yield
-        finally:
-            _depth -= 1
-        return
-    gate, room = files
-    with _locked(gate, fcntl.LOCK_EX), _locked(room, fcntl.LOCK_EX):
+    with contextlib.ExitStack() as held:
+        if files is not None and not _depth:
+            gate, room = files
+            held.enter_context(_locked(gate, fcntl.LOCK_EX))
+            held.enter_context(_locked(room, fcntl.LOCK_EX))
         _depth += 1
         try:
             yield
@@ -65,18 +61,9 @@ def alone() -> Iterator[None]:
 def beside() -> Iterator[None]:
     """A cpu-lane test: runs at the same time as anything not ``alone()``."""
     files = _files()
-    if files is None:
+    with contextlib.ExitStack() as held:
+        if files is not None:
+            gate, room = files
+            with _locked(gate, fcntl.LOCK_EX):   # past the gate only while no writer waits
+                held.enter_context(_locked(room, fcntl.LOCK_SH))
         yield
-        return
-    gate, room = files
-    with _locked(gate, fcntl.LOCK_EX):   # past the gate only while no writer waits
-        fd = os.open(room, os.O_RDWR | os.O_CREAT, 0o600)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_SH)
-        except BaseException:
-            os.close(fd)
-            raise
-    try:
-        yield
-    finally:
-        os.close(fd)

@@ -97,10 +97,10 @@ def _fly_plan(sim: Simulation, trajectory, rate_hz: float = 50.0):
     # Table II on gnss; on mocap it is the demo's flight, over UDP with the same bounds
     # (tests/test_bridge_flight.py).
     ("plan_2d_accurate", "gnss", 0.5, None),
-    # Table III (1044 s, climbs) on mocap: 1.3 cm RMS, 3.9 cm max over UDP at 10x. Here,
-    # on the vehicle alone (a quarter of a lockstep flight's cost: no MAVLink bytes to
-    # encode, parse and log); the bridge's flight code over MAVLink is exercised in 3D by
-    # survey_3d in lockstep on both profiles (tests/test_bridge_missions.py).
+    # Table III (1044 s, climbs) on mocap: 0.98 cm RMS, 3.26 cm max here (1.3 / 3.9 cm
+    # over UDP at 10x), on the vehicle alone in 29-35 s (56 s in lockstep: no MAVLink
+    # bytes to encode, parse and log); the bridge's flight code over MAVLink is exercised
+    # in 3D by survey_3d in lockstep on both profiles (tests/test_bridge_missions.py).
     ("plan_3d_accurate", "mocap", 0.05, 0.15)])
 def test_the_paper_missions_are_tracked(plan, profile, rms_bound, max_bound, request):
     """Tables II and III, planned by the accurate method (session fixtures)."""

@@ -47,11 +47,15 @@ def _lane(item: pytest.Item) -> str:
 
 def pytest_collection_modifyitems(config, items) -> None:
     """The realtime lane is one xdist group (one worker, in order); cpu tests go one by
-    one to whichever worker is free."""
+    one to whichever worker is free. The realtime tests are moved to the front: xdist
+    hands out groups in collection order, so the group goes first to a worker that has
+    not been niced (with a cpu test first, one run of three files sent it to a niced
+    worker)."""
     for item in items:
         item.stash[LANE] = _lane(item)
         if item.stash[LANE] == "realtime":
             item.add_marker(pytest.mark.xdist_group("realtime"))
+    items.sort(key=lambda item: item.stash[LANE] != "realtime")   # stable: in order
 
 
 @pytest.hookimpl(hookwrapper=True)

@@ -111,13 +111,29 @@ def test_lossy_link(tmp_path):
     # The stream outlived any lost HOLD command: no offboard-loss failsafe on the way out
     # (the vehicle's heartbeats say MAV_STATE_CRITICAL while one is active; STATUSTEXTs
     # may be lost, heartbeats come every second). The landing took its 2.5 m / 0.7 m/s
-    # plus detection and COM_DISARM_LAND, by the bridge's own event stamps.
-    log = log_messages(tmp_path / "lossy.mcap", ["/mavlink/in/HEARTBEAT", "/bridge/events"])
-    states = [d["system_status"] for _, _, d in log["/mavlink/in/HEARTBEAT"]
-              if d["_src"] == [1, 1]]
+    # plus detection and COM_DISARM_LAND (it disarms 6.5-6.6 s after LAND is accepted):
+    # no heartbeat says armed later than 7.5 s after LAND, dated in the vehicle's own time
+    # by the newest LOCAL_POSITION_NED stamp received before it. Not the first disarmed
+    # heartbeat: each heartbeat lost (1 Hz, 20 %) delays that by a second (CI once saw
+    # 10.3 s); losses only make the last armed one earlier. Nor the bridge's own stamp for
+    # an event: that is its estimate of the vehicle clock, which runs ahead while a loaded
+    # host stalls the vehicle.
+    log = log_messages(tmp_path / "lossy.mcap", ["/mavlink/in/HEARTBEAT", "/bridge/events",
+                                                 "/mavlink/in/LOCAL_POSITION_NED"])
+    heartbeats = [(rx, d) for rx, _, d in log["/mavlink/in/HEARTBEAT"] if d["_src"] == [1, 1]]
+    states = [d["system_status"] for _, d in heartbeats]
     assert len(states) > 30 and mavlink2.MAV_STATE_CRITICAL not in states  # ~50 s, 20 % lost
-    events = {d["message"]: pub / 1e9 for _, pub, d in log["/bridge/events"]}
-    assert events["landed and disarmed"] - events["LAND: accepted"] < 10.0
+    stamps = sorted((rx, pub) for rx, pub, _ in log["/mavlink/in/LOCAL_POSITION_NED"])
+
+    def vehicle_time(rx_ns: int) -> float:
+        return max(pub for r, pub in stamps if r <= rx_ns) / 1e9
+
+    land_rx = next(rx for rx, _, d in log["/bridge/events"] if d["message"] == "LAND: accepted")
+    armed = [rx for rx, d in heartbeats
+             if rx > land_rx and d["base_mode"] & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED]
+    armed_for_s = vehicle_time(armed[-1]) - vehicle_time(land_rx)
+    print(f"landing: still armed {armed_for_s:.2f} s after LAND, by the last armed heartbeat")
+    assert armed_for_s < 7.5
     # mintime analyze sees the relay's loss in the vehicle's sequence numbers.
     assert lossy["link_loss_fraction"] == pytest.approx(share, abs=0.03)
     assert clean["link_loss_fraction"] < 0.01

@@ -4,14 +4,20 @@ Every 1/HZ seconds of vehicle time the companion plans the rest of the mission f
 vehicle's estimate (``planner.replan``) and splices the new plan into the reference it
 streams (``planner.splice``), so the setpoints stay continuous. One replan:
 
-1. at vehicle time t_req, take the latest estimate (position, velocity, at its stamp)
-   and extrapolate it to t_eff = t_req + budget along the reference (its deviation from
-   the reference is kept): t_eff is when the new plan will take effect. (Two variants
-   were measured and dropped: taking the autopilot's own lag out of the deviation, so
-   that each new plan does not inherit it, ended the flights sooner, 1.6 % over the
-   plan instead of 5 %, but flew speed and acceleration further past their bounds than
-   no replanning at all; a dead band of 3 cm below which no replan is asked saved
-   0.5 % of time and gave back half the gain in speed excess. README, "Replanning".)
+1. at vehicle time t_req, take the latest estimate of the position (at its stamp) and
+   carry it to t_eff = t_req + budget along the reference (its deviation from the
+   reference is kept): t_eff is when the new plan will take effect, and it starts
+   there at the reference's own speed. Not the estimate's speed: that carries the
+   estimator's noise and the autopilot's corrections, and a plan held to the paper's
+   0.01 m/s² sheds a speed error of 1 cm/s in a second; re-seeded with it ten times a
+   second, the reference's speed wandered with the noise and its blends stacked the
+   differences up (paper_2d, calm air, the first 80 s: acceleration setpoints up to
+   0.14 m/s² against 0.03 open loop, truth speed 14.6 % over V_max against 10.4 %;
+   from the reference's speed 0.020 m/s² and 4.2 %). What departs from the plan for
+   long, where the vehicle is, is what a replan takes up; the autopilot keeps the speed.
+   (Also measured and dropped: taking the autopilot's own lag out of the deviation,
+   which flew speed and acceleration further past their bounds than no replanning at
+   all; a dead band of 3 cm below which no replan is asked. README, "Replanning".)
 2. solve (IPOPT, warm-started from the current plan shifted in time). Over UDP the solve
    runs in a worker thread (CasADi releases the GIL) while the stream goes on; in
    lockstep it runs in line, and its measured wall time is charged as vehicle time, as
@@ -192,20 +198,20 @@ class InFlightReplanner:
         if now < self._next or self._pending is not None:
             return
         self._next = now + self.period_s
-        if state.pos_ned_m is None or state.vel_ned_m_s is None or state.pos_stamp_s is None:
+        if state.pos_ned_m is None or state.pos_stamp_s is None:
             return
         ref = self.reference
         version = ref.current
         t_eff = now + self.budget_s(setpoint_period_s)
         if t_eff >= version.end_s:
             return
-        # The estimate's deviation from the reference at its stamp, carried to t_eff.
+        # The estimate's deviation from the reference at its stamp, carried to t_eff,
+        # at the reference's velocity there (module docstring, 1.).
         a = ref.sample_at(state.pos_stamp_s)
         dp = np.asarray(state.pos_ned_m) - self.offset - a.pos_ned_m
-        dv = np.asarray(state.vel_ned_m_s) - a.vel_ned_m_s
         b = ref.sample_at(t_eff)
         pos = b.pos_ned_m + dp
-        vel = b.vel_ned_m_s + dv
+        vel = b.vel_ned_m_s
         req = _Request(now, t_eff)
         args = (version.trajectory, t_eff - version.t0_s, pos, vel)
         if self._pool is None:
@@ -311,11 +317,12 @@ class InFlightReplanner:
                                         - ref.sample_at(start).pos_m))
             # within the new plan: a blend past its end would mix in its held end pose
             left = new.duration_s - (start - req.t_effect)
-            blend = min(blend_time_s(jump, self.mission.limits.accel_max_m_s2,
-                                     floor_s=2.0 * self.period_s),
+            limits = self.mission.limits
+            blend = min(blend_time_s(jump, limits.accel_max_m_s2, floor_s=2.0 * self.period_s,
+                                     speed_max_m_s=limits.speed_max_m_s),
                         max(2.0 * self.period_s, 0.8 * left))
             apart = max(float(np.linalg.norm(new.sample(t - req.t_effect).pos_m
-                                             - ref.sample_at(t).pos_m))
+                                             - ref.position_at(t)))
                         for t in np.linspace(start, start + blend, 9))
             if apart > DIVERGE_FACTOR * jump + DIVERGE_M:
                 doc["reason"] = (f"the new plan parts from the one being flown by "

@@ -140,6 +140,8 @@ def _phi12_scalar(z: complex) -> tuple[complex, complex]:
         p1 += term / (k + 1)
         p2 += term / ((k + 1) * (k + 2))
         term = term * z / (k + 1)
+        if abs(term) < 1e-17:   # the rest is below round-off (z = 0: after one term)
+            break
     return p1, p2
 
 

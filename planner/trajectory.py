@@ -151,6 +151,17 @@ class Trajectory:
         """``sample`` for one time in plain floats: the bridge samples the plan once per
         setpoint, and numpy's per-call overhead dominates arrays of one element
         (``tools/bench_bridge.py`` prints both costs)."""
+        pos, vel, acc, yaw, yaw_rate, pitch, pitch_rate, speed, accel, seg = \
+            self.sample_floats(t)
+        return TrajectorySample(
+            t_s=t, pos_m=np.array(pos), vel_m_s=np.array(vel), acc_m_s2=np.array(acc),
+            yaw_rad=yaw, yaw_rate_rad_s=yaw_rate, pitch_rad=pitch,
+            pitch_rate_rad_s=pitch_rate, speed_m_s=speed, accel_m_s2=accel, segment=seg)
+
+    def sample_floats(self, t: float) -> tuple:
+        """One sample as plain floats: (pos, vel, acc) 3-tuples (planner frame), then yaw,
+        yaw rate, pitch, pitch rate, speed, tangential acceleration, segment index (the
+        fields of ``TrajectorySample``, in its order)."""
         if not math.isfinite(t):
             raise ValueError("sample times must be finite")
         duration = self.duration_s
@@ -176,10 +187,8 @@ class Trajectory:
         else:
             vel, acc = rates_one(state, ctrl)
             speed = state[5]
-        return TrajectorySample(
-            t_s=t, pos_m=np.array(state[:3]), vel_m_s=np.array(vel), acc_m_s2=np.array(acc),
-            yaw_rad=state[4], yaw_rate_rad_s=ctrl[1], pitch_rad=state[3],
-            pitch_rate_rad_s=ctrl[0], speed_m_s=speed, accel_m_s2=ctrl[2], segment=seg)
+        return (state[:3], vel, acc, state[4], ctrl[1], state[3], ctrl[0], speed, ctrl[2],
+                seg)
 
     def nodes(self) -> tuple[np.ndarray, np.ndarray]:
         """All node times (s) and states [M, 6], segment joins included once per segment."""

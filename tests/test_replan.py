@@ -126,6 +126,79 @@ def test_the_splice_is_continuous_in_position_velocity_acceleration_and_yaw(fast
     extra = [np.linalg.norm(ref.sample_at(t).acc_m_s2 - traj.sample(t - 100.0).acc_m_s2)
              for t in np.linspace(103.0, 103.0 + blend, 101)]
     assert max(extra) <= 0.25 * 2.0 * 1.05
+    # and its own speed (ẇ Δp) within its share of the speed bound, when that is given:
+    # 0.1 x 0.5 m/s for 0.3 m asks 1.875 x 0.3 / 0.05 = 11.25 s, past the accel's 1.86 s
+    slow = blend_time_s(0.3, 2.0, floor_s=0.2, cap_s=20.0, speed_max_m_s=0.5)
+    assert slow == pytest.approx(11.25)
+    ref.add(traj, 100.0, slow, start_s=110.0)   # back, 0.3 m the other way
+    extra_v = [np.linalg.norm(ref.sample_at(t).vel_m_s - traj.sample(t - 100.0).vel_m_s)
+               for t in np.linspace(110.0, 110.0 + slow, 101)]
+    assert 0.1 * 0.5 * 0.95 <= max(extra_v) <= 0.1 * 0.5 * 1.01
+
+
+def test_many_blends_at_once_sample_as_the_full_recursion(fast, monkeypatch):
+    """Sixty versions 0.1 s apart, each blending in over 0.2-5 s (a 10 Hz replan): the
+    recursion cut where older versions weigh under 1e-9 samples as the full one (to
+    nanometres), the cached instant is the same sample and read-only, and the positions
+    alone agree with the full samples'."""
+    import planner.splice as splice
+
+    _, traj = fast
+    rng = np.random.default_rng(1)
+    ref = SplicedReference(traj, 100.0)
+    for i in range(60):
+        d = rng.normal(0.0, 0.01, 2)
+        moved = Trajectory([type(s)(s.start, s.end, s.t0_s, s.h_s,
+                                    s.states + np.array([*d, 0, 0, 0.05 * d[0], 0]),
+                                    s.controls) for s in traj.segments], traj.metadata)
+        ref.add(moved, 100.0 + rng.normal(0.0, 0.001), float(rng.uniform(0.2, 5.0)),
+                start_s=101.0 + 0.1 * i)
+    times = np.linspace(100.5, 112.0, 300)
+    cut = [ref.sample_at(t) for t in times]
+    assert ref.sample_at(times[-1]) is cut[-1]
+    with pytest.raises(ValueError):
+        cut[-1].pos_m[0] = 0.0
+    monkeypatch.setattr(splice, "NEGLIGIBLE", 0.0)
+    ref._cache.clear()
+    full = [ref.sample_at(t) for t in times]
+    for a, b in zip(cut, full, strict=False):
+        assert np.max(np.abs(a.pos_m - b.pos_m)) < 1e-9
+        assert np.max(np.abs(a.vel_m_s - b.vel_m_s)) < 1e-9
+        assert np.max(np.abs(a.acc_m_s2 - b.acc_m_s2)) < 1e-8
+        assert abs(a.yaw_rad - b.yaw_rad) < 1e-9
+    ref._cache.clear()
+    positions = np.array([ref.position_at(t) for t in times])
+    assert np.max(np.abs(positions - np.array([s.pos_m for s in full]))) < 1e-9
+
+
+def test_a_replan_starts_where_the_vehicle_is_at_the_references_speed(fast):
+    """The estimate's position deviation is carried to when the plan takes effect; its
+    velocity is not (noise and the autopilot's corrections, which a plan held to its
+    acceleration bound would keep for seconds): the plan starts at the reference's."""
+    from types import SimpleNamespace
+
+    _, traj = fast
+    records = []
+    rp = InFlightReplanner(traj, rate_hz=10.0, synchronous=True, fixed_latency_s=0.02,
+                           offset_ne=(3.0, -2.0), record=lambda topic, doc: records.append(doc))
+    rp.start(clock_rate=1.0)
+    ref = rp.begin(100.0)
+    asked = []
+    solve = rp.planner.replan
+    rp.planner.replan = lambda plan, t, pos, vel, **kw: asked.append((t, pos, vel)) or \
+        solve(plan, t, pos, vel, **kw)
+    at = ref.sample_at(106.0)   # 1.2 s into the second segment, before its approach
+    off = np.array([0.05, -0.03, 0.01])
+    state = SimpleNamespace(pos_ned_m=at.pos_ned_m + np.array([3.0, -2.0, 0.0]) + off,
+                            vel_ned_m_s=at.vel_ned_m_s * 1.3 + 0.4, pos_stamp_s=106.0)
+    t_eff = 106.05 + rp.budget_s(0.02)
+    b = ref.sample_at(t_eff)
+    rp.tick(106.05, state, 0.02, lambda: 106.05)
+    (t_plan, pos, vel), = asked
+    assert 100.0 + t_plan == pytest.approx(t_eff)
+    np.testing.assert_allclose(pos, b.pos_ned_m + off, atol=1e-12)
+    np.testing.assert_allclose(vel, b.vel_ned_m_s, atol=1e-12)
+    assert len(ref.versions) == 2 and rp.failures == 0, records
 
 
 def test_a_rate_the_solver_cannot_sustain_is_said_and_lowered(fast):

@@ -43,6 +43,10 @@ def test_missions_at_real_vehicle_speeds(tmp_path, mission, profile, rms_bound, 
     assert abs(s["flown_time_s"] - s["planned_time_s"]) < 0.1
     assert s["tracking_rms_m"] <= rms_bound and s["tracking_max_m"] <= max_bound
     assert s["vertical_rms_m"] <= 0.05
+    truth = s["tracking"]["truth"]
+    assert truth["vertical"]["max_m"] <= 0.10
+    # the hold hands over at rest: the worst error is not at the start of the plan
+    assert truth["horizontal"]["max_at_s"] > 0.5, truth["horizontal"]
     assert all(seg["reached"] for seg in s["segments"])
     # The start pose was held at rest (no velocity, acceleration or yaw-rate
     # feed-forward) until the plan began; the plan's own setpoints then carry them.

@@ -15,9 +15,17 @@ streams (``planner.splice``), so the setpoints stay continuous. One replan:
    0.14 m/s² against 0.03 open loop, truth speed 14.6 % over V_max against 10.4 %;
    from the reference's speed 0.020 m/s² and 4.2 %). What departs from the plan for
    long, where the vehicle is, is what a replan takes up; the autopilot keeps the speed.
+   Not all of it: a dead band of radius r = max(``DEADBAND_M``, ``DEADBAND_SIGMAS`` x the
+   estimator's own horizontal accuracy, ESTIMATOR_STATUS) is taken off its length
+   (dp (1 − r/|dp|), none within r). Within r the deviation is the estimate's noise and
+   the autopilot's own lag behind a moving reference, and a plan that takes either up
+   keeps it: on Table II in calm air, seed 1, each replan absorbing the lag slid the
+   reference back and the flight took 375.3 s against the plan's 351.3; with the 2 cm
+   band, 351.4 s, as open loop. With GNSS (a metre of noise) the band is three sigmas
+   wide, so a replan does not steer the plan after the noise.
    (Also measured and dropped: taking the autopilot's own lag out of the deviation,
    which flew speed and acceleration further past their bounds than no replanning at
-   all; a dead band of 3 cm below which no replan is asked. README, "Replanning".)
+   all. README, "Replanning".)
 2. solve (IPOPT, warm-started from the current plan shifted in time). Over UDP the solve
    runs in a worker thread (CasADi releases the GIL) while the stream goes on; in
    lockstep it runs in line, and its measured wall time is charged as vehicle time, as
@@ -64,7 +72,11 @@ REPLAN_SCHEMA = {
         "remaining_before_s": {"type": "number"},
         "remaining_after_s": {"type": ["number", "null"]},
         "projected": {"type": "string"}, "version": {"type": ["integer", "null"]},
-        "blend_s": {"type": ["number", "null"]}, "jump_m": {"type": ["number", "null"]}}}
+        "blend_s": {"type": ["number", "null"]}, "jump_m": {"type": ["number", "null"]},
+        "deviation_m": {"type": ["number", "null"],
+                        "description": "the estimate's from the reference (m)"},
+        "deadband_m": {"type": ["number", "null"],
+                       "description": "the part of it no replan takes up (m)"}}}
 
 VERSION_SCHEMA = {
     "title": "mintime.plan_version", "type": "object",
@@ -76,6 +88,10 @@ VERSION_SCHEMA = {
 
 #: the budget is this many times the latency measured at start-up
 BUDGET_FACTOR = 1.5
+#: the dead band on the deviation a replan takes up (m), at least; and in estimator
+#: sigmas (module docstring, 1.)
+DEADBAND_M = 0.02
+DEADBAND_SIGMAS = 3.0
 #: a new plan that parts from the reference during its blend by more than this many
 #: times its gap at the splice (plus DIVERGE_M) is refused: blending two plans that go
 #: different ways (a turn taken the other side, a different pace) mixes neither
@@ -90,6 +106,8 @@ class _Request:
     future: Future | None = None
     result: ReplanResult | None = None
     wall_s: float = 0.0
+    deviation_m: float | None = None   # the estimate's from the reference
+    deadband_m: float | None = None
 
 
 class InFlightReplanner:
@@ -105,11 +123,12 @@ class InFlightReplanner:
             measured wall time: a replanned lockstep flight then repeats exactly (a
             campaign's flights can be flown again to the bit), at the price of the
             latency no longer being this machine's.
+        deadband_m: the dead band's radius at least (m; module docstring, 1.).
     """
 
     def __init__(self, trajectory, rate_hz: float, synchronous: bool,
                  deadline_periods: float = 2.0, offset_ne=(0.0, 0.0), record=None,
-                 fixed_latency_s: float | None = None) -> None:
+                 fixed_latency_s: float | None = None, deadband_m: float = DEADBAND_M) -> None:
         if not (rate_hz > 0 and math.isfinite(rate_hz)):
             raise ValueError(f"--replan needs a rate > 0 Hz, got {rate_hz!r}")
         self.mission = mission_of(trajectory)
@@ -122,6 +141,7 @@ class InFlightReplanner:
             raise ValueError("a fixed replan latency is for lockstep flights (over UDP the "
                              "latency is the solve's own), and >= 0")
         self.fixed_latency_s = fixed_latency_s
+        self.deadband_floor_m = deadband_m
         self.offset = np.array([offset_ne[0], offset_ne[1], 0.0])
         self.record = record or (lambda kind, doc: None)
         self.reference: SplicedReference | None = None
@@ -209,10 +229,13 @@ class InFlightReplanner:
         # at the reference's velocity there (module docstring, 1.).
         a = ref.sample_at(state.pos_stamp_s)
         dp = np.asarray(state.pos_ned_m) - self.offset - a.pos_ned_m
+        deviation = float(np.linalg.norm(dp))
+        band = self.deadband_m(state)
+        dp = dp * (max(0.0, deviation - band) / deviation if deviation > 0.0 else 0.0)
         b = ref.sample_at(t_eff)
         pos = b.pos_ned_m + dp
         vel = b.vel_ned_m_s
-        req = _Request(now, t_eff)
+        req = _Request(now, t_eff, deviation_m=deviation, deadband_m=band)
         args = (version.trajectory, t_eff - version.t0_s, pos, vel)
         if self._pool is None:
             req.result, req.wall_s = self._outcome(None, args)
@@ -221,6 +244,12 @@ class InFlightReplanner:
         else:
             req.future = self._pool.submit(self._solve, *args)
             self._pending = req
+
+    def deadband_m(self, state) -> float:
+        """The dead band's radius (m) for the estimator's latest accuracy."""
+        acc = getattr(state, "pos_horiz_accuracy_m", None)
+        return max(self.deadband_floor_m, DEADBAND_SIGMAS * acc) if acc else \
+            self.deadband_floor_m
 
     def _charged(self, wall_s: float) -> float:
         """The vehicle time a solve in line costs: its wall time, or the fixed latency."""
@@ -288,7 +317,8 @@ class InFlightReplanner:
                 "accepted": False, "reason": r.reason,
                 "remaining_before_s": r.remaining_before_s,
                 "remaining_after_s": r.remaining_after_s, "projected": r.projected,
-                "version": None, "blend_s": None, "jump_m": None, **extra}
+                "version": None, "blend_s": None, "jump_m": None,
+                "deviation_m": req.deviation_m, "deadband_m": req.deadband_m, **extra}
 
     def _accept(self, r: ReplanResult, t0: float, blend: float, start: float, jump: float,
                 doc: dict) -> None:

@@ -51,6 +51,9 @@ class VehicleState:
     pos_ned_m: tuple[float, float, float] | None = None
     vel_ned_m_s: tuple[float, float, float] | None = None
     pos_stamp_s: float | None = None
+    #: ESTIMATOR_STATUS.pos_horiz_accuracy: the estimator's own 1-sigma horizontal
+    #: position error (m), None until a finite positive one arrives
+    pos_horiz_accuracy_m: float | None = None
     q_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
     home: tuple[float, float, float] | None = None     # lat deg, lon deg, alt m AMSL
     home_local_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # home in local NED
@@ -258,6 +261,9 @@ class VehicleLink:
             st.q_wxyz = (msg.q1, msg.q2, msg.q3, msg.q4)
         elif kind == "EXTENDED_SYS_STATE":
             st.landed_state = msg.landed_state
+        elif kind == "ESTIMATOR_STATUS":
+            acc = msg.pos_horiz_accuracy
+            st.pos_horiz_accuracy_m = acc if math.isfinite(acc) and acc > 0.0 else None
         elif kind == "SYS_STATUS":
             st.prearm_ok = bool(msg.onboard_control_sensors_health
                                 & m.MAV_SYS_STATUS_PREARM_CHECK)

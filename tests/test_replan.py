@@ -172,9 +172,10 @@ def test_many_blends_at_once_sample_as_the_full_recursion(fast, monkeypatch):
 
 
 def test_a_replan_starts_where_the_vehicle_is_at_the_references_speed(fast):
-    """The estimate's position deviation is carried to when the plan takes effect; its
-    velocity is not (noise and the autopilot's corrections, which a plan held to its
-    acceleration bound would keep for seconds): the plan starts at the reference's."""
+    """The estimate's position deviation, less a dead band (its noise and the autopilot's
+    lag), is carried to when the plan takes effect; its velocity is not (noise and the
+    autopilot's corrections, which a plan held to its acceleration bound would keep for
+    seconds): the plan starts at the reference's. Each replan's record says both."""
     from types import SimpleNamespace
 
     _, traj = fast
@@ -190,15 +191,30 @@ def test_a_replan_starts_where_the_vehicle_is_at_the_references_speed(fast):
     at = ref.sample_at(106.0)   # 1.2 s into the second segment, before its approach
     off = np.array([0.05, -0.03, 0.01])
     state = SimpleNamespace(pos_ned_m=at.pos_ned_m + np.array([3.0, -2.0, 0.0]) + off,
-                            vel_ned_m_s=at.vel_ned_m_s * 1.3 + 0.4, pos_stamp_s=106.0)
+                            vel_ned_m_s=at.vel_ned_m_s * 1.3 + 0.4, pos_stamp_s=106.0,
+                            pos_horiz_accuracy_m=0.002)
     t_eff = 106.05 + rp.budget_s(0.02)
     b = ref.sample_at(t_eff)
     rp.tick(106.05, state, 0.02, lambda: 106.05)
     (t_plan, pos, vel), = asked
     assert 100.0 + t_plan == pytest.approx(t_eff)
-    np.testing.assert_allclose(pos, b.pos_ned_m + off, atol=1e-12)
+    # less the dead band: 2 cm, or three of the estimator's sigmas when that is more
+    band = 0.02
+    np.testing.assert_allclose(pos, b.pos_ned_m + off * (1 - band / np.linalg.norm(off)),
+                               atol=1e-12)
     np.testing.assert_allclose(vel, b.vel_ned_m_s, atol=1e-12)
     assert len(ref.versions) == 2 and rp.failures == 0, records
+    assert records[-1]["deviation_m"] == pytest.approx(np.linalg.norm(off))
+    assert records[-1]["deadband_m"] == band
+    # GNSS (0.5 m sigma): a 1.5 m band, and a 0.6 m deviation is not taken up at all
+    state.pos_horiz_accuracy_m = 0.5
+    assert rp.deadband_m(state) == 1.5
+    state.pos_ned_m = ref.sample_at(106.5).pos_ned_m + np.array([3.0, -2.0, 0.0]) + 10 * off
+    state.pos_stamp_s = 106.5
+    b = ref.sample_at(106.6 + rp.budget_s(0.02))
+    rp.tick(106.6, state, 0.02, lambda: 106.6)
+    _, pos, _ = asked[-1]
+    np.testing.assert_allclose(pos, b.pos_ned_m, atol=1e-12)
 
 
 def test_a_rate_the_solver_cannot_sustain_is_said_and_lowered(fast):

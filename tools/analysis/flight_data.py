@@ -145,21 +145,24 @@ class FlightData:
 
     @property
     def replanned_end_s(self) -> float | None:
-        """Vehicle time the last plan spliced in ends (a replanned flight), or None."""
-        ends = [_f(v.get("t0_vehicle_s")) + _f(v.get("duration_s")) for v in self.versions]
-        ends = [e for e in ends if math.isfinite(e)]
-        return max(ends) if ends else None
+        """Vehicle time the reference of a replanned flight ends: where the newest plan
+        spliced in ends (earlier versions were cut at their successor's splice), or
+        None."""
+        ends = [(_i(v.get("version"), -1), _f(v.get("t0_vehicle_s")) + _f(v.get("duration_s")))
+                for v in self.versions]
+        ends = [(k, e) for k, e in ends if math.isfinite(e)]
+        return max(ends)[1] if ends else None
 
     @property
     def plan_window(self) -> tuple[float, float] | None:
-        """[start, end] of the plan on the vehicle clock (to the end of the last plan
-        spliced in, for a flight replanned in flight)."""
+        """[start, end] of the plan on the vehicle clock (to the end of the newest plan
+        spliced in, for a flight replanned in flight: sooner or later than the first
+        plan's, and what follows it is the hold, or the landing)."""
         if self.trajectory is None or self.execution is None:
             return None
         t0 = self.execution.t0_vehicle_s
-        end = t0 + self.trajectory.duration_s
         replanned = self.replanned_end_s
-        return t0, max(end, replanned) if replanned is not None else end
+        return t0, replanned if replanned is not None else t0 + self.trajectory.duration_s
 
 
 def _f(v) -> float:

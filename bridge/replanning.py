@@ -16,8 +16,9 @@ streams (``planner.splice``), so the setpoints stay continuous. One replan:
    from the reference's speed 0.020 m/s² and 4.2 %). What departs from the plan for
    long, where the vehicle is, is what a replan takes up; the autopilot keeps the speed.
    Not all of it: a dead band of radius r = max(``DEADBAND_M``, ``DEADBAND_SIGMAS`` x the
-   estimator's own horizontal accuracy, ESTIMATOR_STATUS) is taken off its length
-   (dp (1 − r/|dp|), none within r). Within r the deviation is the estimate's noise and
+   estimator's own horizontal accuracy, ESTIMATOR_STATUS; the larger of its two on
+   GNSS, and the last one received if they stop) is taken off its length (dp (1 −
+   r/|dp|), none within r). Within r the deviation is the estimate's noise and
    the autopilot's own lag behind a moving reference, and a plan that takes either up
    keeps it: on Table II in calm air, seed 1, each replan absorbing the lag slid the
    reference back and the flight took 375.3 s against the plan's 351.3; with the 2 cm

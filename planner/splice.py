@@ -19,12 +19,13 @@ speed (at most 1.875 |Δp| / T) within a share of the speed bound.
 Replanned at 10 Hz with blends of seconds, tens of versions blend at once, and a sample
 recurses through them all. The recursion stops where the older versions no longer
 matter: a change (δp, δv, δa) of the older part moves a blended sample by
-M·(δp, δv, δa), M = [[1−w, 0, 0], [ẇ, 1−w, 0], [ẅ, 2ẇ, 1−w]] (from the formulas
-above; the angles the same way), so the sample asked for moves by the product of the
-M of the levels between, at most. Once that product's norm (rows summed, 1 s as the
-unit of time) is below ``NEGLIGIBLE`` = 1e-9, older versions, which differ from the
-one reached by centimetres, would move the sample by nanometres: the version reached
-is taken as its own plan.
+M·(δp, δv, δa), |M| = [[1−w, 0, 0], [|ẇ|, 1−w, 0], [|ẅ|, 2|ẇ|, 1−w]] in magnitude
+(from the formulas above; the angles the same way), so the sample asked for moves by
+the product of the |M| of the levels between, at most. Once that product's norm (rows
+summed, 1 s as the unit of time) is below ``NEGLIGIBLE`` = 1e-9, older versions, which
+differ from the one reached by centimetres, would move the sample by nanometres: the
+version reached is taken as its own plan. (Its yaw then may differ from the full recursion's by a
+whole turn, as a version's own yaw does from a blend's; the stream wraps yaw.)
 
 Times: vehicle seconds (``sample_at``); each version's own plan time is ``t − t0_s``.
 """
@@ -169,7 +170,9 @@ class SplicedReference:
             pos = v.trajectory.sample_floats(t - v.t0_s)[0]
         for w, new in reversed(chain):
             pos = tuple(o + w * (n - o) for o, n in zip(pos, new, strict=False))
-        return np.array(pos)
+        out = np.array(pos)
+        out.flags.writeable = False   # as a cached sample's
+        return out
 
     def _sample(self, k: int, t: float, gain: tuple) -> tuple:
         """Version ``k`` at ``t``, blended with the older ones, in plain floats: (pos, vel,

@@ -131,9 +131,10 @@ def test_lossy_link(tmp_path):
     land_rx = next(rx for rx, _, d in log["/bridge/events"] if d["message"] == "LAND: accepted")
     armed = [rx for rx, d in heartbeats
              if rx > land_rx and d["base_mode"] & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED]
-    armed_for_s = vehicle_time(armed[-1]) - vehicle_time(land_rx)
-    print(f"landing: still armed {armed_for_s:.2f} s after LAND, by the last armed heartbeat")
-    assert armed_for_s < 7.5
+    if armed:   # all of the 5-6 after LAND lost (0.2^5) says nothing either way
+        armed_for_s = vehicle_time(armed[-1]) - vehicle_time(land_rx)
+        print(f"landing: still armed {armed_for_s:.2f} s after LAND (last armed heartbeat)")
+        assert armed_for_s < 7.5
     # mintime analyze sees the relay's loss in the vehicle's sequence numbers.
     assert lossy["link_loss_fraction"] == pytest.approx(share, abs=0.03)
     assert clean["link_loss_fraction"] < 0.01

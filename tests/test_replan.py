@@ -137,11 +137,12 @@ def test_the_splice_is_continuous_in_position_velocity_acceleration_and_yaw(fast
 
 
 def test_many_blends_at_once_sample_as_the_full_recursion(fast, monkeypatch):
-    """Sixty versions 0.1 s apart, each blending in over 0.2-5 s (a 10 Hz replan): the
-    recursion cut where older versions weigh under 1e-9 samples as the full one (to
-    nanometres), the cached instant is the same sample and read-only, and the positions
-    alone agree with the full samples'."""
+    """Sixty versions 0.1 s apart, each blending in over 4-5 s (a 10 Hz replan): the
+    recursion, cut where older versions weigh under 1e-9, samples fewer plans and as
+    the full one does (to nanometres; yaw up to whole turns); the cached instant is the
+    same sample and read-only; the positions alone agree with the full samples'."""
     import planner.splice as splice
+    from planner.model import wrap_angle
 
     _, traj = fast
     rng = np.random.default_rng(1)
@@ -151,24 +152,43 @@ def test_many_blends_at_once_sample_as_the_full_recursion(fast, monkeypatch):
         moved = Trajectory([type(s)(s.start, s.end, s.t0_s, s.h_s,
                                     s.states + np.array([*d, 0, 0, 0.05 * d[0], 0]),
                                     s.controls) for s in traj.segments], traj.metadata)
-        ref.add(moved, 100.0 + rng.normal(0.0, 0.001), float(rng.uniform(0.2, 5.0)),
+        ref.add(moved, 100.0 + rng.normal(0.0, 0.001), float(rng.uniform(4.0, 5.0)),
                 start_s=101.0 + 0.1 * i)
+    calls = {"n": 0}
+    plain = Trajectory.sample_floats
+
+    def counted(self, t):
+        calls["n"] += 1
+        return plain(self, t)
+
+    monkeypatch.setattr(Trajectory, "sample_floats", counted)
     times = np.linspace(100.5, 112.0, 300)
-    cut = [ref.sample_at(t) for t in times]
-    assert ref.sample_at(times[-1]) is cut[-1]
+
+    def run(negligible):
+        monkeypatch.setattr(splice, "NEGLIGIBLE", negligible)
+        ref._cache.clear()
+        calls["n"] = 0
+        samples = [ref.sample_at(t) for t in times]
+        n_samples = calls["n"]
+        ref._cache.clear()
+        calls["n"] = 0
+        positions = np.array([ref.position_at(t) for t in times])
+        return samples, n_samples, positions, calls["n"]
+
+    full, n_full, pos_full, n_pos_full = run(0.0)
+    cut, n_cut, pos_cut, n_pos_cut = run(1e-9)
+    assert n_cut < 0.9 * n_full and n_pos_cut < 0.9 * n_pos_full, (n_cut, n_full)
+    once = ref.sample_at(times[-1])
+    assert ref.sample_at(times[-1]) is once
     with pytest.raises(ValueError):
-        cut[-1].pos_m[0] = 0.0
-    monkeypatch.setattr(splice, "NEGLIGIBLE", 0.0)
-    ref._cache.clear()
-    full = [ref.sample_at(t) for t in times]
-    for a, b in zip(cut, full, strict=False):
+        once.pos_m[0] = 0.0
+    for a, b in zip(cut, full, strict=True):
         assert np.max(np.abs(a.pos_m - b.pos_m)) < 1e-9
         assert np.max(np.abs(a.vel_m_s - b.vel_m_s)) < 1e-9
         assert np.max(np.abs(a.acc_m_s2 - b.acc_m_s2)) < 1e-8
-        assert abs(a.yaw_rad - b.yaw_rad) < 1e-9
-    ref._cache.clear()
-    positions = np.array([ref.position_at(t) for t in times])
-    assert np.max(np.abs(positions - np.array([s.pos_m for s in full]))) < 1e-9
+        assert abs(wrap_angle(a.yaw_rad - b.yaw_rad)) < 1e-9
+    assert np.max(np.abs(pos_cut - pos_full)) < 1e-9
+    assert np.max(np.abs(pos_full - np.array([s.pos_m for s in full]))) < 1e-9
 
 
 def test_a_replan_starts_where_the_vehicle_is_at_the_references_speed(fast):
@@ -538,3 +558,22 @@ def test_a_replanned_lockstep_flight_repeats_exactly_with_a_fixed_latency(fast, 
     assert runs[0] == runs[1]
     with pytest.raises(ValueError, match="for lockstep flights"):
         InFlightReplanner(traj, 10.0, synchronous=False, fixed_latency_s=0.02)
+
+
+def test_a_replanned_flights_plan_window_ends_with_its_newest_version(fast):
+    """The analysis checks limits and tracking up to where the reference ends: the newest
+    version's end, sooner than the first plan's (a flight that arrived early: after it
+    comes the hold and the landing, whose descent was once read as 246 % over V_max) or
+    later; an older version that ended later does not count."""
+    from tools.analysis.flight_data import Execution, FlightData
+
+    _, traj = fast
+    fd = FlightData(log=None, trajectory=traj,
+                    execution=Execution(100.0, (0.0, 0.0), 50.0, "/plan/execution"))
+    assert fd.plan_window == (100.0, 100.0 + traj.duration_s)
+    end = 100.0 + traj.duration_s
+    fd.versions = [{"version": 1, "t0_vehicle_s": 105.0, "duration_s": end - 105.0 + 3.0},
+                   {"version": 2, "t0_vehicle_s": 106.0, "duration_s": end - 106.0 - 2.0}]
+    assert fd.plan_window == (100.0, pytest.approx(end - 2.0))
+    fd.versions.append({"version": 3, "t0_vehicle_s": 107.0, "duration_s": end - 107.0 + 1.0})
+    assert fd.plan_window == (100.0, pytest.approx(end + 1.0))

@@ -58,6 +58,10 @@ EXECUTION_SCHEMA = {
 
 #: a plan may use at most this share of a vehicle limit (tilt, thrust) it is checked on
 LIMIT_MARGIN = 0.8
+#: vehicle seconds for the heartbeat (1 Hz) to show OFFBOARD once the mode was accepted:
+#: five heartbeats, all lost on a 20 % lossy link once in 3,000 flights (three, as it
+#: was, once in 125: seen in CI)
+MODE_CONFIRM_S = 5.0
 
 
 class FlightError(Exception):
@@ -469,7 +473,8 @@ class Flight:
         self._send(start, link.clock.now())
         self._command("OFFBOARD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("OFFBOARD"))
         self.phase = "switching to OFFBOARD"
-        self._stream_hold(start, lambda: link.state.custom_mode == OFFBOARD, 3.0,
+        self._stream_hold(start, lambda: link.state.custom_mode == OFFBOARD,
+                          MODE_CONFIRM_S,
                           "the heartbeat to show OFFBOARD", watch_offboard=False)
 
     def startup_check(self, bridge_load: float, aborted: str | None = None) -> None:
@@ -700,7 +705,8 @@ class Flight:
         self._send(start, link.clock.now())
         self._command("OFFBOARD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("OFFBOARD"))
         self.phase = "switching to OFFBOARD"
-        self._stream_hold(start, lambda: link.state.custom_mode == OFFBOARD, 3.0,
+        self._stream_hold(start, lambda: link.state.custom_mode == OFFBOARD,
+                          MODE_CONFIRM_S,
                           "the heartbeat to show OFFBOARD", watch_offboard=False)
         self._holding = None
         self.climb_to_start()

@@ -193,9 +193,12 @@ def test_a_campaign_stopped_with_ctrl_c_resumes_where_it_stopped(tmp_path):
     spec = _spec(tmp_path, SPEC.replace("seeds = [1, 2]", "seeds = [1, 2, 3]")
                  .replace('[[0, 0, 0], [-25, 0, 0]]', '[[0, 0, 0]]'))
     out = tmp_path / "out"
+    # Started with SIGINT ignored, as a shell's background job is (and CI's suite, once):
+    # the campaign takes Ctrl-C all the same.
     proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "campaign", str(spec),
                              "--out", str(out), "--workers", "1"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     try:
         deadline = time.monotonic() + 300
         while time.monotonic() < deadline and not list((out / "results").glob("*.json")):

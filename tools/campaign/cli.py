@@ -9,15 +9,17 @@ only the missing flights fly. Each row's flight is reproduced exactly by
 `mintime demo --lockstep` with its seed and grid values (the report lists the command).
 
 Exit status: 0 every flight ran (whatever its outcome: see the table), 1 some flights
-raised an error, 2 a bad spec or an unreachable scheduler, 130 interrupted (what was
-done is written).
+raised an error, 2 a bad spec or an unreachable scheduler, 130 interrupted (Ctrl-C or
+SIGTERM; what was done is written).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -58,8 +60,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         spec = load_spec(args.spec)
-        rows, interrupted = run_campaign(spec, args.out, args.workers, args.scheduler,
-                                         args.keep_logs, Progress(), args.connect_timeout)
+        with _stopped_by_signals():
+            rows, interrupted = run_campaign(spec, args.out, args.workers, args.scheduler,
+                                             args.keep_logs, Progress(), args.connect_timeout)
     except (SpecError, SchedulerError) as exc:
         print(f"mintime campaign: error: {exc}", file=sys.stderr)
         return 2
@@ -87,3 +90,18 @@ def run(args: argparse.Namespace) -> int:
               f"flights done; run the same command to resume", file=sys.stderr)
         return 130
     return 1 if summary["error"] else 0
+
+
+@contextlib.contextmanager
+def _stopped_by_signals():
+    """Ctrl-C and SIGTERM stop the campaign as an interrupt (the flights done are kept),
+    Ctrl-C also where the shell that started it in the background had it ignored."""
+    def stop(_signum, _frame):
+        raise KeyboardInterrupt
+
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

@@ -344,13 +344,17 @@ class InFlightReplanner:
             ref = self.reference
             start = max(req.t_effect, done_at)
             new = r.trajectory
-            jump = float(np.linalg.norm(new.sample(start - req.t_effect).pos_m
-                                        - ref.sample_at(start).pos_m))
+            at_new, at_ref = new.sample(start - req.t_effect), ref.sample_at(start)
+            jump = float(np.linalg.norm(at_new.pos_m - at_ref.pos_m))
+            # the speed gap too: a plan whose soft start clipped the reference's speed
+            # (blends of the last ones had lifted it 1.5 % past V_max) differs from it
+            # by mm/s, and a blend at its 0.2 s floor sent 0.1 m/s² for 0.01 m/s² plans
+            gap = float(np.linalg.norm(at_new.vel_m_s - at_ref.vel_m_s))
             # within the new plan: a blend past its end would mix in its held end pose
             left = new.duration_s - (start - req.t_effect)
             limits = self.mission.limits
             blend = min(blend_time_s(jump, limits.accel_max_m_s2, floor_s=2.0 * self.period_s,
-                                     speed_max_m_s=limits.speed_max_m_s),
+                                     speed_max_m_s=limits.speed_max_m_s, speed_gap_m_s=gap),
                         max(2.0 * self.period_s, 0.8 * left))
             apart = max(float(np.linalg.norm(new.sample(t - req.t_effect).pos_m
                                              - ref.position_at(t)))

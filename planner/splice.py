@@ -75,12 +75,17 @@ class PlanVersion:
 
 
 def blend_time_s(jump_m: float, accel_max_m_s2: float, floor_s: float,
-                 cap_s: float = 5.0, speed_max_m_s: float | None = None) -> float:
+                 cap_s: float = 5.0, speed_max_m_s: float | None = None,
+                 speed_gap_m_s: float = 0.0) -> float:
     """The blend (s) that moves the reference by ``jump_m`` with at most
     ``BLEND_ACCEL_SHARE`` of the acceleration bound (and ``BLEND_SPEED_SHARE`` of the
-    speed bound, when given), within [floor_s, cap_s]."""
+    speed bound, when given), within [floor_s, cap_s]. ``speed_gap_m_s``: the two
+    plans' velocity difference at the splice, whose own term (2ẇΔv, at most
+    3.75 |Δv| / T) is held to the same share of the acceleration bound."""
     jump = max(jump_m, 0.0)
     need = math.sqrt(_W2_MAX * jump / (BLEND_ACCEL_SHARE * accel_max_m_s2))
+    need = max(need, 2.0 * _W1_MAX * max(speed_gap_m_s, 0.0)
+               / (BLEND_ACCEL_SHARE * accel_max_m_s2))
     if speed_max_m_s:
         need = max(need, _W1_MAX * jump / (BLEND_SPEED_SHARE * speed_max_m_s))
     return float(min(cap_s, max(floor_s, need)))

@@ -134,6 +134,9 @@ def test_the_splice_is_continuous_in_position_velocity_acceleration_and_yaw(fast
     extra_v = [np.linalg.norm(ref.sample_at(t).vel_m_s - traj.sample(t - 100.0).vel_m_s)
                for t in np.linspace(110.0, 110.0 + slow, 101)]
     assert 0.1 * 0.5 * 0.95 <= max(extra_v) <= 0.1 * 0.5 * 1.01
+    # a speed gap at the splice (2ẇΔv) is held to the same acceleration share: 3 mm/s
+    # on Table II's 0.01 m/s² asks 3.75 x 0.003 / 0.0025 = 4.5 s, not the 0.2 s floor
+    assert blend_time_s(0.0, 0.01, floor_s=0.2, speed_gap_m_s=0.003) == pytest.approx(4.5)
 
 
 def test_many_blends_at_once_sample_as_the_full_recursion(fast, monkeypatch):

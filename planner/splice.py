@@ -24,8 +24,9 @@ M·(δp, δv, δa), |M| = [[1−w, 0, 0], [|ẇ|, 1−w, 0], [|ẅ|, 2|ẇ|, 1�
 the product of the |M| of the levels between, at most. Once that product's norm (rows
 summed, 1 s as the unit of time) is below ``NEGLIGIBLE`` = 1e-9, older versions, which
 differ from the one reached by centimetres, would move the sample by nanometres: the
-version reached is taken as its own plan. (Its yaw then may differ from the full recursion's by a
-whole turn, as a version's own yaw does from a blend's; the stream wraps yaw.)
+version reached is taken as its own plan. (Its yaw then may differ from the full
+recursion's by a whole turn, as a version's own yaw does from a blend's; the stream
+wraps yaw.)
 
 Times: vehicle seconds (``sample_at``); each version's own plan time is ``t − t0_s``.
 """
@@ -164,8 +165,7 @@ class SplicedReference:
         pos = v.trajectory.sample_floats(t - v.t0_s)[0]
         chain = []   # (w, the version's own position), newest first
         while k > 0 and v.blend_s > 0.0 and t < v.from_s + v.blend_s:
-            s = (t - v.from_s) / v.blend_s
-            w = s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+            w = _smoothstep((t - v.from_s) / v.blend_s, v.blend_s)[0]
             gain *= 1.0 - w
             if gain < NEGLIGIBLE:
                 break

@@ -302,7 +302,8 @@ def test_a_gusty_flight_replanned_at_10_hz_and_paused_by_the_pilot(fast, tmp_pat
                           mission_name="fast_2d")
     assert vehicle.paused_at is not None and vehicle.resumed_at is not None
     assert result.message.startswith("flight complete"), result.message
-    r = analyze(log).result
+    analysis = analyze(log)
+    r = analysis.result
     modes = [(m["mode"], m["armed"]) for m in r["flight"]["modes"]]
     assert modes[1:5] == [("OFFBOARD", True), ("HOLD", True), ("OFFBOARD", True),
                           ("HOLD", True)], modes
@@ -336,6 +337,22 @@ def test_a_gusty_flight_replanned_at_10_hz_and_paused_by_the_pilot(fast, tmp_pat
         np.degrees(np.max(yaw_rate))
     versions = rec.decoded("/plan/versions")
     assert len(versions) == r["replans"] - r["replan_failures"]
+    # The plots' reference is what was flown, the setpoints: the truth stays within
+    # centimetres of it through the flight; the first plan ran on during the pause and
+    # is metres away after it.
+    from tools.analysis.metrics import in_plan
+    from tools.analysis.plots import flown_reference, write_flight_plots
+    fd = analysis.data
+    truth = in_plan(fd, fd.truth)
+    after = truth.t_s > vehicle.resumed_at + 1.5
+    ref_pos, ref_yaw = flown_reference(fd, truth.t_s)
+    err = np.hypot(*(truth["pos"][:, :2] - ref_pos[:, :2]).T)
+    assert np.nanmax(err[~((truth.t_s >= vehicle.paused_at) & ~after)]) < 0.25
+    assert np.isfinite(err).mean() > 0.99 and np.all(np.isfinite(ref_yaw[after]))
+    _, first_plan = fd.reference(truth.t_s)
+    assert np.max(np.hypot(*(truth["pos"][after, :2] - first_plan[after, :2]).T)) > 1.0
+    written = write_flight_plots(fd, tmp_path / "plots")
+    assert {p.name for p in written} >= {"path.png", "position.png", "heading.png"}
 
 
 def test_a_late_replan_keeps_the_plan_being_flown_and_says_why(fast):

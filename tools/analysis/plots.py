@@ -1,7 +1,8 @@
 """PNG figures of a flown log, in the spirit of the paper's Figures 3-12.
 
 ``write_flight_plots(data, out_dir)`` writes what the log allows (reference dashed, flown
-solid, estimate thin; times are plan time, s):
+solid, estimate thin; times are plan time, s). The reference is the plan's or, for a
+flight replanned in flight, the setpoints it was sent (``flown_reference``):
 
 * ``path.png``: the horizontal path, east across and north up (Figs. 3, 8);
 * ``position.png``: north, east, altitude against time beside their errors (Figs. 9-10);
@@ -30,7 +31,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from tools.analysis import flight_modes
-from tools.analysis.flight_data import FlightData
+from tools.analysis.flight_data import FlightData, Series
 from tools.analysis.metrics import (
     _slope,
     duration_end_s,
@@ -56,6 +57,11 @@ def _style_row(ax, ylabel: str, legend: bool) -> None:
         ax.legend(fontsize=8)
 
 
+def _ref_style(fd: FlightData) -> dict:
+    """The reference's line: the plan, or the setpoints of a flight replanned in flight."""
+    return {**REF, "label": "reference (setpoints, replanned)"} if _replanned(fd) else REF
+
+
 def _save(fig: Figure, path: Path) -> Path:
     FigureCanvasAgg(fig)
     fig.tight_layout()
@@ -72,11 +78,37 @@ def _time_label(fd: FlightData) -> str:
         "vehicle time (s)"
 
 
+def _replanned(fd: FlightData) -> bool:
+    """Replanned in flight, with the setpoints it flew in the log."""
+    return bool(fd.versions) and fd.position_targets is not None and \
+        len(fd.position_targets) > 1
+
+
+def flown_reference(fd: FlightData, t_vehicle: np.ndarray):
+    """Position [N, 3] (vehicle NED, m) and heading [N] (rad) of the reference at vehicle
+    times: the plan's or, for a flight replanned in flight, the setpoints it was sent
+    (linear between them; NaN across a hole in the stream). From the first splice on,
+    the first plan is no longer what the vehicle tracks, and after a pause it runs on
+    metres away (the summary's tracking is against the setpoints too)."""
+    t_vehicle = np.asarray(t_vehicle, float)
+    if not _replanned(fd):
+        s, pos = fd.reference(t_vehicle)
+        return pos, s.yaw_rad
+    sp = fd.position_targets
+    yaw = np.array(sp["yaw"], float)
+    finite = np.isfinite(yaw)
+    yaw[finite] = np.unwrap(yaw[finite])
+    return (interpolate(sp, "pos", t_vehicle),
+            interpolate(Series(sp.t_s, {"yaw": yaw}), "yaw", t_vehicle))
+
+
 def _ref_grid(fd: FlightData, n: int = 2000):
+    """Plan time [n] (s), heading [n] (rad) and position [n, 3] of the reference flown
+    (``flown_reference``) over the plan window."""
     t0, t1 = fd.plan_window
     t = np.linspace(t0, t1, n)
-    s, pos = fd.reference(t)
-    return t - t0, s, pos
+    pos, yaw = flown_reference(fd, t)
+    return t - t0, yaw, pos
 
 
 def write_flight_plots(fd: FlightData, out_dir) -> list[Path]:
@@ -111,8 +143,8 @@ def _path(fd, truth, est, have_ref, path: Path) -> Path:
     fig = Figure(figsize=(8, 7))
     ax = fig.add_subplot()
     if have_ref:
-        _, s, pos = _ref_grid(fd)
-        ax.plot(pos[:, 1], pos[:, 0], **REF)
+        _, _, pos = _ref_grid(fd)
+        ax.plot(pos[:, 1], pos[:, 0], **_ref_style(fd))
         for k, v in enumerate(fd.versions):  # the plans spliced in by replans in flight
             nodes = np.asarray(v.get("path_ned_m") or [], float).reshape(-1, 3)
             ax.plot(nodes[:, 1], nodes[:, 0], color="tab:purple", linewidth=0.5, alpha=0.35,
@@ -145,17 +177,17 @@ def _position(fd, truth, est, path: Path) -> Path:
     fig = Figure(figsize=(11, 8))
     names = ("north (m)", "east (m)", "altitude (m)")
     sign = (1.0, 1.0, -1.0)
-    tr, s, pos = _ref_grid(fd)
+    tr, _, pos = _ref_grid(fd)
     for i in range(3):
         ax = fig.add_subplot(3, 2, 2 * i + 1)
-        ax.plot(tr, sign[i] * pos[:, i], **REF)
+        ax.plot(tr, sign[i] * pos[:, i], **_ref_style(fd))
         err_ax = fig.add_subplot(3, 2, 2 * i + 2)
         for series, style in ((truth, TRUTH), (est, EST)):
             if series is None:
                 continue
             t = fd.plan_t(series.t_s)
             ax.plot(t, sign[i] * series["pos"][:, i], **style)
-            _, ref_pos = fd.reference(series.t_s)
+            ref_pos, _ = flown_reference(fd, series.t_s)
             err_ax.plot(t, sign[i] * (series["pos"][:, i] - ref_pos[:, i]) * 100.0,
                         **{**style, "label": f"{style['label']} - reference"})
         ax.set_ylabel(names[i])
@@ -209,13 +241,13 @@ def _setpoint_position(fd, truth, est, path: Path) -> Path:
 def _heading(fd, truth, path: Path) -> Path:
     fig = Figure(figsize=(10, 6))
     ax, ax2 = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
-    tr, s, _ = _ref_grid(fd)
-    ax.plot(tr, np.degrees(s.yaw_rad), **REF)
+    tr, ref_yaw, _ = _ref_grid(fd)
+    ax.plot(tr, np.degrees(ref_yaw), **_ref_style(fd))
     t = fd.plan_t(truth.t_s)
-    ref, _ = fd.reference(truth.t_s)
-    yaw = ref.yaw_rad + wrap(truth["att"][:, 2] - ref.yaw_rad)  # unwrapped onto the plan's
+    _, ref_yaw = flown_reference(fd, truth.t_s)
+    yaw = ref_yaw + wrap(truth["att"][:, 2] - ref_yaw)  # unwrapped onto the reference's
     ax.plot(t, np.degrees(yaw), **TRUTH)
-    ax2.plot(t, np.degrees(wrap(truth["att"][:, 2] - ref.yaw_rad)), **TRUTH)
+    ax2.plot(t, np.degrees(wrap(truth["att"][:, 2] - ref_yaw)), **TRUTH)
     ax.set_ylabel("heading ψ (deg)")
     ax2.set_ylabel("heading error (deg)")
     ax2.set_xlabel("plan time (s)")
@@ -250,7 +282,10 @@ def _controls(fd, truth, path: Path) -> Path:
     dim3 = not fd.plan_is_2d
     rows = 4 if dim3 else 3
     fig = Figure(figsize=(10, 2.4 * rows))
-    tr, s, _ = _ref_grid(fd)
+    t0, t1 = fd.plan_window
+    tv = np.linspace(t0, t1, 2000)
+    s, _ = fd.reference(tv)  # the plan's inputs (only the first plan's, replanned)
+    tr = tv - t0
     t, v = truth.t_s, truth["vel"]
     speed = np.linalg.norm(v, axis=1)
     panels = [("ψ̇ (deg/s)", s.yaw_rate_rad_s, unwrap(truth["att"][:, 2]), True),
@@ -265,7 +300,8 @@ def _controls(fd, truth, path: Path) -> Path:
     for i, (name, ref, flown, deg) in enumerate(panels):
         ax = fig.add_subplot(rows, 1, i + 1)
         k = np.degrees if deg else (lambda x: x)
-        ax.step(tr, k(ref), where="post", **REF)
+        ax.step(tr, k(ref), where="post",
+                **({**REF, "label": "first plan"} if fd.versions else REF))
         tg, d = _slope(t, flown, 1.0)
         if len(tg):
             ax.plot(fd.plan_t(tg), k(d), **{**TRUTH, "label": "flown (1 s mean slope)"})
@@ -342,7 +378,7 @@ def write_comparison_plots(datas: list[FlightData], labels: list[str], out_dir) 
     for fd, label in zip(datas, labels, strict=True):
         if fd.trajectory is not None and fd.execution is not None and not drew_ref:
             _, _, pos = _ref_grid(fd)
-            ax.plot(pos[:, 1], pos[:, 0], **REF)
+            ax.plot(pos[:, 1], pos[:, 0], **_ref_style(fd))
             drew_ref = True
         truth = in_plan(fd, fd.truth)
         if truth is None:
@@ -353,7 +389,7 @@ def write_comparison_plots(datas: list[FlightData], labels: list[str], out_dir) 
                         label=f"{label} ({'truth' if flown is fd.truth else 'estimate'})")
             continue
         ax.plot(truth["pos"][:, 1], truth["pos"][:, 0], linewidth=1.2, label=label)
-        _, ref_pos = fd.reference(truth.t_s)
+        ref_pos, _ = flown_reference(fd, truth.t_s)
         err = np.hypot(*(truth["pos"][:, :2] - ref_pos[:, :2]).T) * 100.0
         ax2.plot(fd.plan_t(truth.t_s), err, linewidth=1.0, label=label)
     ax.set_xlabel("east (m)")

@@ -580,6 +580,37 @@ def test_a_replanned_lockstep_flight_repeats_exactly_with_a_fixed_latency(fast, 
         InFlightReplanner(traj, 10.0, synchronous=False, fixed_latency_s=0.02)
 
 
+def test_a_replanned_flight_on_gnss_takes_its_dead_band_from_the_vehicle(fast, tmp_path):
+    """``--profile gnss --replan 10`` as a user flies it (lockstep, 0.5 m/s gusts): the
+    dead band is three of the sigmas the vehicle's ESTIMATOR_STATUS reports (a GNSS
+    position is good to decimetres, and a plan that took that noise up would chase it),
+    and the flight still reaches every configuration, replanned."""
+    from bridge.flight import FlyConfig
+    from tools.analysis.log_reader import read_log
+    from tools.analysis.summary import analyze
+    from tools.lockstep import LockstepVehicle, fly_lockstep
+
+    _, traj = fast
+    log = tmp_path / "gnss.mcap"
+    result = fly_lockstep(traj, log, LockstepVehicle(profile="gnss", seed=2, gust_std_m_s=0.5),
+                          FlyConfig(replan_hz=10.0, replan_latency_s=0.02),
+                          mission_name="fast_2d")
+    assert result.message.startswith("flight complete"), result.message
+    r = analyze(log).result
+    assert r["replans"] > 100 and r["replan_failures"] == 0
+    assert r["tracking_against"] == "setpoints, replanned (truth)"
+    assert r["waypoints_reached"] == 5 and all(s["miss_m"] < 0.5 for s in r["segments"])
+    rec = read_log(log)
+    replans = rec.decoded("/plan/replans")
+    t0, t1 = replans[0]["t_request_s"], replans[-1]["t_request_s"]
+    sigma = np.median([d["pos_horiz_accuracy"] for d in rec.decoded("/mavlink/in/ESTIMATOR_STATUS")
+                       if d["pos_horiz_accuracy"] is not None       # NaN before the first fix
+                       and t0 <= d["time_usec"] / 1e6 <= t1])
+    bands = np.array([d["deadband_m"] for d in replans])
+    assert sigma > 0.05 and np.all(bands > 0.02)
+    assert np.median(bands) == pytest.approx(3.0 * sigma, rel=0.2)
+
+
 def test_a_replanned_flights_plan_window_ends_with_its_newest_version(fast):
     """The analysis checks limits and tracking up to where the reference ends: the newest
     version's end, sooner than the first plan's (a flight that arrived early: after it

@@ -184,3 +184,27 @@ def test_a_ground_station_tlog_of_another_vehicle(tmp_path):
     assert r["flight"]["modes"][0]["mode"] == "HOLD" and r["flight"]["modes"][0]["armed"]
     assert r["link"]["telemetry"]["LOCAL_POSITION_NED"]["rate_hz"] == pytest.approx(20.0)
     assert r["link_loss_fraction"] == 0.0 and r["missing"]["truth"].startswith("no SIM_STATE")
+
+
+def test_a_tlog_cut_anywhere_in_a_record_is_a_partial_log(tmp_path):
+    """A record is an 8-byte stamp and a frame; a log cut at any byte of one, its stamp
+    included (pymavlink reads a short stamp and drops it), is partial and says where
+    the last whole record ends; cut between records, it is complete."""
+    from tools.analysis.tlog_reader import read_tlog
+
+    vehicle = m.MAVLink(None, srcSystem=1, srcComponent=1)
+    data, ends = b"", []
+    for k in range(12):
+        msg = vehicle.heartbeat_encode(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, 0, 0, 3) \
+            if k % 3 == 0 else vehicle.local_position_ned_encode(100 * k, 1.0, 2.0, -3.0, 0, 0, 0)
+        data += struct.pack(">Q", int(1.7e15 + 1e5 * k)) + msg.pack(vehicle)
+        ends.append(len(data))
+    path = tmp_path / "cut.tlog"
+    for cut in range(ends[5], ends[8] + 1):
+        path.write_bytes(data[:cut])
+        r = read_tlog(path)
+        last = max(e for e in ends if e <= cut)
+        assert r.complete == (cut == last), cut
+        assert r.bytes_read == last and r.messages == ends.index(last) + 1, cut
+        if not r.complete:
+            assert f"at byte {last} of {cut}" in r.stopped_at

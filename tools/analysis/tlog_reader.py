@@ -52,11 +52,15 @@ def read_tlog(path: str | Path) -> RecoveredLog:
     conn.mav.robust_parsing = True
     conn.first_byte = False
     msgs, bad_bytes, unknown = [], 0, {}
+    read_to = 0   # the end of the last record read, whole or corrupt
     try:
         while True:
             msg = conn.recv_msg()
             if msg is None:
                 break
+            # what pymavlink has read, less what it holds unparsed: a cut inside the
+            # next record's 8-byte stamp is read (and dropped) before the stamp is whole
+            read_to = conn.f.tell() - (len(conn.mav.buf) - conn.mav.buf_index)
             kind = msg.get_type()
             if kind == "BAD_DATA":
                 bad_bytes += len(msg.get_msgbuf())
@@ -64,8 +68,6 @@ def read_tlog(path: str | Path) -> RecoveredLog:
                 unknown[kind] = unknown.get(kind, 0) + 1
             else:
                 msgs.append((msg._timestamp, msg))
-        leftover = len(conn.mav.buf) - conn.mav.buf_index
-        read_to = conn.f.tell() - leftover
     finally:
         conn.close()
     if not msgs:
@@ -95,10 +97,10 @@ def read_tlog(path: str | Path) -> RecoveredLog:
     if unknown:
         notes.append(f"{sum(unknown.values())} messages of a dialect pymavlink's common "
                      f"does not define skipped ({', '.join(sorted(unknown)[:5])})")
-    complete = leftover == 0
+    complete = read_to == size
     stopped_at = None if complete else (
         f"the file ends inside a MAVLink frame at byte {read_to} of {size} (a log cut "
-        "short): the rest is lost")
+        "short; a record is its 8-byte stamp and a frame): the rest is lost")
     return RecoveredLog(path, topics, {}, complete, stopped_at, size, read_to, len(msgs),
                         format="tlog", vehicle=vehicle, notes=notes)
 

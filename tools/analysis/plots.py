@@ -95,11 +95,8 @@ def flown_reference(fd: FlightData, t_vehicle: np.ndarray):
         s, pos = fd.reference(t_vehicle)
         return pos, s.yaw_rad
     sp = fd.position_targets
-    yaw = np.array(sp["yaw"], float)
-    finite = np.isfinite(yaw)
-    yaw[finite] = np.unwrap(yaw[finite])
     return (interpolate(sp, "pos", t_vehicle),
-            interpolate(Series(sp.t_s, {"yaw": yaw}), "yaw", t_vehicle))
+            interpolate(Series(sp.t_s, {"yaw": unwrap(sp["yaw"])}), "yaw", t_vehicle))
 
 
 def _ref_grid(fd: FlightData, n: int = 2000):

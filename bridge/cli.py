@@ -45,7 +45,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="pymavlink URL of the vehicle (default udpin:127.0.0.1:14540, "
                              "PX4's offboard API port; udpout:127.0.0.1:14580 also works)")
     parser.add_argument("--instance", type=int,
-                        help="PX4 SITL instance N: shorthand for udpin:127.0.0.1:14540+N")
+                        help="PX4 SITL instance N: shorthand for udpin:127.0.0.1:14540+N "
+                             "(its autopilot is system N+1, found on the link)")
+    parser.add_argument("--system-id", type=int, default=None, metavar="ID",
+                        help="fly the autopilot of this MAVLink system (default: the first "
+                             "autopilot heard on the link, as MAVSDK does)")
     parser.add_argument("--method", choices=("accurate", "paper"), default="accurate")
     parser.add_argument("--rate", type=float, default=50.0,
                         help="setpoint rate in vehicle-clock Hz (default 50)")
@@ -238,8 +242,12 @@ def run(args: argparse.Namespace) -> int:
                        on_interrupt=args.on_interrupt, progress=progress,
                        connect_timeout_wall_s=args.connect_timeout, limits=limits,
                        startup_check=not args.no_startup_check, replan_hz=args.replan)
+    if args.system_id is not None and not 1 <= args.system_id <= 255:
+        print("mintime fly: error: --system-id must be in 1..255", file=sys.stderr)
+        return 2
     result = fly_session(traj, url, args.log, config, name, source, text,
-                         parse_key(args.signing_key), prepare=prepare)
+                         parse_key(args.signing_key), prepare=prepare,
+                         target_system=args.system_id)
     if result.code not in (0, 130):
         print(f"mintime fly: error: {result.message}", file=sys.stderr)
     print_summary(result, args.json)

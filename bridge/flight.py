@@ -84,6 +84,27 @@ class _MissionChanged(_Degraded):
     code = ExitCode.MISSION_CHANGED
 
 
+#: PX4's defaults of the link-loss timeouts its SITL start-up script multiplies by
+#: ``PX4_SIM_SPEED_FACTOR`` (``etc/init.d-posix/rcS``): COM_DL_LOSS_T, COM_OBC_LOSS_T (s)
+_LOSS_T_DEFAULTS = (10.0, 5.0)
+
+
+def sitl_speed_factor(dl_loss_t: float | None, obc_loss_t: float | None) -> float | None:
+    """The speed factor a PX4 SITL says it runs at, or None where it says nothing.
+
+    PX4's SITL start-up script, given ``PX4_SIM_SPEED_FACTOR`` F, sets the GCS and the
+    onboard-computer link-loss timeouts to F times their defaults (10 s, 5 s), the only
+    place PX4 tells a client its factor; both scaled by the same F is that script's mark
+    (a person who changed one is not taken for a simulator). At the defaults the vehicle
+    runs at 1x (a real one too: its clock is then compared with the wall clock)."""
+    if dl_loss_t is None or obc_loss_t is None:
+        return None
+    f_dl, f_obc = dl_loss_t / _LOSS_T_DEFAULTS[0], obc_loss_t / _LOSS_T_DEFAULTS[1]
+    if f_dl <= 0 or abs(f_dl - f_obc) > 1e-3 * max(f_dl, f_obc):
+        return None
+    return round(f_dl, 3)
+
+
 def plan_samples(trajectory):
     """The plan sampled at 10 Hz (one ``TrajectorySample`` of arrays): what its limits and
     its top speed are read from."""
@@ -226,6 +247,13 @@ class Flight:
     def _check_link(self) -> None:
         if self.cfg.interrupt is not None and self.cfg.interrupt.is_set():
             raise KeyboardInterrupt
+        clock = self.link.clock
+        if clock.reboots:
+            before, after = clock.last_reboot
+            raise FlightError(f"the vehicle rebooted during {self.phase}: its clock went "
+                              f"back from {before:.1f} s to {after:.1f} s since boot; the "
+                              f"flight is over ({self._vehicle_state()})",
+                              ExitCode.VEHICLE_LOST)
         if self.link.heartbeat_age_s() > self.cfg.heartbeat_timeout_wall_s:
             raise FlightError(f"lost the vehicle: no heartbeat for "
                               f"{self.link.heartbeat_age_s():.1f} s (during {self.phase})",
@@ -341,7 +369,8 @@ class Flight:
         self.phase = "connecting"
         try:
             link.wait_heartbeat(cfg.connect_timeout_wall_s)
-            self.event(f"vehicle found on {link.url}: mode {link.state.mode_name}")
+            self.event(f"vehicle found on {link.url}: {link.describe_vehicle()}, mode "
+                       f"{link.state.mode_name}")
             self.phase = "pre-flight checks"
             try:
                 link.command(m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_HOME_POSITION)
@@ -401,24 +430,22 @@ class Flight:
     def _check_limits(self) -> None:
         """The plan's demands within what the vehicle says it can do, each with margin
         ``LIMIT_MARGIN``: the tilt its horizontal acceleration needs, atan(a_h / g), against
-        ``MT_TILT_MAX_RAD`` (or PX4's ``MPC_TILTMAX_AIR``); the collective thrust it needs,
-        ``MPC_THR_HOVER`` × |a − g| / g, against ``MPC_THR_MAX``; its speed against
-        ``MPC_XY_VEL_MAX``. A limit the vehicle does not report is not checked, and said."""
+        PX4's ``MPC_TILTMAX_AIR``; the collective thrust it needs, ``MPC_THR_HOVER`` ×
+        |a − g| / g, against ``MPC_THR_MAX``; its speed against ``MPC_XY_VEL_MAX``. Only
+        PX4's names are asked for. A limit the vehicle does not report is not checked,
+        and said. Also learns a SITL's speed factor (``sitl_speed_factor``)."""
         acc = self._samples.acc_ned_m_s2
         acc_h = float(np.max(np.hypot(acc[:, 0], acc[:, 1])))
         g = 9.80665
         specific = float(np.max(np.linalg.norm(acc - np.array([0.0, 0.0, g]), axis=1)))
         speed = self.monitor.plan_speed_m_s
         tilt_needed = math.atan2(acc_h, g)
-        p = self.link.read_params(["MT_TILT_MAX_RAD", "MPC_TILTMAX_AIR", "MPC_XY_VEL_MAX",
-                                   "MPC_THR_HOVER", "MPC_THR_MAX", "SIM_SPEED_FACTOR"])
-        # ours in radians, else PX4's in degrees
-        tilt = p["MT_TILT_MAX_RAD"] if p["MT_TILT_MAX_RAD"] is not None else \
-            None if p["MPC_TILTMAX_AIR"] is None else math.radians(p["MPC_TILTMAX_AIR"])
+        p = self.link.read_params(["MPC_TILTMAX_AIR", "MPC_XY_VEL_MAX", "MPC_THR_HOVER",
+                                   "MPC_THR_MAX", "COM_DL_LOSS_T", "COM_OBC_LOSS_T"])
+        tilt = None if p["MPC_TILTMAX_AIR"] is None else math.radians(p["MPC_TILTMAX_AIR"])
         vmax, hover, thr_max = p["MPC_XY_VEL_MAX"], p["MPC_THR_HOVER"], p["MPC_THR_MAX"]
-        # A simulator announces its speed-up (PX4 SITL's PX4_SIM_SPEED_FACTOR); a real
-        # vehicle has none, and its clock is not compared with one.
-        self.monitor.announced_speedup = p["SIM_SPEED_FACTOR"]
+        self.monitor.announced_speedup = sitl_speed_factor(p["COM_DL_LOSS_T"],
+                                                           p["COM_OBC_LOSS_T"])
         thrust_needed = None if hover is None else hover * specific / g
         margin = LIMIT_MARGIN
         if tilt is not None and tilt_needed > margin * tilt:

@@ -13,9 +13,12 @@ Channels (JSON encoding, JSON-schema schemas):
   (the mission file's text), ``/bridge/events`` (``foxglove.Log``).
 
 Times: ``log_time`` is when the bridge received (or sent) the message, wall clock in ns
-since the Unix epoch; ``publish_time`` is the message's own time stamp on the vehicle's
-clock (``time_boot_ms`` / ``time_usec``, in ns), or the bridge's estimate of that clock
-for messages without one.
+since the Unix epoch; ``publish_time`` is the vehicle-clock time (ns since its boot) the
+message refers to: its own stamp where PX4 means it as one (``bridge.stamps``), else the
+bridge's estimate of the vehicle's clock at its arrival (``bridge.vehicle_clock``). A
+record written before the bridge has any estimate (the first heartbeat, a refusal before
+the vehicle answered) waits, and is written once there is one (``vehicle_ns``); only a
+log whose vehicle was never heard has records at publish_time 0.
 
 Crash safety: the writer closes a chunk and flushes the file at least every
 ``flush_interval_s`` of wall time, so a killed bridge leaves a file whose complete
@@ -26,6 +29,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import orjson
@@ -34,6 +38,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.schemas import FOXGLOVE, foxglove_time, mavlink_json, mavlink_schema, pose
 
+#: a record's payload: its bytes, or a function of its publish time (ns) giving them
+Payload = bytes | Callable[[int], bytes]
 LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
 
 
@@ -54,6 +60,10 @@ class FlightLog:
         self._last_flush = time.monotonic()
         self.messages = 0
         self.closed = False
+        #: log_time (ns) -> the vehicle's clock then (ns), or None while not known: what
+        #: a record written with ``publish_ns=None`` is stamped with (``VehicleLink``)
+        self.vehicle_ns: Callable[[int], int | None] = lambda _log_ns: None
+        self._pending: list[tuple[int, Payload, int]] = []   # (channel, payload, log_ns)
         if metadata:
             self._writer.add_metadata("mintime", {k: str(v) for k, v in metadata.items()})
             self._writer.flush()
@@ -76,7 +86,30 @@ class FlightLog:
             self._channels[topic] = cid
         return cid
 
-    def _write(self, cid: int, payload: bytes, log_ns: int, publish_ns: int) -> None:
+    def _write(self, cid: int, payload: Payload, log_ns: int, publish_ns: int | None) -> None:
+        """Write a record; with ``publish_ns`` None, stamped with ``vehicle_ns(log_ns)``, or
+        kept until that is known. ``payload``: bytes, or bytes built from the stamp."""
+        if publish_ns is None or self._pending:
+            if self._pending and self.vehicle_ns(self._pending[0][2]) is not None:
+                self._write_pending()
+            if publish_ns is None:
+                publish_ns = self.vehicle_ns(log_ns)
+                if publish_ns is None:
+                    self._pending.append((cid, payload, log_ns))
+                    return
+        self._add(cid, payload, log_ns, publish_ns)
+
+    def _write_pending(self, fallback_ns: int | None = None) -> None:
+        """The records that waited for the vehicle's clock, stamped with it now that it is
+        known (``fallback_ns`` where it never was)."""
+        pending, self._pending = self._pending, []
+        for cid, payload, log_ns in pending:
+            stamp = self.vehicle_ns(log_ns)
+            self._add(cid, payload, log_ns, fallback_ns if stamp is None else stamp)
+
+    def _add(self, cid: int, payload: Payload, log_ns: int, publish_ns: int) -> None:
+        if callable(payload):
+            payload = payload(publish_ns)
         self._writer.add_message(channel_id=cid, log_time=log_ns, data=payload,
                                  publish_time=publish_ns, sequence=self.messages)
         self.messages += 1
@@ -87,7 +120,7 @@ class FlightLog:
 
     # -- what gets logged ---------------------------------------------------------------
 
-    def mavlink(self, msg, direction: str, log_ns: int, publish_ns: int) -> None:
+    def mavlink(self, msg, direction: str, log_ns: int, publish_ns: int | None) -> None:
         """A MAVLink message received (``direction="in"``) or sent (``"out"``)."""
         name = msg.get_type()
         topic = f"/mavlink/{direction}/{name}"
@@ -103,28 +136,42 @@ class FlightLog:
         self._write(cid, mavlink_json(msg), log_ns, publish_ns)
 
     def foxglove(self, topic: str, schema: str, payload: dict, log_ns: int,
-                 publish_ns: int) -> None:
+                 publish_ns: int | None) -> None:
+        self._write(self._foxglove_channel(topic, schema),
+                    orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY), log_ns,
+                    publish_ns)
+
+    def _foxglove_channel(self, topic: str, schema: str) -> int:
         cid = self._channels.get(topic)
         if cid is None:  # the schema's JSON is built once per channel
             cid = self._channel(topic, schema, json.dumps(FOXGLOVE[schema]).encode())
-        self._write(cid, orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY), log_ns,
-                    publish_ns)
+        return cid
 
     def pose(self, topic: str, n: float, e: float, d: float, q_wxyz, log_ns: int,
-             publish_ns: int) -> None:
-        self.foxglove(topic, "foxglove.PoseInFrame",
-                      {"timestamp": foxglove_time(publish_ns), "frame_id": "ned",
-                       "pose": pose(n, e, d, q_wxyz)}, log_ns, publish_ns)
+             publish_ns: int | None) -> None:
+        self._stamped(topic, "foxglove.PoseInFrame",
+                      lambda ns: {"timestamp": foxglove_time(ns), "frame_id": "ned",
+                                  "pose": pose(n, e, d, q_wxyz)}, log_ns, publish_ns)
 
-    def event(self, level: str, text: str, log_ns: int, publish_ns: int) -> None:
-        self.foxglove("/bridge/events", "foxglove.Log",
-                      {"timestamp": foxglove_time(publish_ns), "level": LEVELS.get(level, 2),
-                       "message": text, "name": "bridge", "file": "", "line": 0},
+    def event(self, level: str, text: str, log_ns: int, publish_ns: int | None) -> None:
+        self._stamped("/bridge/events", "foxglove.Log",
+                      lambda ns: {"timestamp": foxglove_time(ns), "level": LEVELS.get(level, 2),
+                                  "message": text, "name": "bridge", "file": "", "line": 0},
                       log_ns, publish_ns)
 
+    def _stamped(self, topic: str, schema: str, build: Callable[[int], dict], log_ns: int,
+                 publish_ns: int | None) -> None:
+        """A Foxglove message whose payload carries its own time (``build(publish_ns)``),
+        built once that time is known."""
+        cid = self._foxglove_channel(topic, schema)
+        self._write(cid, lambda ns: orjson.dumps(build(ns),
+                                                 option=orjson.OPT_SERIALIZE_NUMPY),
+                    log_ns, publish_ns)
+
     def document(self, topic: str, schema_name: str, schema: dict, doc: dict, log_ns: int,
-                 publish_ns: int = 0) -> None:
-        """A one-off JSON document (the plan, the mission file)."""
+                 publish_ns: int | None = None) -> None:
+        """A one-off JSON document (the plan, the mission file); stamped with the
+        vehicle's clock at ``log_ns`` unless ``publish_ns`` is given."""
         cid = self._channel(topic, schema_name, json.dumps(schema).encode())
         self._write(cid, json.dumps(doc, separators=(",", ":"), allow_nan=False).encode(),
                     log_ns, publish_ns)
@@ -141,7 +188,10 @@ class FlightLog:
         """Write the summary and index; the file is then complete."""
         if self.closed:
             return
-        self.closed = True
+        try:
+            self._write_pending(fallback_ns=0)
+        finally:
+            self.closed = True
         try:
             self._writer.finish()
         finally:

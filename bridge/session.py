@@ -81,9 +81,10 @@ def log_plan(log: FlightLog, trajectory, mission_name: str, mission_source: str,
     """The plan, the mission file and the path, stamped ``now`` (ns; default: wall)."""
     now = time.time_ns() if now is None else now
     log.document("/plan/trajectory", "mintime.trajectory", _TRAJ_SCHEMA, trajectory.to_dict(),
-                 now)
+                 now, None)
     log.document("/plan/mission", "mintime.mission", _MISSION_SCHEMA,
-                 {"name": mission_name, "source": mission_source, "toml": mission_text}, now)
+                 {"name": mission_name, "source": mission_source, "toml": mission_text}, now,
+                 None)
     t = np.linspace(0.0, trajectory.duration_s, max(2, int(trajectory.duration_s) + 1))
     s = trajectory.sample(t)
     poses = []
@@ -92,7 +93,7 @@ def log_plan(log: FlightLog, trajectory, mission_name: str, mission_source: str,
         poses.append(pose(*map(float, s.pos_ned_m[k]), (np.cos(yaw / 2), 0.0, 0.0,
                                                         np.sin(yaw / 2))))
     log.foxglove("/plan/path", "foxglove.PosesInFrame",
-                 {"timestamp": foxglove_time(0), "frame_id": "ned", "poses": poses}, now, 0)
+                 {"timestamp": foxglove_time(0), "frame_id": "ned", "poses": poses}, now, None)
     log.flush()
 
 
@@ -154,13 +155,15 @@ def fly_session(trajectory, url: str, log_path: str | Path, config: FlyConfig,
                 mission_name: str = "", mission_source: str = "", mission_text: str = "",
                 signing_key: bytes | None = None, extra_metadata: dict | None = None,
                 argv: list[str] | None = None,
-                transport: Transport | None = None, prepare=None) -> SessionResult:
+                transport: Transport | None = None, prepare=None,
+                target_system: int | None = None) -> SessionResult:
     """Fly ``trajectory`` on the vehicle at ``url`` (or through ``transport``: see
     ``bridge.transport``); the log is complete on return.
 
     ``prepare(link)``: with ``trajectory`` None, called once the vehicle is found to make
     the plan from the vehicle's own data (``bridge.vehicle_mission``): it returns a
-    ``PreparedPlan`` or raises ``MissionRefused``.
+    ``PreparedPlan`` or raises ``MissionRefused``. ``target_system``: the vehicle's
+    system id; None flies the first autopilot on the link (``VehicleLink``).
     """
     meta = {**_versions(), "command_line": redacted_argv(argv or sys.argv), "url": url,
             "setpoint_rate_hz": config.rate_hz, "mission": mission_name,
@@ -180,7 +183,8 @@ def fly_session(trajectory, url: str, log_path: str | Path, config: FlyConfig,
             log_plan(log, trajectory, mission_name, mission_source, mission_text,
                      None if transport is None else transport.time_ns())
         try:
-            link = VehicleLink(url, log=log, signing_key=signing_key, transport=transport)
+            link = VehicleLink(url, log=log, signing_key=signing_key, transport=transport,
+                               target_system=target_system)
         except LinkError as exc:
             return SessionResult(ExitCode.REFUSED, str(exc), stats, Path(log_path))
         if trajectory is None:

@@ -22,6 +22,10 @@ the vehicle's own output jitter, and serves links read without arrival times.) O
 vehicle reboot (its clock restarting) resets it. A vehicle that slows down (a simulator
 that cannot keep its speed-up) is followed within one window, as the old envelope stamps
 leave it.
+
+Only stamps that mean the vehicle's clock *now* are observed (``bridge.stamps``: PX4 also
+sends the time of an old sample, of a past event, UTC, or 0 for "unknown"); among those,
+one more than ``REBOOT_BACK_S`` older than the last is the vehicle's clock restarting.
 """
 
 from __future__ import annotations
@@ -32,6 +36,9 @@ from collections import deque
 from collections.abc import Callable
 
 BIN_S = 0.25  # wall seconds per envelope bin: one kept stamp per bin
+#: a "now" stamp this far (s) behind the last one is a reboot: PX4's come within ~0.1 s
+#: of each other whatever their order on the link
+REBOOT_BACK_S = 1.0
 
 
 class VehicleClock:
@@ -47,14 +54,19 @@ class VehicleClock:
         self.rate_fitted = False                   # rate is still the 1.0 guess until then
         self.last_stamp_s: float | None = None
         self._offset = -math.inf                   # max over the bins of v − r·w
+        #: clock restarts seen, and the last one's (stamp before, stamp after) in s
+        self.reboots = 0
+        self.last_reboot: tuple[float, float] | None = None
 
     def observe(self, vehicle_s: float, wall_s: float | None = None) -> None:
-        """A time stamp ``vehicle_s`` (s) received at ``wall_s`` (monotonic, s)."""
+        """A "now" stamp ``vehicle_s`` (s) received at ``wall_s`` (monotonic, s)."""
         wall_s = self._time() if wall_s is None else wall_s
-        if self.last_stamp_s is not None and vehicle_s + 1.0 < self.last_stamp_s:
+        if self.last_stamp_s is not None and vehicle_s + REBOOT_BACK_S < self.last_stamp_s:
             self._bins.clear()  # the vehicle rebooted: its clock restarted
             self._offset = -math.inf
             self.rate_fitted = False
+            self.reboots += 1
+            self.last_reboot = (self.last_stamp_s, vehicle_s)
         self.last_stamp_s = vehicle_s
         bins, r = self._bins, self.rate
         if bins and wall_s < bins[-1][1]:

@@ -5,7 +5,13 @@
 (MAV_TYPE_ONBOARD_CONTROLLER, component MAV_COMP_ID_ONBOARD_COMPUTER) at 1 Hz, reads
 everything the vehicle sends, logs every message in and out (``bridge.flight_log``),
 tracks the vehicle's state (mode, armed, landed, position, its clock) and sends
-commands with retries until acknowledged. It reaches the vehicle through a transport
+commands with retries until acknowledged.
+
+The vehicle is the autopilot on the link: the first system whose component 1 sends an
+autopilot's HEARTBEAT (as MAVSDK's ``first_autopilot``), or the system id it is told
+(PX4 SITL instance N is system N+1). Its clock is measured only from the stamps PX4
+means as "now" (``bridge.stamps``); every message is logged at the vehicle-clock time
+it refers to. It reaches the vehicle through a transport
 (``bridge.transport``: pymavlink over UDP/TCP/serial on the wall clock, or in lockstep
 with the simulator on the vehicle's clock) and reads time only from it.
 """
@@ -22,6 +28,7 @@ from pymavlink.dialects.v20 import common as m
 
 from bridge.flight_log import FlightLog
 from bridge.px4_modes import mode_name
+from bridge.stamps import clock_stamp_s, sample_stamp_s
 from bridge.transport import PymavlinkTransport, Transport
 from bridge.vehicle_clock import VehicleClock
 from planner.geodetic import global_to_ned
@@ -42,6 +49,7 @@ class VehicleState:
     """What the companion knows of the vehicle (NED, SI units)."""
 
     heartbeat_wall_s: float | None = None
+    heartbeat: object | None = None     # the last HEARTBEAT (pymavlink message)
     custom_mode: int = 0
     armed: bool = False
     system_status: int = 0
@@ -73,14 +81,26 @@ class VehicleState:
         return mode_name(self.custom_mode)
 
 
+#: HEARTBEAT types that are not a vehicle's autopilot (ground stations, companions, ...)
+_NOT_VEHICLES = frozenset((m.MAV_TYPE_GCS, m.MAV_TYPE_ONBOARD_CONTROLLER, m.MAV_TYPE_GIMBAL,
+                           m.MAV_TYPE_ADSB, m.MAV_TYPE_CAMERA, m.MAV_TYPE_ANTENNA_TRACKER))
+
+
+def is_autopilot_heartbeat(msg) -> bool:
+    """A HEARTBEAT from a vehicle's autopilot (component 1, an autopilot, a vehicle)."""
+    return msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == AUTOPILOT_COMPONENT \
+        and msg.autopilot != m.MAV_AUTOPILOT_INVALID and msg.type not in _NOT_VEHICLES
+
+
 class VehicleLink:
-    """A pymavlink connection to one vehicle (system ``target_system``, component 1)."""
+    """A pymavlink connection to one vehicle (its autopilot, component 1)."""
 
     def __init__(self, url: str, log: FlightLog | None = None, signing_key: bytes | None = None,
                  system_id: int = 1, component_id: int = m.MAV_COMP_ID_ONBOARD_COMPUTER,
-                 target_system: int = 1, transport: Transport | None = None) -> None:
+                 target_system: int | None = None, transport: Transport | None = None) -> None:
         """``url``: a pymavlink URL, opened as a ``PymavlinkTransport`` unless a
-        ``transport`` is given (then ``url`` only names it in messages)."""
+        ``transport`` is given (then ``url`` only names it in messages).
+        ``target_system``: the vehicle's system id; None takes the first autopilot heard."""
         if transport is None:
             try:
                 transport = PymavlinkTransport(url, system_id, component_id)
@@ -94,8 +114,15 @@ class VehicleLink:
         self.time_ns = transport.time_ns
         self.url = url
         self.log = log
+        #: the vehicle's system id: the one asked for, else the first autopilot heard
+        #: (None until then)
         self.target = target_system
+        self.target_asked = target_system
+        #: other autopilots heard on the link: system id -> HEARTBEAT (for messages)
+        self.other_autopilots: dict[int, object] = {}
         self.clock = VehicleClock(time_source=transport.monotonic)
+        if log is not None:
+            log.vehicle_ns = self._vehicle_ns_at
         self.state = VehicleState()
         self.received = 0
         self.sent = 0
@@ -116,20 +143,36 @@ class VehicleLink:
         #: seconds the clock estimate stood ahead of a stamp at its arrival
         self.max_backlog_s = 0.0
         self.max_clock_lead_s = 0.0
-        self._last_stamp_s: float | None = None   # of the last vehicle message handled
         #: mission-protocol messages addressed to us, for ``bridge.mission_transfer``
         self.mission_inbox: deque = deque(maxlen=1000)
 
     # -- time ---------------------------------------------------------------------------
 
-    def publish_ns(self, msg=None) -> int:
-        """Vehicle-clock time (ns) of ``msg`` (its own stamp) or of the latest stamp."""
-        if msg is not None:
-            stamp = stamp_s(msg)
+    def publish_ns(self) -> int | None:
+        """The vehicle's clock now (ns), what something the bridge logs now is stamped
+        with; None before the vehicle's clock is known (the log then stamps the record
+        once it is: ``FlightLog.vehicle_ns``)."""
+        clock = self.clock
+        return int(clock.now() * 1e9) if clock.valid else None
+
+    def _vehicle_ns_at(self, log_ns: int) -> int | None:
+        """The vehicle's clock (ns) at the log time ``log_ns`` (the transport's
+        ``time_ns``), or None while it is not known."""
+        clock = self.clock
+        if not clock.valid:
+            return None
+        then = self.monotonic() - (self.time_ns() - log_ns) * 1e-9
+        return max(0, int(clock.now(then) * 1e9))   # not before the vehicle's boot
+
+    def _message_ns(self, msg, from_vehicle: bool, arrival: float) -> int | None:
+        """What a received message is logged at: its own stamp where PX4 means one
+        (``bridge.stamps.sample_stamp_s``), else the vehicle's clock at its arrival."""
+        if from_vehicle:
+            stamp = sample_stamp_s(msg)
             if stamp is not None:
                 return int(stamp * 1e9)
-        last = self._last_stamp_s
-        return int(last * 1e9) if last is not None else 0
+        clock = self.clock
+        return int(clock.now(arrival) * 1e9) if clock.valid else None
 
     # -- sending ------------------------------------------------------------------------
 
@@ -200,8 +243,10 @@ class VehicleLink:
         vehicle packs what one loop pass made, older stamps first."""
         clock, newest = self.clock, None
         for msg in msgs:
+            if self.target is None or msg.get_srcSystem() != self.target:
+                self._autopilot_heard(msg)
             if self._from_vehicle(msg):
-                stamp = stamp_s(msg)
+                stamp = clock_stamp_s(msg)
                 if stamp is not None:
                     clock.observe(stamp, arrival)
                     if newest is None or stamp > newest:
@@ -211,6 +256,16 @@ class VehicleLink:
             if lead > self.max_clock_lead_s:
                 self.max_clock_lead_s = lead
         self._inbox.extend((msg, arrival) for msg in msgs)
+
+    def _autopilot_heard(self, msg) -> None:
+        """A message from a system other than the vehicle: an autopilot's heartbeat makes
+        it the vehicle when none was asked for and none is taken yet."""
+        if msg.get_type() != "HEARTBEAT" or not is_autopilot_heartbeat(msg):
+            return
+        if self.target is None:
+            self.target = msg.get_srcSystem()
+        else:
+            self.other_autopilots[msg.get_srcSystem()] = msg
 
     def _from_vehicle(self, msg) -> bool:
         """Sent by the vehicle's autopilot (system ``target``, component 1)."""
@@ -228,14 +283,12 @@ class VehicleLink:
         from_vehicle = self._from_vehicle(msg)
         if from_vehicle:
             self._track_loss(msg.get_seq())
-            stamp = stamp_s(msg)
-            if stamp is not None:
-                self._last_stamp_s = stamp
             self._update_state(msg, wall)
         if self.log is not None:
-            self.log.mavlink(msg, "in", self.time_ns(), self.publish_ns(msg))
+            self.log.mavlink(msg, "in", self.time_ns(), self._message_ns(msg, from_vehicle,
+                                                                         arrival))
             if from_vehicle:
-                self._log_derived(msg)
+                self._log_derived(msg, arrival)
         if self.on_message is not None:
             self.on_message(msg, wall)
 
@@ -250,6 +303,7 @@ class VehicleLink:
         st, kind = self.state, msg.get_type()
         if kind == "HEARTBEAT":
             st.heartbeat_wall_s = wall
+            st.heartbeat = msg
             st.custom_mode = msg.custom_mode
             st.armed = bool(msg.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED)
             st.system_status = msg.system_status
@@ -294,15 +348,16 @@ class VehicleLink:
         elif kind == "TIMESYNC" and msg.tc1 != 0 and msg.ts1 == self._timesync_sent_ns:
             self.rtt_s = self.monotonic() - msg.ts1 / 1e9
 
-    def _log_derived(self, msg) -> None:
+    def _log_derived(self, msg, arrival: float) -> None:
         kind = msg.get_type()
         st = self.state
         if kind == "LOCAL_POSITION_NED":
             self.log.pose("/vehicle/pose", msg.x, msg.y, msg.z, st.q_wxyz, self.time_ns(),
-                          self.publish_ns(msg))
+                          int(msg.time_boot_ms * 1e6))
         elif kind == "SIM_STATE" and st.truth_ned_m is not None:
             self.log.pose("/vehicle/truth_pose", *st.truth_ned_m,
-                          (msg.q1, msg.q2, msg.q3, msg.q4), self.time_ns(), self.publish_ns())
+                          (msg.q1, msg.q2, msg.q3, msg.q4), self.time_ns(),
+                          self._message_ns(msg, True, arrival))
 
     # -- conveniences -------------------------------------------------------------------
 
@@ -336,12 +391,35 @@ class VehicleLink:
             self.poll(min(remaining, 0.05))
 
     def wait_heartbeat(self, timeout_s: float) -> None:
+        """Until the vehicle's autopilot (the one asked for, or any) sends a heartbeat;
+        LinkError naming the URL and what was heard instead after ``timeout_s``."""
         try:
             self.wait_for(lambda: self.state.heartbeat_wall_s is not None, timeout_s,
-                          f"a heartbeat from vehicle {self.target}/1 on {self.url}")
+                          f"a heartbeat from the vehicle on {self.url}")
         except LinkError:
-            raise LinkError(f"no vehicle on {self.url}: no heartbeat from system "
-                            f"{self.target}, component 1 within {timeout_s:g} s") from None
+            who = ("an autopilot" if self.target_asked is None else
+                   f"system {self.target_asked}, component 1")
+            heard = ""
+            if self.other_autopilots:
+                ids = ", ".join(str(s) for s in sorted(self.other_autopilots))
+                heard = (f"; heard the autopilot of system {ids} instead (fly it with "
+                         f"--system-id {min(self.other_autopilots)}, or without --system-id)")
+            raise LinkError(f"no vehicle on {self.url}: no heartbeat from {who} within "
+                            f"{timeout_s:g} s{heard}") from None
+
+    def describe_vehicle(self) -> str:
+        """The vehicle taken, for a person: system id, autopilot, type, and how."""
+        hb = self.state.heartbeat
+        how = "the system asked for" if self.target_asked is not None else \
+            "the first autopilot on the link"
+        if hb is None:
+            return f"system {self.target} ({how})"
+        autopilot = {m.MAV_AUTOPILOT_PX4: "PX4", m.MAV_AUTOPILOT_ARDUPILOTMEGA: "ArduPilot",
+                     m.MAV_AUTOPILOT_GENERIC: "generic"}.get(hb.autopilot,
+                                                               f"autopilot {hb.autopilot}")
+        kind = {m.MAV_TYPE_QUADROTOR: "quadrotor", m.MAV_TYPE_HEXAROTOR: "hexarotor",
+                m.MAV_TYPE_OCTOROTOR: "octorotor"}.get(hb.type, f"MAV_TYPE {hb.type}")
+        return f"system {self.target}, {autopilot} {kind} ({how})"
 
     def read_param(self, name: str, timeout_s: float = 1.0) -> float | None:
         """A parameter's value (REAL32 as is, INT32 decoded bytewise), or None."""
@@ -418,14 +496,3 @@ class VehicleLink:
 
 _MISSION_TRANSFER = frozenset(("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM",
                                "MISSION_ACK", "MISSION_REQUEST_INT", "MISSION_REQUEST"))
-
-
-def stamp_s(msg) -> float | None:
-    """The message's own vehicle-clock stamp (s), if it has one."""
-    t = getattr(msg, "time_boot_ms", None)
-    if t is not None:
-        return t / 1000.0
-    t = getattr(msg, "time_usec", None)
-    if t is not None and msg.get_type() not in ("SYSTEM_TIME", "PING"):
-        return t / 1e6
-    return None

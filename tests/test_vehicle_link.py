@@ -35,7 +35,7 @@ def _queue_attitudes(port: int, n: int, link: VehicleLink, per_datagram: int = 1
 
 def test_a_poll_with_no_time_left_reads_one_message_and_returns():
     port = free_udp_port()
-    link = VehicleLink(f"udpin:127.0.0.1:{port}")
+    link = VehicleLink(f"udpin:127.0.0.1:{port}", target_system=1)
     try:
         _queue_attitudes(port, 10, link)
         assert link.poll(0.0) == 1           # a setpoint is due now: one message, no more
@@ -49,7 +49,7 @@ def test_a_poll_with_no_time_left_reads_one_message_and_returns():
 
 def test_frames_left_in_a_read_datagram_are_read_without_waiting(monkeypatch):
     port = free_udp_port()
-    link = VehicleLink(f"udpin:127.0.0.1:{port}")
+    link = VehicleLink(f"udpin:127.0.0.1:{port}", target_system=1)
     waits = []
 
     def spy_select(rlist, wlist, xlist, timeout):
@@ -75,7 +75,7 @@ def test_telemetry_read_late_is_timed_by_its_arrival_not_its_reading():
     (and every setpoint indexed by it) fell ~20 vehicle seconds behind at 20x. The
     kernel's arrival stamp keeps the clock right, and the backlog is measured."""
     port = free_udp_port()
-    link = VehicleLink(f"udpin:127.0.0.1:{port}")
+    link = VehicleLink(f"udpin:127.0.0.1:{port}", target_system=1)
     mav = m.MAVLink(None, srcSystem=1, srcComponent=1)
     try:
         assert link.transport._timestamps, "no kernel receive stamps on this platform"

@@ -252,7 +252,7 @@ class Flight:
             before, after = clock.last_reboot
             raise FlightError(f"the vehicle rebooted during {self.phase}: its clock went "
                               f"back from {before:.1f} s to {after:.1f} s since boot; the "
-                              f"flight is over ({self._vehicle_state()})",
+                              f"flight is over (last seen before it: {self._vehicle_state()})",
                               ExitCode.VEHICLE_LOST)
         if self.link.heartbeat_age_s() > self.cfg.heartbeat_timeout_wall_s:
             raise FlightError(f"lost the vehicle: no heartbeat for "

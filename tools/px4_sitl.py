@@ -105,10 +105,10 @@ def runnable_tree(source: Path, cache: Path | None = None) -> Path:
     return tree
 
 
-def ports_free(instance: int) -> bool:
-    """Whether the UDP ports PX4 SITL instance ``instance`` binds, and the companion
-    port it sends to (14540+N), are free on 127.0.0.1 now."""
-    for base in (*_BOUND_PORTS, 14540):
+def ports_free(instance: int, companion: bool = True) -> bool:
+    """Whether the UDP ports PX4 SITL instance ``instance`` binds, and (``companion``)
+    the port it sends its onboard link to (14540+N), are free on 127.0.0.1 now."""
+    for base in (*_BOUND_PORTS, *((14540,) if companion else ())):
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             try:
                 s.bind(("127.0.0.1", base + instance))
@@ -185,9 +185,9 @@ def start_px4(instance: int = 0, speed_factor: float | None = None,
     if source is None:
         raise Px4SitlError("PX4 SITL not found: set MINTIME_PX4_SITL to the px4-sitl "
                            f"folder (looked in {', '.join(map(str, DEFAULT_LOCATIONS))})")
-    if not ports_free(instance):
-        raise Px4SitlError(f"PX4 SITL instance {instance}: its ports (14540+{instance}, "
-                           f"14580+{instance}, 18570+{instance}, ...) are in use on 127.0.0.1")
+    if not ports_free(instance, companion=False):   # a companion may be listening already
+        raise Px4SitlError(f"PX4 SITL instance {instance}: its ports (14580+{instance}, "
+                           f"18570+{instance}, ...) are in use on 127.0.0.1")
     tree = runnable_tree(Path(source))
     workdir = Path(workdir) if workdir is not None else \
         Path(tempfile.mkdtemp(prefix=f"px4-sih-{instance}."))
@@ -227,6 +227,10 @@ def start_px4(instance: int = 0, speed_factor: float | None = None,
                        f"{timeout_s:g} s (console {px4.console}):\n{_tail(px4.console_text())}")
 
 
+def _interrupt(_signum, _frame) -> None:
+    raise KeyboardInterrupt
+
+
 def _tail(text: str, lines: int = 15) -> str:
     return "\n".join(text.splitlines()[-lines:])
 
@@ -252,6 +256,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(f"PX4 SITL instance {px4.instance} (system {px4.system_id}) running: companion "
           f"URL {px4.url}, console {px4.console}; Ctrl-C stops it", flush=True)
+    # PX4 runs in its own session (so that stop() can end its whole group): SIGTERM to
+    # this process must stop it too, not orphan it.
+    signal.signal(signal.SIGTERM, _interrupt)
     try:
         px4.proc.wait()
     except KeyboardInterrupt:

@@ -13,8 +13,11 @@ a cache folder, the ``px4`` binary copied and each ``px4-<module>`` a link to it
 
 Ports, as PX4 SITL plans them for instance N: PX4 sends its onboard (offboard API) link
 to ``127.0.0.1:14540+N`` and listens on ``14580+N``; its GCS link listens on
-``18570+N``; its system id is N+1 (``MAV_SYS_ID``). ``python -m tools.px4_sitl -i N``
-runs one in the foreground for a person.
+``18570+N``; its system id is N+1 (``MAV_SYS_ID``). Above instance 9 every instance
+sends its onboard link to 14549 (PX4's ``px4-rc.mavlink``: "use the same ports for more
+than 10 instances"), so a companion reaches instance N > 9 by sending to it first
+(``udpout:127.0.0.1:14580+N``: PX4 then answers the sender). ``python -m tools.px4_sitl
+-i N`` runs one in the foreground for a person.
 """
 
 from __future__ import annotations
@@ -35,8 +38,9 @@ from pathlib import Path
 
 #: where the firmware is looked for, after ``$MINTIME_PX4_SITL``: beside the checkout
 DEFAULT_LOCATIONS = (Path(__file__).resolve().parents[1].parent / "shared" / "px4-sitl",)
-#: the UDP ports (local) PX4 SITL instance N binds, as offsets from N
-_BOUND_PORTS = (14580, 18570, 14280, 13030, 19450)
+#: the UDP ports (local) PX4 SITL instance N binds, as bases to add N to, and what each is
+_BOUND_PORTS = {14580: "onboard link", 18570: "GCS link", 14280: "payload link",
+                13030: "gimbal link", 19450: "SIH display link"}
 #: PX4's console line once its start-up script has run every module
 READY_LINE = "Startup script returned"
 
@@ -105,16 +109,35 @@ def runnable_tree(source: Path, cache: Path | None = None) -> Path:
     return tree
 
 
-def ports_free(instance: int, companion: bool = True) -> bool:
-    """Whether the UDP ports PX4 SITL instance ``instance`` binds, and (``companion``)
-    the port it sends its onboard link to (14540+N), are free on 127.0.0.1 now."""
-    for base in (*_BOUND_PORTS, *((14540,) if companion else ())):
+def onboard_remote_port(instance: int) -> int:
+    """The port PX4 SITL instance ``instance`` sends its onboard link to: 14540+N, and
+    14549 for every instance above 9 (``px4-rc.mavlink``)."""
+    return 14540 + instance if instance <= 9 else 14549
+
+
+def ports_taken(instance: int, companion: bool = True) -> list[str]:
+    """The UDP ports of PX4 SITL instance ``instance`` in use on 127.0.0.1 now, each
+    named (``"18571 (GCS link, 18570+1)"``): those it binds and (``companion``) the one a
+    companion listens on for it (14540+N; none above 9, where the companion sends first)."""
+    ports = [(base + instance, f"{name}, {base}+{instance}")
+             for base, name in _BOUND_PORTS.items()]
+    if companion and instance <= 9:
+        ports.append((14540 + instance, f"companion link, 14540+{instance}"))
+    taken = []
+    for port, what in ports:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             try:
-                s.bind(("127.0.0.1", base + instance))
+                s.bind(("127.0.0.1", port))
             except OSError:
-                return False
-    return True
+                taken.append(f"{port} ({what})")
+    return taken
+
+
+def ports_free(instance: int, companion: bool = True) -> bool:
+    """Whether the UDP ports PX4 SITL instance ``instance`` binds, and (``companion``)
+    the port a companion listens on for it (14540+N, up to instance 9), are free on
+    127.0.0.1 now."""
+    return not ports_taken(instance, companion)
 
 
 @dataclass
@@ -132,8 +155,11 @@ class Px4Sitl:
 
     @property
     def url(self) -> str:
-        """Where a companion listens for it (PX4's onboard link)."""
-        return f"udpin:127.0.0.1:{14540 + self.instance}"
+        """How a companion reaches its onboard link: listening on 14540+N, or above
+        instance 9 (where every instance sends to 14549) sending to its 14580+N."""
+        if self.instance <= 9:
+            return f"udpin:127.0.0.1:{onboard_remote_port(self.instance)}"
+        return f"udpout:127.0.0.1:{14580 + self.instance}"
 
     @property
     def console(self) -> Path:
@@ -185,9 +211,10 @@ def start_px4(instance: int = 0, speed_factor: float | None = None,
     if source is None:
         raise Px4SitlError("PX4 SITL not found: set MINTIME_PX4_SITL to the px4-sitl "
                            f"folder (looked in {', '.join(map(str, DEFAULT_LOCATIONS))})")
-    if not ports_free(instance, companion=False):   # a companion may be listening already
-        raise Px4SitlError(f"PX4 SITL instance {instance}: its ports (14580+{instance}, "
-                           f"18570+{instance}, ...) are in use on 127.0.0.1")
+    taken = ports_taken(instance, companion=False)   # a companion may be listening already
+    if taken:
+        raise Px4SitlError(f"PX4 SITL instance {instance}: UDP port{'s' * (len(taken) > 1)} "
+                           f"{', '.join(taken)} in use on 127.0.0.1")
     tree = runnable_tree(Path(source))
     workdir = Path(workdir) if workdir is not None else \
         Path(tempfile.mkdtemp(prefix=f"px4-sih-{instance}."))

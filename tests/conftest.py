@@ -29,6 +29,7 @@ from pathlib import Path
 
 import pytest
 from lanes import alone, beside
+from px4 import px4_start  # noqa: F401 - the PX4 SITL fixture (tests/px4.py)
 
 from planner import load_mission, plan_mission
 

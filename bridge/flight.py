@@ -371,6 +371,7 @@ class Flight:
             link.wait_heartbeat(cfg.connect_timeout_wall_s)
             self.event(f"vehicle found on {link.url}: {link.describe_vehicle()}, mode "
                        f"{link.state.mode_name}")
+            self.event(link.load_event_definitions())
             self.phase = "pre-flight checks"
             try:
                 link.command(m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_HOME_POSITION)
@@ -612,10 +613,13 @@ class Flight:
                 t_plan = now - t0
                 if now > reference.end_s:
                     break
-                if t_plan >= k * period:
+                # one expression for "due" here and in the wait below: two that round
+                # differently left a wait of 0 with nothing due, which in lockstep (where
+                # only a wait moves the vehicle's clock) never ended
+                if now >= t0 + k * period:
                     sample = reference.sample_at(now)
                     self._send(sample, now)
-                    k = int(t_plan / period) + 1
+                    k = max(k + 1, int(t_plan / period) + 1)
                     pos = link.state.pos_ned_m
                     if pos is not None:
                         ref = sample.pos_ned_m

@@ -10,7 +10,8 @@ Channels (JSON encoding, JSON-schema schemas):
   what Foxglove's 3D panel shows, in frame ``ned``;
 - ``/plan/trajectory`` (the stored plan, ``mintime.trajectory`` JSON), ``/plan/execution``
   (the plan's start on the vehicle clock and its N/E offset), ``/plan/mission``
-  (the mission file's text), ``/bridge/events`` (``foxglove.Log``).
+  (the mission file's text), ``/bridge/events`` (``foxglove.Log``), ``/vehicle/events``
+  (``foxglove.Log``: PX4's EVENT messages as text, ``bridge.px4_events``).
 
 Times: ``log_time`` is when the bridge received (or sent) the message, wall clock in ns
 since the Unix epoch; ``publish_time`` is the vehicle-clock time (ns since its boot) the
@@ -41,6 +42,8 @@ from bridge.schemas import FOXGLOVE, foxglove_time, mavlink_json, mavlink_schema
 #: a record's payload: its bytes, or a function of its publish time (ns) giving them
 Payload = bytes | Callable[[int], bytes]
 LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
+#: MAVLink severities / event log levels (0 emergency .. 7 debug) as foxglove.Log levels
+_FOXGLOVE_LEVEL_OF_MAVLINK = {0: 5, 1: 5, 2: 5, 3: 4, 4: 3, 5: 2, 6: 2, 7: 1}
 
 
 class FlightLog:
@@ -157,6 +160,15 @@ class FlightLog:
         self._stamped("/bridge/events", "foxglove.Log",
                       lambda ns: {"timestamp": foxglove_time(ns), "level": LEVELS.get(level, 2),
                                   "message": text, "name": "bridge", "file": "", "line": 0},
+                      log_ns, publish_ns)
+
+    def vehicle_event(self, level: int, text: str, log_ns: int, publish_ns: int | None) -> None:
+        """What the vehicle said (a PX4 EVENT decoded; ``level``: its MAVLink log level,
+        0 emergency .. 7 debug) on ``/vehicle/events``."""
+        self._stamped("/vehicle/events", "foxglove.Log",
+                      lambda ns: {"timestamp": foxglove_time(ns),
+                                  "level": _FOXGLOVE_LEVEL_OF_MAVLINK.get(level, 2),
+                                  "message": text, "name": "vehicle", "file": "", "line": 0},
                       log_ns, publish_ns)
 
     def _stamped(self, topic: str, schema: str, build: Callable[[int], dict], log_ns: int,

@@ -48,8 +48,11 @@ import pymavlink
 
 #: what ``plan_ids_dialect`` patches pymavlink's common.xml with
 PATCH_XML = Path(__file__).with_name("plan_ids.xml")
+#: what it adds to it: the events and component-metadata messages (the companion's side
+#: only: it reads PX4's EVENTs, ``bridge.px4_events``; the vehicle sends none)
+ADDED_XML = Path(__file__).with_name("px4_events.xml")
 #: part of the cache key: bump it when the way the dialect is made changes
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 DIALECT_NAME = "mintime_common"
 
 
@@ -67,14 +70,16 @@ def _fields(message: ET.Element) -> list[tuple[str, str | None, str | None]]:
             if el.tag in ("field", "extensions")]
 
 
-def patched_common_xml(base_dir: Path, patch_xml: Path) -> bytes:
+def patched_common_xml(base_dir: Path, patch_xml: Path, added_xml: Path | None = None) -> bytes:
     """``base_dir/common.xml`` with each message of ``patch_xml`` in place of its namesake,
-    and its ``<include>`` made absolute (so that mavgen finds ``standard.xml`` from
-    anywhere). DialectError if a patched message does not extend its base message with
-    extension fields only (the condition for an unchanged CRC_EXTRA and wire layout)."""
+    the messages of ``added_xml`` added, and its ``<include>`` made absolute (so that
+    mavgen finds ``standard.xml`` from anywhere). DialectError if a patched message does
+    not extend its base message with extension fields only (the condition for an
+    unchanged CRC_EXTRA and wire layout), or an added one has the name or id of one there."""
     try:
         tree = ET.parse(base_dir / "common.xml")
         patch = ET.parse(patch_xml).getroot()
+        extra = ET.parse(added_xml).getroot() if added_xml is not None else None
     except (OSError, ET.ParseError) as exc:
         raise DialectError(f"cannot read the dialect's XML: {exc}") from exc
     root = tree.getroot()
@@ -95,15 +100,21 @@ def patched_common_xml(base_dir: Path, patch_xml: Path) -> bytes:
             raise DialectError(f"{patch_xml.name}: {name} must keep the base message's id and "
                                "fields and add extension fields only")
         messages[i] = new
+    ids = {msg.get("id") for msg in messages}
+    for new in [] if extra is None else extra.iter("message"):
+        if new.get("name") in by_name or new.get("id") in ids:
+            raise DialectError(f"{added_xml.name}: {new.get('name')} (id {new.get('id')}) "
+                               "is in common.xml already")
+        messages.append(new)
     return ET.tostring(root, encoding="utf-8", xml_declaration=True)
 
 
-def _cache_key(base_dir: Path, patch_xml: Path) -> str:
+def _cache_key(base_dir: Path, *patches: Path) -> str:
     """A hash of every input, read as bytes: what a process that finds the dialect in
     the cache pays (not parsing common.xml, which only generating needs)."""
     h = hashlib.sha256()
     h.update(f"{GENERATOR_VERSION} {getattr(pymavlink, '__version__', '?')}\n".encode())
-    for path in (base_dir / "common.xml", patch_xml,
+    for path in (base_dir / "common.xml", *patches,
                  base_dir / "standard.xml", base_dir / "minimal.xml"):  # and its includes
         if path.exists():
             h.update(path.read_bytes())
@@ -152,7 +163,7 @@ def _generate(xml: bytes, out_dir: Path, final_py: Path) -> None:
 def generated_dialect_path() -> Path:
     """The generated dialect's ``.py`` in the cache, generated first if it is not there."""
     base_dir = base_xml_dir()
-    name = f"{DIALECT_NAME}_{_cache_key(base_dir, PATCH_XML)}.py"
+    name = f"{DIALECT_NAME}_{_cache_key(base_dir, PATCH_XML, ADDED_XML)}.py"
     xml = None
     errors = []
     for cache in cache_dirs():
@@ -167,7 +178,7 @@ def generated_dialect_path() -> Path:
             continue
         try:
             if xml is None:
-                xml = patched_common_xml(base_dir, PATCH_XML)
+                xml = patched_common_xml(base_dir, PATCH_XML, ADDED_XML)
             _generate(xml, tmp, final_py)
         except OSError as exc:
             errors.append(f"{cache}: {exc}")

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as m
 
 from bridge.flight_log import FlightLog
+from bridge.px4_events import EventDecoder, fetch_definitions
 from bridge.px4_modes import mode_name
 from bridge.stamps import clock_stamp_s, sample_stamp_s
 from bridge.transport import PymavlinkTransport, Transport
@@ -74,6 +75,9 @@ class VehicleState:
     mission_state: int | None = None
     mission_id: int | None = None
     fence_id: int | None = None
+    #: COMPONENT_METADATA's URI of the general metadata file (``bridge.px4_events``)
+    component_metadata: str | None = None
+    #: what the vehicle said: STATUSTEXT, and EVENTs decoded (wall s, severity, text)
     statustexts: deque = field(default_factory=lambda: deque(maxlen=50))
 
     @property
@@ -145,6 +149,13 @@ class VehicleLink:
         self.max_clock_lead_s = 0.0
         #: mission-protocol messages addressed to us, for ``bridge.mission_transfer``
         self.mission_inbox: deque = deque(maxlen=1000)
+        #: MAVLink FTP replies addressed to us while a transfer waits for them
+        #: (``bridge.px4_events``); None otherwise
+        self.ftp_inbox: deque | None = None
+        #: PX4's EVENTs to text (``bridge.px4_events``: with the vehicle's definitions
+        #: once ``load_event_definitions`` has read them)
+        self.events = EventDecoder()
+        self._event_seq: int | None = None
 
     # -- time ---------------------------------------------------------------------------
 
@@ -345,8 +356,40 @@ class VehicleLink:
             st.fence_id = getattr(msg, "fence_id", None)
         elif kind in _MISSION_TRANSFER:
             self.mission_inbox.append(msg)
+        elif kind == "EVENT":
+            self._event(msg, wall)
+        elif kind == "COMPONENT_METADATA":
+            uri = msg.uri if isinstance(msg.uri, str) else msg.uri.decode("ascii", "replace")
+            st.component_metadata = uri.rstrip("\x00")
+        elif kind == "FILE_TRANSFER_PROTOCOL" and self.ftp_inbox is not None:
+            self.ftp_inbox.append(msg)
         elif kind == "TIMESYNC" and msg.tc1 != 0 and msg.ts1 == self._timesync_sent_ns:
             self.rtt_s = self.monotonic() - msg.ts1 / 1e9
+
+    def _event(self, msg, wall: float) -> None:
+        """A PX4 EVENT for everyone or for us: its text beside the STATUSTEXTs, and in
+        the log's ``/vehicle/events``."""
+        if msg.destination_system not in (0, self.transport.mav.srcSystem) or \
+                msg.sequence == self._event_seq:
+            return   # another's, or sent again
+        self._event_seq = msg.sequence
+        level, text = self.events.decode(msg)
+        if level >= 8:
+            return   # "protocol" and "disabled": the events protocol's own, not for people
+        self.state.statustexts.append((wall, level, text))
+        if self.log is not None:
+            self.log.vehicle_event(level, text, self.time_ns(), int(msg.event_time_boot_ms * 1e6))
+
+    def load_event_definitions(self) -> str:
+        """Read the vehicle's event definitions (``bridge.px4_events``), so that its EVENTs
+        are read as text from now on; a line saying what came of it."""
+        definitions, how = fetch_definitions(self)
+        if definitions is not None:
+            try:
+                self.events = EventDecoder(definitions)
+            except Exception as exc:  # noqa: BLE001 - libevents raises on bad definitions
+                return f"the vehicle's event definitions could not be used: {exc!r}"
+        return how
 
     def _log_derived(self, msg, arrival: float) -> None:
         kind = msg.get_type()
@@ -480,15 +523,24 @@ class VehicleLink:
                         if ack.result == m.MAV_RESULT_IN_PROGRESS:
                             deadline = self.monotonic() + timeout_s
                             continue
-                        return ack.result, self._reason_since(sent_at)
+                        refused = ack.result != m.MAV_RESULT_ACCEPTED
+                        return ack.result, self._reason_since(sent_at,
+                                                              0.3 if refused else 0.0)
         raise LinkError(f"command {command} not acknowledged after {attempts} tries")
 
-    def _reason_since(self, since_wall: float) -> str:
-        # The vehicle's STATUSTEXT explaining a refusal arrives with the ACK.
-        self.poll(0.0)
-        texts = [t for wall, sev, t in self.state.statustexts if wall >= since_wall - 0.05
-                 and sev <= m.MAV_SEVERITY_WARNING]
-        return "; ".join(texts)
+    def _reason_since(self, since_wall: float, wait_s: float = 0.0) -> str:
+        """What the vehicle said (STATUSTEXT or EVENT, warning or worse) since
+        ``since_wall``, waiting up to ``wait_s`` for it: the reason of a refusal comes
+        with its ACK or just after."""
+        deadline = self.monotonic() + wait_s
+        while True:
+            self.poll(0.0)
+            texts = [t for wall, sev, t in self.state.statustexts if wall >= since_wall - 0.05
+                     and sev <= m.MAV_SEVERITY_WARNING]
+            left = deadline - self.monotonic()
+            if texts or left <= 0:
+                return "; ".join(dict.fromkeys(texts))
+            self.poll(min(left, 0.02))
 
     def close(self) -> None:
         self.transport.close()

@@ -46,7 +46,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "PX4's offboard API port; udpout:127.0.0.1:14580 also works)")
     parser.add_argument("--instance", type=int,
                         help="PX4 SITL instance N: shorthand for udpin:127.0.0.1:14540+N "
-                             "(its autopilot is system N+1, found on the link)")
+                             "(above 9, where PX4 SITL sends every instance to 14549: "
+                             "udpout:127.0.0.1:14580+N); its autopilot is system N+1, "
+                             "found on the link")
     parser.add_argument("--system-id", type=int, default=None, metavar="ID",
                         help="fly the autopilot of this MAVLink system (default: the first "
                              "autopilot heard on the link, as MAVSDK does)")
@@ -162,6 +164,17 @@ def vehicle_plan_preparer(args: argparse.Namespace, progress):
     return prepare
 
 
+def instance_url(instance: int) -> str:
+    """The companion's URL of PX4 SITL instance ``instance``, as PX4 SITL plans its ports
+    (``px4-rc.mavlink``): it sends its onboard link to 14540+N, but every instance above
+    9 to 14549, so those are reached by sending to them first (14580+N: PX4 answers the
+    sender)."""
+    if not 0 <= instance <= 99:
+        raise ValueError(f"--instance must be in 0..99, got {instance}")
+    return f"udpin:127.0.0.1:{14540 + instance}" if instance <= 9 else \
+        f"udpout:127.0.0.1:{14580 + instance}"
+
+
 def parse_key(text: str | None) -> bytes | None:
     if not text:
         return None
@@ -223,7 +236,11 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"mintime fly: error: {exc}", file=sys.stderr)
         return 2
-    url = f"udpin:127.0.0.1:{14540 + args.instance}" if args.instance is not None else args.url
+    try:
+        url = instance_url(args.instance) if args.instance is not None else args.url
+    except ValueError as exc:
+        print(f"mintime fly: error: {exc}", file=sys.stderr)
+        return 2
     prepare = None
     traj, name, source, text = None, "vehicle_mission", "", ""
     try:

@@ -534,7 +534,8 @@ class Flight:
             short.append(f"the vehicle's clock runs at {rate:.1f}x of {announced:g}x")
         for fig in (mon.timing, mon.backlog):
             if fig.worst > fig.warn:
-                short.append(f"{fig.name} {fig.worst:.3f} s (vehicle) already")
+                short.append(f"{fig.name} {fig.worst:.3f} s (vehicle) already"
+                             + (f": {fig.worst_detail}" if fig.worst_detail else ""))
         pace = (f"bridge {100 * bridge_load:.0f} % of a core"
                 + (f", vehicle {100 * vehicle_load:.0f} % busy" if vehicle_load is not None
                    else "") + (f", vehicle clock {rate:.1f}x" if rate is not None else ""))

@@ -18,8 +18,9 @@ complete"). The monitor watches, in vehicle seconds and metres:
 - **backlog**: how long telemetry waited in the bridge between its arrival (the
   kernel's stamp) and its handling, times the clock rate: how old the state is that
   the bridge acts on (a bridge short of CPU; left to grow, the socket overflows);
-- **vehicle**: the vehicle's clock rate against the speed-up it announced
-  (``SIM_SPEED_FACTOR``) and its own load (SYS_STATUS.load). These only warn: the
+- **vehicle**: the vehicle's clock rate against the speed-up it announced (a PX4
+  SITL's speed factor, ``bridge.flight.sitl_speed_factor``) and its own load
+  (SYS_STATUS.load). These only warn: the
   bridge follows the vehicle's clock, so a vehicle slower than announced flies the
   plan correctly, only slower; what such a vehicle breaks shows up as timing.
 
@@ -116,6 +117,7 @@ class _Figure:
     abort: float
     worst: float = 0.0
     worst_at_s: float | None = None
+    worst_detail: str = ""          # what made the worst value (a late setpoint, ...)
     warnings: int = 0
     over_since_s: float | None = None
     over_since_wall: float | None = None
@@ -128,7 +130,7 @@ class _Figure:
 
     def sample(self, value: float, t_s: float, wall_s: float, detail: str = "") -> None:
         if value > self.worst:
-            self.worst, self.worst_at_s = value, t_s
+            self.worst, self.worst_at_s, self.worst_detail = value, t_s, detail
         if value > self.warn and value > self._pending:
             self._pending, self._pending_detail = value, detail
         over = value > self.abort
@@ -175,7 +177,8 @@ class FlightMonitor:
     limits: MonitorLimits = field(default_factory=MonitorLimits)
     #: the plan's top speed (m/s), from which the timing thresholds are derived
     plan_speed_m_s: float = 1.0
-    #: the speed-up the vehicle announced (``SIM_SPEED_FACTOR``), None for a real one
+    #: the speed-up the vehicle announced (``bridge.flight.sitl_speed_factor``), None
+    #: when it says none
     announced_speedup: float | None = None
     #: the wall clock (monotonic s): ``time.monotonic``, or a test's own
     wall: Callable[[], float] = time.monotonic

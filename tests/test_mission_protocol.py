@@ -283,7 +283,7 @@ def test_zero_items_clears_and_capacity_and_types_are_enforced(bench):
     for mtype, count, result in ((MISSION, 10_000, m.MAV_MISSION_NO_SPACE),
                                  (MISSION, mp.MAX_MISSION_ITEMS + 1, m.MAV_MISSION_NO_SPACE),
                                  (FENCE, mp.MAX_FENCE_ITEMS + 1, m.MAV_MISSION_NO_SPACE),
-                                 (RALLY, 3, m.MAV_MISSION_UNSUPPORTED),
+                                 (RALLY, mp.MAX_RALLY_ITEMS + 1, m.MAV_MISSION_NO_SPACE),
                                  (7, 3, m.MAV_MISSION_UNSUPPORTED)):
         gcs.send(m.MAVLink_mission_count_message(1, 1, count, mtype))
         ack = gcs.wait("MISSION_ACK")
@@ -453,7 +453,7 @@ def test_a_request_for_an_item_that_does_not_exist(bench):
     gcs.send(m.MAVLink_mission_request_int_message(1, 1, 2, MISSION))
     ack = gcs.wait("MISSION_ACK")
     assert (ack.type, ack.mission_type) == (m.MAV_MISSION_INVALID_SEQUENCE, MISSION)
-    gcs.send(m.MAVLink_mission_request_list_message(1, 1, RALLY))
+    gcs.send(m.MAVLink_mission_request_list_message(1, 1, 7))   # no such mission type
     assert gcs.wait("MISSION_ACK").type == m.MAV_MISSION_UNSUPPORTED
     gcs.send(m.MAVLink_mission_request_message(1, 1, 1, MISSION))   # float request: _INT item
     assert same_item(gcs.wait("MISSION_ITEM_INT"), plan_a()[1])
@@ -513,6 +513,41 @@ def test_a_bad_fence_is_refused_and_the_old_fence_stays(bench, items, result):
     assert bench.vehicle.fence == old and bench.vehicle.fence_id == old_id
 
 
+# -- rally points ------------------------------------------------------------------------
+
+def rally_items():
+    return [item(0, m.MAV_CMD_NAV_RALLY_POINT, 47.3986, 8.5456, 15.0, mission_type=RALLY),
+            item(1, m.MAV_CMD_NAV_RALLY_POINT, 47.3977, 8.5469, 20.0, mission_type=RALLY)]
+
+
+def test_rally_points_are_stored_downloaded_and_reported_as_px4_does(bench):
+    """PX4 accepts a RALLY plan (mission_type 2), returns it on download, and streams its
+    id in MISSION_CURRENT.rally_points_id (recorded: tests/data/px4_onboard_stream.json)."""
+    gcs = bench.client()
+    upload(gcs, plan_a())
+    mission = bench.vehicle.mission
+    ack = upload(gcs, rally_items(), RALLY)
+    assert (ack.type, ack.mission_type) == (m.MAV_MISSION_ACCEPTED, RALLY)
+    assert ack.opaque_id != 0
+    assert bench.vehicle.mission == mission   # the mission is untouched
+    count, items = download(gcs, RALLY)
+    assert (count.count, count.mission_type, count.opaque_id) == (2, RALLY, ack.opaque_id)
+    assert all(same_item(got, sent) for got, sent in zip(items, rally_items(), strict=True))
+    assert [it.mission_type for it in items] == [RALLY, RALLY]
+    gcs.inbox.clear()
+    cur = gcs.wait("MISSION_CURRENT", 1.5)
+    assert cur.rally_points_id == ack.opaque_id and cur.mission_id == bench.vehicle.mission_id
+    assert cur.mission_mode == 2   # not in Mission mode ("suspended"), as PX4 reports it
+    # A waypoint is not a rally point; nor is a rally point without a position.
+    bad = rally_items()
+    bad[1] = item(1, m.MAV_CMD_NAV_WAYPOINT, 47.3977, 8.5469, 20.0, mission_type=RALLY)
+    assert upload(gcs, bad, RALLY).type == m.MAV_MISSION_UNSUPPORTED
+    assert download(gcs, RALLY)[0].opaque_id == ack.opaque_id   # the old points stay
+    assert upload(gcs, [], RALLY).type == m.MAV_MISSION_ACCEPTED
+    gcs.inbox.clear()
+    assert gcs.wait("MISSION_CURRENT", 1.5).rally_points_id == 0
+
+
 # -- clear, current, progress -------------------------------------------------------------
 
 def test_clear_all_per_type_and_for_all(bench):
@@ -529,7 +564,16 @@ def test_clear_all_per_type_and_for_all(bench):
     assert (ack.type, ack.mission_type) == (m.MAV_MISSION_ACCEPTED, m.MAV_MISSION_TYPE_ALL)
     assert bench.vehicle.mission == () and bench.vehicle.fence == FenceAreas()
     assert (bench.vehicle.mission_id, bench.vehicle.fence_id) == (0, 0)
+    upload(gcs, rally_items(), RALLY)
     gcs.send(m.MAVLink_mission_clear_all_message(1, 1, RALLY))
+    ack = gcs.wait("MISSION_ACK")
+    assert (ack.type, ack.mission_type) == (m.MAV_MISSION_ACCEPTED, RALLY)
+    assert bench.server.missions.plans[RALLY].items == ()
+    upload(gcs, rally_items(), RALLY)
+    gcs.send(m.MAVLink_mission_clear_all_message(1, 1, m.MAV_MISSION_TYPE_ALL))
+    assert gcs.wait("MISSION_ACK").type == m.MAV_MISSION_ACCEPTED
+    assert download(gcs, RALLY)[0].count == 0
+    gcs.send(m.MAVLink_mission_clear_all_message(1, 1, 7))
     assert gcs.wait("MISSION_ACK").type == m.MAV_MISSION_UNSUPPORTED
 
 

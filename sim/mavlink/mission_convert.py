@@ -21,6 +21,9 @@ the items this vehicle flies:
 - FENCE: ``NAV_FENCE_POLYGON_VERTEX_INCLUSION/EXCLUSION`` (5001/5002, param1 = vertex
   count, at least 3), ``NAV_FENCE_CIRCLE_INCLUSION/EXCLUSION`` (5003/5004, param1 = radius
   m), ``NAV_FENCE_RETURN_POINT`` (5000, kept for download, not used), in global frames.
+- RALLY: ``NAV_RALLY_POINT`` (5100) with a position, in global frames: kept for download
+  (``check_rally_item``), not flown to (PX4 stores any item it can parse in a rally
+  plan; this vehicle takes rally points only).
 
 Anything else: ``MAV_MISSION_UNSUPPORTED`` (command) or ``MAV_MISSION_UNSUPPORTED_FRAME``.
 Unused parameters may be NaN (MAVSDK and QGC send NaN for "default"). A latitude or
@@ -258,6 +261,22 @@ def check_fence_item(item: WireItem) -> None:
                             f"item {item.seq}: circle radius {r:g} invalid")
 
 
+def check_rally_item(item: WireItem) -> None:
+    """ItemError if a RALLY item is refused (command, frame, position)."""
+    if item.command != m.MAV_CMD_NAV_RALLY_POINT:
+        raise ItemError(m.MAV_MISSION_UNSUPPORTED,
+                        f"item {item.seq}: command {item.command} is not a rally point")
+    if item.frame not in INT_FRAME:
+        raise ItemError(m.MAV_MISSION_UNSUPPORTED_FRAME,
+                        f"item {item.seq}: frame {item.frame} not supported")
+    if _lat_lon_deg(item) is None:
+        raise ItemError(m.MAV_MISSION_INVALID_PARAM5_X, f"item {item.seq}: rally point needs "
+                        "a position")
+    if not math.isfinite(item.z):
+        raise ItemError(m.MAV_MISSION_INVALID_PARAM7,
+                        f"item {item.seq}: altitude {item.z:g} invalid")
+
+
 def fence_areas(items: Sequence[WireItem], home: Home) -> FenceAreas:
     """The fence areas of a complete FENCE upload (items already checked), in local NED
     around ``home``. A polygon is ``param1`` consecutive vertex items of one command;
@@ -286,9 +305,9 @@ def fence_areas(items: Sequence[WireItem], home: Home) -> FenceAreas:
 
 def plan_id(items: Sequence[WireItem]) -> int:
     """The plan's opaque id (MISSION_ACK / MISSION_COUNT ``opaque_id``, MISSION_CURRENT
-    ``mission_id``/``fence_id``): a CRC-32 of its items, as PX4 computes one, so that it
-    changes whenever the plan does and repeats when the same plan is uploaded again
-    (lockstep flights stay deterministic). 0 for no plan, never 0 for a plan."""
+    ``mission_id``/``fence_id``/``rally_points_id``): a CRC-32 of its items, as PX4
+    computes one, so that it changes whenever the plan does and repeats when the same plan
+    is uploaded again (lockstep flights stay deterministic). 0 for no plan, never 0 for a plan."""
     crc = 0
     for it in items:
         crc = zlib.crc32(_CRC_ITEM.pack(it.command, download_frame(it.frame), it.autocontinue,

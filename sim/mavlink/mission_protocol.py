@@ -1,8 +1,8 @@
-"""The MAVLink mission protocol on the vehicle: mission and fence upload, download, clear,
-current item and progress (https://mavlink.io/en/services/mission.html), as PX4's
-``mavlink_mission.cpp`` answers it.
+"""The MAVLink mission protocol on the vehicle: mission, fence and rally-point upload,
+download, clear, current item and progress (https://mavlink.io/en/services/mission.html),
+as PX4's ``mavlink_mission.cpp`` answers it.
 
-Upload (GCS → vehicle), for ``mission_type`` MISSION (0) and FENCE (1)::
+Upload (GCS → vehicle), for ``mission_type`` MISSION (0), FENCE (1) and RALLY (2)::
 
     MISSION_COUNT(n) → MISSION_REQUEST_INT(0) → MISSION_ITEM_INT(0) → ... → MISSION_ACK
 
@@ -25,8 +25,12 @@ an unchanged plan is not reloaded). Until then, and after any failure, the old p
   (``handle_mission_count``: "Request from another partner while receiving"), not
   MAV_MISSION_DENIED. The same client repeating its MISSION_COUNT before item 0 arrived
   restarts the upload (its first request was lost); later, it gets MAV_MISSION_ERROR.
-- More than ``MAX_ITEMS`` items (2000 mission, 256 fence): MAV_MISSION_NO_SPACE. A count
-  of 0 clears the plan (accepted). RALLY and any other type: MAV_MISSION_UNSUPPORTED.
+- More than ``MAX_ITEMS`` items (2000 mission; 64 fence and 32 rally points, PX4 SITL's
+  limits, measured: ``docs/px4-wire.md``): MAV_MISSION_NO_SPACE. A count of 0 clears the
+  plan (accepted). Any other type: MAV_MISSION_UNSUPPORTED.
+- RALLY points (``NAV_RALLY_POINT`` items in a global frame) are stored, downloaded and
+  cleared as PX4 does, and their id goes in MISSION_CURRENT's ``rally_points_id``; the
+  vehicle does not fly to them (its RTL returns home).
 - The last item sent again after the final ACK (the ACK was lost) gets the ACK again.
 
 Download (vehicle → GCS): MISSION_REQUEST_LIST → MISSION_COUNT (with ``opaque_id``) →
@@ -36,7 +40,7 @@ any order and several may be in flight (MAVProxy asks for up to 5 at once), from
 plan as it was at the client's MISSION_REQUEST_LIST. A request for a seq that does not
 exist: MAV_MISSION_INVALID_SEQUENCE.
 
-MISSION_CLEAR_ALL clears one type (MAV_MISSION_TYPE_ALL, 255: mission and fence);
+MISSION_CLEAR_ALL clears one type (MAV_MISSION_TYPE_ALL, 255: all three);
 MISSION_SET_CURRENT goes to ``Vehicle.set_mission_current`` and is answered by a
 MISSION_CURRENT on every link (a STATUSTEXT if refused). MISSION_CURRENT (``seq``,
 ``total``, ``mission_state`` and MAVLink 2's ``mission_id``, ``fence_id``,
@@ -54,17 +58,19 @@ from pymavlink.dialects.v20 import common as m
 from sim.mavlink import mission_convert as conv
 from sim.mavlink.dialect import plan_ids_dialect
 from sim.mavlink.link import MavlinkLink
-from sim.mavlink.mission_convert import FENCE, MISSION, ItemError, WireItem
+from sim.mavlink.mission_convert import FENCE, MISSION, RALLY, ItemError, WireItem
 from sim.mission_items import FenceAreas, NavItem
+from sim.modes import FlightMode
 
 MAX_MISSION_ITEMS = 2000
-MAX_FENCE_ITEMS = 256
-MAX_ITEMS = {MISSION: MAX_MISSION_ITEMS, FENCE: MAX_FENCE_ITEMS}
+MAX_FENCE_ITEMS = 64      # PX4's DM_KEY_FENCE_POINTS_MAX
+MAX_RALLY_ITEMS = 32      # PX4's DM_KEY_SAFE_POINTS_MAX
+MAX_ITEMS = {MISSION: MAX_MISSION_ITEMS, FENCE: MAX_FENCE_ITEMS, RALLY: MAX_RALLY_ITEMS}
 ITEM_TIMEOUT_S = 0.25   # vehicle s before an item is requested again (the spec's default)
 MAX_RETRIES = 5         # requests again before the vehicle gives up (the spec's default)
 MAX_DOWNLOADS = 16      # clients whose download snapshot is kept at once
 UINT16_MAX = 65535      # MISSION_CURRENT.total with no mission (the spec, as PX4)
-NAMES = {MISSION: "mission", FENCE: "fence"}
+NAMES = {MISSION: "mission", FENCE: "fence", RALLY: "rally points"}
 
 #: the mission protocol's messages, by id (the server hands them to ``handle``)
 MESSAGE_IDS = (m.MAVLINK_MSG_ID_MISSION_COUNT, m.MAVLINK_MSG_ID_MISSION_ITEM_INT,
@@ -104,7 +110,7 @@ class MissionProtocol:
     def __init__(self, server) -> None:
         self.server = server
         self.dialect = plan_ids_dialect()
-        self.plans = {MISSION: StoredPlan(), FENCE: StoredPlan()}
+        self.plans = {MISSION: StoredPlan(), FENCE: StoredPlan(), RALLY: StoredPlan()}
         self.upload: Upload | None = None
         self.reached_sent = 0   # entries of vehicle.reached already announced
         self._downloads: dict[tuple, tuple[WireItem, ...]] = {}
@@ -150,12 +156,14 @@ class MissionProtocol:
             self.reached_sent += 1
 
     def mission_current(self):
-        """MISSION_CURRENT now, with the plan ids (MAVLink 2 extension fields)."""
+        """MISSION_CURRENT now, with the plan ids (MAVLink 2 extension fields) and, as PX4,
+        ``mission_mode`` 1 in Mission mode, 2 (suspended) otherwise."""
         v = self.server.sim.vehicle
         total = len(self.plans[MISSION].items)
         return self.dialect.MAVLink_mission_current_message(
-            v.mission_seq, total if total else UINT16_MAX, int(v.mission_state), 0,
-            v.mission_id, v.fence_id, 0)
+            v.mission_seq, total if total else UINT16_MAX, int(v.mission_state),
+            1 if v.status.mode is FlightMode.MISSION else 2, v.mission_id, v.fence_id,
+            self.plans[RALLY].plan_id)
 
     # -- sending ------------------------------------------------------------------------
 
@@ -230,8 +238,10 @@ class MissionProtocol:
             item = conv.wire_item(msg)
             if mtype == MISSION:
                 nav = conv.nav_item(item, self.server.home)
-            else:
+            elif mtype == FENCE:
                 conv.check_fence_item(item)
+            else:
+                conv.check_rally_item(item)
         except ItemError as exc:
             self._end_upload(exc.result, exc.reason)
             return
@@ -260,7 +270,7 @@ class MissionProtocol:
             try:
                 if fence is not None:
                     vehicle.load_fence(fence, new_id)
-                else:
+                elif up.mission_type == MISSION:
                     vehicle.load_mission(tuple(up.nav), new_id)
                     current = [it.seq for it in items if it.current]
                     if current and current[0] != vehicle.mission_seq:
@@ -323,7 +333,8 @@ class MissionProtocol:
             self._ack(partner, m.MAV_MISSION_INVALID_SEQUENCE, mtype)
             return
         it = items[msg.seq]
-        current = int(mtype == MISSION and it.seq == self.server.sim.vehicle.mission_seq)
+        # PX4 marks the item whose seq is the mission's current one, in any plan type.
+        current = int(it.seq == self.server.sim.vehicle.mission_seq)
         link.send(m.MAVLink_mission_item_int_message(
             partner[1], partner[2], it.seq, conv.download_frame(it.frame), it.command, current,
             it.autocontinue, it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z,
@@ -347,7 +358,7 @@ class MissionProtocol:
         vehicle = self.server.sim.vehicle
         if mtype == MISSION:
             vehicle.load_mission((), 0)
-        else:
+        elif mtype == FENCE:
             vehicle.load_fence(FenceAreas(), 0)
         self._broadcast_current()
 
@@ -361,7 +372,7 @@ class MissionProtocol:
             self._ack(partner, m.MAV_MISSION_ERROR, mtype)
             self._refuse("mission clear refused: upload in progress")
             return
-        for t in (MISSION, FENCE) if mtype == conv.ALL else (mtype,):
+        for t in (MISSION, FENCE, RALLY) if mtype == conv.ALL else (mtype,):
             self._clear(t)
         self._ack(partner, m.MAV_MISSION_ACCEPTED, mtype)
 

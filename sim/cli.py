@@ -31,8 +31,8 @@ def param_arg(text: str) -> tuple[str, float]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--instance", "-i", type=int, default=0,
-                        help="PX4 SITL instance N: API link 14580+N -> 14540+N, GCS link "
-                             "18570+N -> 14550 (default 0)")
+                        help="PX4 SITL instance N: system id N+1, API link 14580+N -> "
+                             "14540+N, GCS link 18570+N -> 14550 (default 0)")
     parser.add_argument("--speedup", type=float, default=1.0,
                         help="simulated seconds per wall second (default 1 = real time)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -105,7 +105,8 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, _terminate)
     links = ", ".join(f"{lk.name.upper()} 127.0.0.1:{lk.port} -> {lk.remote[1]}"
                       for lk in server.links)
-    print(f"mintime sim: instance {args.instance}, {links}, speedup {args.speedup:g}x, "
+    print(f"mintime sim: instance {args.instance} (system {server.system_id}), {links}, "
+          f"speedup {args.speedup:g}x, "
           f"seed {args.seed}, profile {args.profile}, airframe {args.airframe}, "
           f"signing {'on' if key else 'off'}"
           + "".join(f", {name}={value:g}" for name, value in args.param), flush=True)

@@ -10,8 +10,9 @@ turn allows. This module does the same with a simpler, cheaper reference:
 - **Reference.** A point (position, velocity) integrated at every control tick: its
   velocity is steered toward a *desired* velocity — along the leg at the speed profile
   below, plus a pull back onto the leg's line (``_CROSS_TRACK_GAIN``) — with the change
-  limited to ``MPC_ACC_HOR`` (m/s², in norm). Horizontal speed ≤ the cruise speed,
-  climb ≤ ``MPC_Z_VEL_MAX_UP``, descent ≤ ``MPC_Z_VEL_MAX_DN``. The setpoint the
+  limited to ``MPC_ACC_HOR`` (m/s², in norm). Horizontal speed ≤ the cruise speed
+  (itself ≤ ``MPC_XY_VEL_MAX``, as PX4 caps it), climb ≤ ``MPC_Z_VEL_MAX_UP``,
+  descent ≤ ``MPC_Z_VEL_MAX_DN``. The setpoint the
   autopilot tracks is that point: position + velocity and acceleration feed-forward +
   yaw. PX4's generator is jerk-limited (``MPC_JERK_AUTO``); this one is not.
 - **Speed profile.** v = min(cruise, √(v_end² + 2·a·d)) with d the distance left to
@@ -256,7 +257,8 @@ class Navigator:
 
     def _cruise(self) -> float:
         c = self.cruise_override_m_s
-        return c if c is not None else self.vehicle.params.MPC_XY_CRUISE
+        p = self.vehicle.params
+        return min(c if c is not None else p.MPC_XY_CRUISE, p.MPC_XY_VEL_MAX)
 
     def _accept_radius(self, item: NavItem) -> float:
         return item.acceptance_m if item.acceptance_m > 0.0 else self.vehicle.params.NAV_ACC_RAD
@@ -416,7 +418,7 @@ class Navigator:
         p, home = self.vehicle.params, self._home
         rn, re, _ = self._r
         self._leg((rn, re, self._return_d), (home[0], home[1], self._return_d), 0.0,
-                  p.NAV_ACC_RAD, cruise=p.MPC_XY_CRUISE)
+                  p.NAV_ACC_RAD, cruise=min(p.MPC_XY_CRUISE, p.MPC_XY_VEL_MAX))
         self.step = "return"
 
     def _rtl_arrived(self, nav: NavState) -> None:

@@ -9,14 +9,18 @@ A :class:`Vehicle` decides, at every control tick, which setpoint the autopilot 
 - TAKEOFF (AUTO.TAKEOFF): climb at ``MPC_TKO_SPEED`` to ``MIS_TAKEOFF_ALT`` above the
   arming point, then switch to HOLD by itself.
 - LAND (AUTO.LAND): descend at ``MPC_LAND_SPEED``; the land detector (on the estimate)
-  declares "landed", and ``COM_DISARM_LAND`` seconds later the vehicle disarms. The
-  mode stays LAND, as PX4's does.
+  declares "landed", and ``COM_DISARM_LAND`` seconds later the vehicle disarms and
+  switches to HOLD, as PX4 SITL does (measured: ``docs/px4-wire.md``), so it can be
+  armed again without a mode change.
 - OFFBOARD: track the last valid external setpoint. Entering needs one received within
-  ``COM_OF_LOSS_T``; losing the stream for that long fails over to HOLD.
+  ``COM_OF_LOSS_T``; losing the stream for that long fails over to HOLD. A velocity
+  setpoint's horizontal part is capped at ``MPC_XY_VEL_MAX`` (PX4's limit on every
+  velocity setpoint); Mission and RTL fly at most at it too.
 - POSCTL: accepted as a mode (it is where PX4 boots); without sticks it holds like HOLD.
 - MISSION (AUTO.MISSION) and RTL (AUTO.RTL): flown by ``sim.navigator`` (straight legs
   at ``MPC_XY_CRUISE``, slowing at corners; return home, land, disarm). Home is where
-  the vehicle armed.
+  the vehicle armed. ``home_set_s`` is when home was last set, HOME_POSITION's stamp as
+  PX4's: when the estimate first became healthy, then at each arming.
 
 The geofence (``sim.geofence``) is checked at 10 Hz of simulation time on the estimate
 whenever the vehicle is armed, in every mode (OFFBOARD included); a breach is an event
@@ -32,7 +36,7 @@ layer's STATUSTEXT and the logs.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 
 from sim.braking import Brake
@@ -85,6 +89,7 @@ class VehicleParams:
     LNDMC_XY_VEL_MAX: float = 0.5     # m/s, land detector horizontal speed
     # Mission and RTL (sim.navigator): PX4's multicopter defaults.
     MPC_XY_CRUISE: float = 5.0        # m/s, horizontal speed on mission legs and RTL
+    MPC_XY_VEL_MAX: float = 12.0      # m/s, cap on horizontal velocity setpoints (PX4's)
     MPC_ACC_HOR: float = 3.0          # m/s², acceleration of the auto-mode reference
     MPC_Z_VEL_MAX_UP: float = 3.0     # m/s, climb limit (PX4 auto: MPC_Z_V_AUTO_UP, 3)
     MPC_Z_VEL_MAX_DN: float = 1.5     # m/s, descent limit (PX4 auto: MPC_Z_V_AUTO_DN, 1.5)
@@ -152,6 +157,7 @@ class Vehicle:
         self._brake: Brake | None = None   # HOLD's braking leg, while it lasts
         self._takeoff_target_d: float | None = None
         self._land_xy: tuple[float, float] | None = None
+        self._land_since_s = 0.0   # when LAND began (vehicle s)
         self._ground_d: float = 0.0
         self._nav: NavState | None = None
         self._low_motion_since: float | None = None
@@ -164,6 +170,8 @@ class Vehicle:
         self.mission_state = MissionState.NO_MISSION
         self.reached: list[int] = []          # seqs reached, in order (MISSION_ITEM_REACHED)
         self.home_ned_m: tuple[float, float, float] | None = None   # set at arming
+        #: when home was last set (vehicle s): the estimate first healthy, then each arming
+        self.home_set_s: float | None = None
         self.navigator = Navigator(self)
         self.geofence = Geofence()
         self._fence_due_s = -math.inf   # next geofence check (one lookup in the tick)
@@ -184,6 +192,7 @@ class Vehicle:
         self._brake = None
         if mode is FlightMode.LAND and self._nav:
             self._land_xy = self._nav.pos_ned_m[:2]
+            self._land_since_s = self._nav.t_s
         self._event(f"mode {mode.px4_name}" + (f" ({why})" if why else ""),
                     "warning" if self.status.failsafe else "info")
 
@@ -220,6 +229,7 @@ class Vehicle:
         st.took_off = False
         self._ground_d = nav.pos_ned_m[2] if nav else 0.0
         self.home_ned_m = nav.pos_ned_m if nav else (0.0, 0.0, 0.0)   # PX4: home at arming
+        self.home_set_s = nav.t_s if nav else 0.0
         self.geofence.reset()
         self._hold_target = None
         self._event("armed" + (" (forced)" if force else ""))
@@ -346,6 +356,12 @@ class Vehicle:
         if reason:
             self.rejected_setpoints += 1
             return CommandResult(Result.DENIED, f"setpoint rejected: {reason}")
+        vel = sp.vel_ned_m_s
+        if vel is not None:   # PX4 caps every horizontal velocity setpoint
+            speed, cap = math.hypot(vel[0], vel[1]), self.params.MPC_XY_VEL_MAX
+            if speed > cap:
+                k = cap / speed
+                sp = replace(sp, vel_ned_m_s=(vel[0] * k, vel[1] * k, vel[2]))
         self.offboard_setpoint = sp
         self.status.last_setpoint_s = t_s
         return ACCEPTED
@@ -376,6 +392,8 @@ class Vehicle:
         """Run mode logic for this tick; the setpoint to fly, or None (motors off/idle)."""
         self._nav = nav
         st, p = self.status, self.params
+        if self.home_set_s is None and nav.estimator_healthy:
+            self.home_set_s = nav.t_s   # PX4 sets home once it has a position
         self._land_detector(nav)
         if not st.armed:
             return None
@@ -389,10 +407,15 @@ class Vehicle:
                 and st.mode not in (_TAKEOFF, _OFFBOARD, _MISSION):
             self._disarm("auto-disarmed: no takeoff within COM_DISARM_PRFLT")
             return None
+        # COM_DISARM_LAND after touchdown, or after LAND began on the ground (a LAND on
+        # the ground shows in the heartbeat before the disarm, as on PX4).
         if st.landed and (st.mode is _LAND or self.navigator.landing) \
                 and st.landed_since_s is not None and st.in_air_since_s is None \
-                and nav.t_s - st.landed_since_s > p.COM_DISARM_LAND:
+                and nav.t_s - max(st.landed_since_s, self._land_since_s
+                                  if st.mode is _LAND else 0.0) > p.COM_DISARM_LAND:
             self._disarm("landed: auto-disarmed")
+            if st.mode is _LAND:   # PX4 SITL then shows Hold (docs/px4-wire.md)
+                self._set_mode(FlightMode.HOLD, "landed")
             return None
         return self._mode_setpoint(nav)
 

@@ -28,7 +28,14 @@ from sim.mavlink.server import (
 pytestmark = pytest.mark.alone  # flies a vehicle against the wall clock (tests/lanes.py)
 
 
+#: stamps that are not the time a message was built (docs/px4-wire.md, as PX4's): the
+#: barometer sample's, when home was set, the GPS receiver's UTC (0)
+_NOT_NOW = ("SCALED_PRESSURE", "HOME_POSITION", "GPS_RAW_INT")
+
+
 def _stamp_ms(msg) -> float | None:
+    if msg.get_type() in _NOT_NOW:
+        return None
     if hasattr(msg, "time_boot_ms"):
         return float(msg.time_boot_ms)
     if hasattr(msg, "time_usec") and msg.get_type() != "SYSTEM_TIME":

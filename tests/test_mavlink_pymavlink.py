@@ -55,11 +55,12 @@ def test_heartbeat_identity_and_streams(client):
     assert hb.custom_mode == HOLD and hb.base_mode & 1 and not hb.base_mode & 128
     assert hb.mavlink_version == 3
     # Count every stream over ~4 s of simulation time (timestamps are simulation time).
+    # PX4 SITL's onboard-link rates where cheap (docs/px4-wire.md, tests/test_px4_wire.py)
     want = {"ATTITUDE": 30, "ATTITUDE_QUATERNION": 30, "LOCAL_POSITION_NED": 30,
             "GLOBAL_POSITION_INT": 30, "HIGHRES_IMU": 50, "ODOMETRY": 30, "SIM_STATE": 30,
-            "ALTITUDE": 10, "EXTENDED_SYS_STATE": 5, "GPS_RAW_INT": 5, "SYS_STATUS": 2,
-            "ESTIMATOR_STATUS": 2, "HEARTBEAT": 1, "BATTERY_STATUS": 1, "SYSTEM_TIME": 1,
-            "HOME_POSITION": 0.5}
+            "ALTITUDE": 10, "EXTENDED_SYS_STATE": 5, "GPS_RAW_INT": 8, "SYS_STATUS": 5,
+            "ESTIMATOR_STATUS": 1, "HEARTBEAT": 1, "BATTERY_STATUS": 0.5, "SYSTEM_TIME": 1,
+            "SCALED_PRESSURE": 1, "HOME_POSITION": 0.5}
     counts = dict.fromkeys(want, 0)
     t_first = t_last = None
     deadline = time.monotonic() + 10.0
@@ -145,10 +146,10 @@ def test_arm_takeoff_offboard_families_hold_land_disarm(client):
     ess = client.wait("EXTENDED_SYS_STATE", 60,
                       lambda s: s.landed_state == m.MAV_LANDED_STATE_ON_GROUND)
     assert ess is not None
-    assert client.wait("HEARTBEAT", 30, lambda h: not h.base_mode & 128) is not None
-    # Arming in LAND is refused (PX4), with a reason on STATUSTEXT.
-    ack = client.command(m.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    assert ack.result == m.MAV_RESULT_TEMPORARILY_REJECTED
+    disarmed = client.wait("HEARTBEAT", 30, lambda h: not h.base_mode & 128)
+    # Disarmed, it shows Hold, as PX4 SITL does after a landing: it can be armed again.
+    assert disarmed is not None and disarmed.custom_mode == HOLD
+    assert client.command(m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == m.MAV_RESULT_ACCEPTED
     assert client.command(m.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == m.MAV_RESULT_ACCEPTED
 
 
@@ -179,7 +180,7 @@ def test_commands_protocol_details(client):
     a2 = client.wait("ATTITUDE", 2.0)
     assert a1 and a2 and 150 <= a2.time_boot_ms - a1.time_boot_ms <= 250
     assert client.command(m.MAV_CMD_SET_MESSAGE_INTERVAL, 99999, 1000).result \
-        == m.MAV_RESULT_DENIED
+        == m.MAV_RESULT_FAILED   # as PX4 SITL answers it
     # COMMAND_INT works as COMMAND_LONG does.
     client.conn.mav.command_int_send(1, 1, 0, 31000, 0, 0, 0, 0, 0, 0, 0, 0, 0)
     ack = client.wait("COMMAND_ACK", 3, lambda a: a.command == 31000)

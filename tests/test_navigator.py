@@ -270,12 +270,16 @@ def test_mavsdk_arm_then_mission_mode_on_the_ground_takes_off():
 
 def test_mission_and_geofence_parameters_are_listed_and_settable():
     sim = Simulation(SimConfig(seed=1))
-    table = build_param_table(SimpleNamespace(sim=sim, config=SimpleNamespace(speedup=1.0)))
-    for name in ("MPC_XY_CRUISE", "MPC_ACC_HOR", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN",
+    table = build_param_table(SimpleNamespace(sim=sim, system_id=1,
+                                              config=SimpleNamespace(speedup=1.0)))
+    for name in ("MPC_XY_CRUISE", "MPC_XY_VEL_MAX", "MPC_ACC_HOR", "MPC_Z_VEL_MAX_UP",
+                 "MPC_Z_VEL_MAX_DN",
                  "NAV_ACC_RAD", "RTL_RETURN_ALT", "RTL_DESCEND_ALT", "RTL_LAND_DELAY",
                  "GF_ACTION", "GF_MAX_HOR_DIST", "GF_MAX_VER_DIST"):
         assert table.index_of(name) is not None, name
     assert table.set("MPC_XY_CRUISE", 8.0) is None and sim.vehicle.params.MPC_XY_CRUISE == 8.0
+    assert table.set("MPC_XY_VEL_MAX", 6.0) is None   # caps the cruise (PX4: every mode)
+    assert sim.vehicle.navigator._cruise() == 6.0
     assert table.set("GF_ACTION", 3) is None and sim.vehicle.params.GF_ACTION == 3
     assert "outside" in table.set("GF_ACTION", 6)
     _, _, kind, _, _ = table.wire_value(table.index_of("GF_ACTION"))

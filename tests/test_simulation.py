@@ -192,7 +192,10 @@ def test_land_detects_touchdown_and_disarms():
         worst = max(worst, math.dist(sim.ekf.estimate().pos_ned_m, sim.truth().pos_ned_m))
     assert not sim.vehicle.status.armed, f"still armed {budget:.1f} s after LAND"
     assert worst < 0.03
-    assert sim.vehicle.status.landed and sim.vehicle.status.mode is FlightMode.LAND
+    # Then Hold, as PX4 SITL (docs/px4-wire.md): armed again without a mode change.
+    assert sim.vehicle.status.landed and sim.vehicle.status.mode is FlightMode.HOLD
     assert sim.truth().pos_ned_m[2] == 0.0
     texts = [e.text for e in sim.vehicle.events]
     assert "landing detected" in texts and "landed: auto-disarmed" in texts
+    sim.run_for(0.5)
+    assert sim.vehicle.arm().accepted

@@ -9,7 +9,9 @@ that fails on a strange message drops that message, never the loop.
 
 Ports for instance N (``mavlink-contract.md`` §1): the API/offboard link binds
 127.0.0.1:14580+N and first sends to 14540+N; the GCS link binds 18570+N and first
-sends to 14550. Each then answers whoever spoke last.
+sends to 14550. Each then answers whoever spoke last. The system id is N+1, as PX4
+SITL's (``MAV_SYS_ID``); what differs from PX4 SITL on the wire is in
+``docs/px4-wire.md``.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from sim.mavlink.parameters import MAV_PARAM_TYPE_REAL32, ParamTable
 from sim.mavlink.vehicle_params import build_param_table
 from sim.simulation import Simulation
 
+#: the system id of instance 0 (PX4 SITL instance N is system N+1: ``ServerConfig.system_id``)
 SYSTEM_ID = 1
 COMPONENT_ID = 1  # MAV_COMP_ID_AUTOPILOT1: MAVSDK only accepts an autopilot on 1
 API_BIND, API_REMOTE, GCS_BIND, GCS_REMOTE = 14580, 14540, 18570, 14550
@@ -96,8 +99,10 @@ class ServerConfig:
     gcs_port: int | None = None
     gcs_remote_port: int | None = None
     gcs: bool = True
-    #: the Unix time (µs) at simulation time 0 (SYSTEM_TIME); None: the wall clock's at
-    #: start-up. A lockstep flight fixes it, so that its messages repeat exactly.
+    #: SYSTEM_TIME's Unix time: None, the wall clock (as PX4 SITL, whose Unix time runs
+    #: at the wall's rate at any speed factor); a number, the Unix time (µs) at simulation
+    #: time 0, the clock then running with the simulation's. A lockstep flight fixes it,
+    #: so that its messages repeat exactly.
     unix_epoch_us: int | None = None
 
     def __post_init__(self) -> None:
@@ -105,6 +110,11 @@ class ServerConfig:
             raise ValueError(f"speedup must be in 0.01..10000, got {self.speedup}")
         if not 0 <= self.instance <= 99:
             raise ValueError(f"instance must be in 0..99, got {self.instance}")
+
+    @property
+    def system_id(self) -> int:
+        """MAVLink system id: N+1 on instance N, as PX4 SITL (``MAV_SYS_ID``)."""
+        return self.instance + 1
 
 
 class _Stream:
@@ -125,6 +135,8 @@ class VehicleServer:
                  links: list[MavlinkLink] | None = None) -> None:
         self.sim = sim
         self.config = cfg = config or ServerConfig()
+        #: what it answers to and sends as: the instance's (N+1), or the given links'
+        self.system_id = links[0].encoder.srcSystem if links else cfg.system_id
         self.home = cfg.home
         if links:
             self.api, self.links = links[0], list(links)
@@ -141,8 +153,7 @@ class VehicleServer:
                         for link in self.links}
         self.params: ParamTable = build_param_table(self)
         self.missions = MissionProtocol(self)
-        self.unix_epoch_us = int(time.time() * 1e6) if cfg.unix_epoch_us is None \
-            else cfg.unix_epoch_us
+        self.unix_epoch_us = cfg.unix_epoch_us
         self.load = 0.0
         self.lag_s = 0.0
         self.running = False
@@ -155,12 +166,12 @@ class VehicleServer:
         n = cfg.instance
         self.api = UdpLink("api", API_BIND + n if cfg.api_port is None else cfg.api_port,
                            API_REMOTE + n if cfg.api_remote_port is None else cfg.api_remote_port,
-                           SYSTEM_ID, COMPONENT_ID, cfg.signing_key)
+                           self.system_id, COMPONENT_ID, cfg.signing_key)
         self.links = [self.api]
         if cfg.gcs:
             self.gcs = UdpLink("gcs", GCS_BIND + n if cfg.gcs_port is None else cfg.gcs_port,
                                GCS_REMOTE if cfg.gcs_remote_port is None else cfg.gcs_remote_port,
-                               SYSTEM_ID, COMPONENT_ID, cfg.signing_key)
+                               self.system_id, COMPONENT_ID, cfg.signing_key)
             self.links.append(self.gcs)
 
     # -- clocks -------------------------------------------------------------------------
@@ -175,6 +186,11 @@ class VehicleServer:
 
     @property
     def unix_time_usec(self) -> int:
+        """SYSTEM_TIME's Unix time (µs): the wall clock, as PX4 SITL's (which runs at the
+        wall's rate whatever the speed factor), or with a fixed epoch (lockstep) the epoch
+        plus simulation time."""
+        if self.unix_epoch_us is None:
+            return time.time_ns() // 1000
         return self.unix_epoch_us + self.sim.time_us
 
     # -- state the telemetry reports ----------------------------------------------------
@@ -271,8 +287,8 @@ class VehicleServer:
         if not (math.isfinite(msg_id) and math.isfinite(interval_us)):
             return m.MAV_RESULT_DENIED, "SET_MESSAGE_INTERVAL: parameters not finite"
         stream = self.streams[link.name].get(int(msg_id))
-        if stream is None:
-            return m.MAV_RESULT_DENIED, f"SET_MESSAGE_INTERVAL: message {int(msg_id)} unknown"
+        if stream is None:   # PX4 SITL answers FAILED (docs/px4-wire.md)
+            return m.MAV_RESULT_FAILED, f"SET_MESSAGE_INTERVAL: message {int(msg_id)} unknown"
         if interval_us == 0:
             stream.interval_us = stream.default_us
         elif interval_us < 0:
@@ -324,7 +340,7 @@ class VehicleServer:
         tc = getattr(msg, "target_component", 0)
         if tc == m.MAV_COMP_ID_MISSIONPLANNER and msg.get_msgId() in MISSION_MESSAGE_IDS:
             tc = COMPONENT_ID  # PX4 takes mission messages addressed to the mission planner
-        return ts in (0, SYSTEM_ID) and tc in (0, COMPONENT_ID)
+        return ts in (0, self.system_id) and tc in (0, COMPONENT_ID)
 
     def _handle(self, link: MavlinkLink, msg) -> None:
         mid = msg.get_msgId()
@@ -366,14 +382,19 @@ class VehicleServer:
         link.send(m.MAVLink_param_value_message(*self.params.wire_value(i)))
 
     def _on_param_request_read(self, link: MavlinkLink, msg) -> None:
+        name = msg.param_id.decode("ascii", "replace") if isinstance(msg.param_id, bytes) \
+            else str(msg.param_id)
+        name = name.rstrip("\x00")
         if msg.param_index >= 0:
             i = msg.param_index if msg.param_index < len(self.params) else None
         else:
-            name = msg.param_id.decode("ascii", "replace") if isinstance(msg.param_id, bytes) \
-                else str(msg.param_id)
-            i = self.params.index_of(name.rstrip("\x00"))
+            i = self.params.index_of(name)
         if i is not None:
-            self._send_param(link, i)  # unknown: no answer, as PX4
+            self._send_param(link, i)
+        else:   # unknown: no PARAM_VALUE but a PARAM_ERROR, as PX4 SITL
+            link.send(m.MAVLink_param_error_message(
+                msg.get_srcSystem(), msg.get_srcComponent(), name.encode("ascii", "replace"),
+                msg.param_index, m.MAV_PARAM_ERROR_DOES_NOT_EXIST))
 
     def _on_param_request_list(self, link: MavlinkLink, _msg) -> None:
         for i in range(len(self.params)):

@@ -1,11 +1,14 @@
 """Telemetry: what each message says about the vehicle, and how often it is sent.
 
 Every builder takes the server and returns one pymavlink message built from the
-simulation *now*; every timestamp is simulation time (``time_boot_ms``, ``time_usec``).
-Rates are per link and in simulation time, PX4-like by default
-(``mavlink-contract.md`` §"Telemetry sources"), and settable with SET_MESSAGE_INTERVAL.
-Position, velocity and attitude come from the EKF's estimate, as on a real autopilot;
-SIM_STATE carries the simulator's truth.
+simulation *now* (or None: nothing to say yet). Stamps mean what PX4 SITL's mean
+(measured: ``tests/data/px4_onboard_stream.json``, ``docs/px4-wire.md``): boot time now
+(simulation time) for most; SCALED_PRESSURE the barometer sample's time; HOME_POSITION
+when home was set; GPS_RAW_INT 0 (no UTC in SITL, as PX4's SIH); SYSTEM_TIME's Unix
+time the server's (the wall clock). Rates are per link and in simulation time, PX4's
+where cheap (the API link against PX4's onboard link, ``docs/px4-wire.md``), and
+settable with SET_MESSAGE_INTERVAL. Position, velocity and attitude come from the EKF's
+estimate, as on a real autopilot; SIM_STATE carries the simulator's truth.
 """
 
 from __future__ import annotations
@@ -36,9 +39,12 @@ CAPABILITIES = (m.MAV_PROTOCOL_CAPABILITY_MISSION_INT | m.MAV_PROTOCOL_CAPABILIT
                 | m.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
                 | m.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
                 | m.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                # the fence over the mission protocol (sim/mavlink/mission_protocol.py), as
-                # PX4 sets it; not MISSION_RALLY: rally points are answered UNSUPPORTED
-                | m.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE)
+                # the fence and rally points over the mission protocol
+                # (sim/mavlink/mission_protocol.py), as PX4 sets them
+                | m.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | m.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+                # the float MISSION_ITEM / MISSION_REQUEST are answered too, as by PX4
+                | m.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT)
 
 
 def base_mode(mode: FlightMode, armed: bool) -> int:
@@ -134,7 +140,7 @@ def global_position_int(srv):
 
 def gps_raw_int(srv):
     fix = srv.sim.latest_position_fix
-    t = srv.time_usec
+    t = 0   # the receiver's UTC: none in SITL (PX4's SIH sends 0 too)
     if fix is None:
         return m.MAVLink_gps_raw_int_message(t, m.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 65535, 65535,
                                              65535, 65535, 0)
@@ -158,9 +164,23 @@ def highres_imu(srv):
     field = mag.field_body_gauss if mag else (0.0, 0.0, 0.0)
     alt = baro.altitude_m if baro else 0.0
     amsl = srv.home.alt_m + alt
-    pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * amsl) ** 5.25588  # ISA
-    return m.MAVLink_highres_imu_message(srv.time_usec, *acc, *gyr, *field, pressure_hpa, 0.0,
-                                         amsl, 20.0, 0x1FFF, 0)
+    return m.MAVLink_highres_imu_message(srv.time_usec, *acc, *gyr, *field,
+                                         _pressure_hpa(amsl), 0.0, amsl, 20.0, 0x1FFF, 0)
+
+
+def _pressure_hpa(amsl_m: float) -> float:
+    return 1013.25 * (1.0 - 2.25577e-5 * amsl_m) ** 5.25588  # ISA
+
+
+def scaled_pressure(srv):
+    """The barometer's latest sample, stamped with its sample time (as PX4: the
+    sensor_baro sample's boot time, not now)."""
+    baro = srv.sim.latest_baro
+    if baro is None:
+        return None
+    return m.MAVLink_scaled_pressure_message(
+        int(round(baro.t_s * 1000.0)), _pressure_hpa(srv.home.alt_m + baro.altitude_m), 0.0,
+        2000, 0)
 
 
 def altitude(srv):
@@ -227,10 +247,19 @@ def battery_status(srv):
 
 
 def home_position(srv):
+    """Home as PX4 stamps it: sent once set (the estimate healthy), stamped with the boot
+    time it was last set (``Vehicle.home_set_s``: then, and at each arming, as PX4 sets it
+    again). Its position stays the local frame's origin, where the vehicle starts (PX4
+    reports where it armed: a difference, ``docs/px4-wire.md``: the analysis puts
+    SIM_STATE's truth in local NED around HOME_POSITION's latitude and longitude)."""
+    t = srv.sim.vehicle.home_set_s
+    if t is None:
+        return None
     h = srv.home
     return m.MAVLink_home_position_message(int(round(h.lat_deg * 1e7)), int(round(h.lon_deg * 1e7)),
                                            int(round(h.alt_m * 1000)), 0.0, 0.0, 0.0,
-                                           (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, srv.time_usec)
+                                           (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0,
+                                           int(round(t * 1e6)))
 
 
 def system_time(srv):
@@ -263,22 +292,26 @@ def autopilot_version(srv):
         0x4D494E54494D4501, [0] * 18)
 
 
-#: message id -> (builder, default Hz on the API link, default Hz on the GCS link)
+#: message id -> (builder, default Hz on the API link, default Hz on the GCS link). The API
+#: link's rates are PX4 SITL's onboard link's where cheap; ATTITUDE (PX4: 100 Hz),
+#: ATTITUDE_QUATERNION and GLOBAL_POSITION_INT (50) are slower, deliberately
+#: (``docs/px4-wire.md``: what each message costs a lockstep flight).
 STREAMS = {
     m.MAVLINK_MSG_ID_HEARTBEAT: (heartbeat, 1.0, 1.0),
-    m.MAVLINK_MSG_ID_SYS_STATUS: (sys_status, 2.0, 1.0),
+    m.MAVLINK_MSG_ID_SYS_STATUS: (sys_status, 5.0, 1.0),
     m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: (extended_sys_state, 5.0, 1.0),
     m.MAVLINK_MSG_ID_ATTITUDE: (attitude, 30.0, 10.0),
     m.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: (attitude_quaternion, 30.0, 0.0),
     m.MAVLINK_MSG_ID_LOCAL_POSITION_NED: (local_position_ned, 30.0, 10.0),
     m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: (global_position_int, 30.0, 5.0),
-    m.MAVLINK_MSG_ID_GPS_RAW_INT: (gps_raw_int, 5.0, 1.0),
+    m.MAVLINK_MSG_ID_GPS_RAW_INT: (gps_raw_int, 8.0, 1.0),
     m.MAVLINK_MSG_ID_HIGHRES_IMU: (highres_imu, 50.0, 0.0),
     m.MAVLINK_MSG_ID_ALTITUDE: (altitude, 10.0, 1.0),
     m.MAVLINK_MSG_ID_ODOMETRY: (odometry, 30.0, 0.0),
-    m.MAVLINK_MSG_ID_ESTIMATOR_STATUS: (estimator_status, 2.0, 1.0),
+    m.MAVLINK_MSG_ID_ESTIMATOR_STATUS: (estimator_status, 1.0, 1.0),
     m.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: (position_target_local_ned, 10.0, 1.0),
-    m.MAVLINK_MSG_ID_BATTERY_STATUS: (battery_status, 1.0, 0.5),
+    m.MAVLINK_MSG_ID_BATTERY_STATUS: (battery_status, 0.5, 0.5),
+    m.MAVLINK_MSG_ID_SCALED_PRESSURE: (scaled_pressure, 1.0, 1.0),
     m.MAVLINK_MSG_ID_HOME_POSITION: (home_position, 0.5, 0.5),
     m.MAVLINK_MSG_ID_SYSTEM_TIME: (system_time, 1.0, 1.0),
     m.MAVLINK_MSG_ID_SIM_STATE: (sim_state, 30.0, 0.0),

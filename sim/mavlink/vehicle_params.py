@@ -1,17 +1,25 @@
 """The vehicle's parameter table: what ``PARAM_REQUEST_LIST`` lists and PARAM_SET sets.
 
 PX4 names where PX4 has the same parameter (``COM_OF_LOSS_T``, ``MIS_TAKEOFF_ALT``,
-``MPC_LAND_SPEED``, ...; PX4 units), read-only identity parameters PX4 clients look at
-(``MAV_SYS_ID``, ``SYS_AUTOSTART`` 10015 = Iris SITL), the autopilot's Eq. 27-32 gains
-and saturation bounds as ``MT_<GAIN>`` (``MT_K_PHI1``, ``MT_M_THETA2``; ranges from
+``MPC_LAND_SPEED``, ...; PX4 units and PX4's types: ``docs/px4-wire.md``), read-only
+identity parameters PX4 clients look at (``MAV_SYS_ID`` N+1 on instance N,
+``SYS_AUTOSTART`` 10015 = Iris SITL), the autopilot's Eq. 27-32 gains and saturation
+bounds as ``MT_<GAIN>`` (``MT_K_PHI1``, ``MT_M_THETA2``; ranges from
 ``sim.autopilot.PARAMS``), and the sensor profile's figures as read-only ``SIM_*``
 values (``SensorProfile.parameters``; they describe the running simulation: change them
-with ``--profile``), and ``SIM_SPEED_FACTOR``, the speed-up it runs at (read-only).
-Mission, RTL and geofence parameters (``MPC_XY_CRUISE``, ``NAV_ACC_RAD``, ``RTL_*``,
-``GF_*``) are PX4's, with PX4's multicopter defaults (``sim.vehicle.VehicleParams``).
+with ``--profile``), and ``SIM_SPEED_FACTOR``, the speed-up it runs at (read-only, our
+own: a companion learns it as from PX4 SITL, from ``COM_DL_LOSS_T`` and
+``COM_OBC_LOSS_T``, which PX4 SITL's start-up script sets to 10 s and 5 s times its
+speed factor; this vehicle reports them so and has no link-loss failsafe of its own).
+``MPC_TILTMAX_AIR`` (deg) is the autopilot's tilt limit ``MT_TILT_MAX_RAD`` in PX4's
+name and unit: setting either sets both. Mission, RTL and geofence parameters
+(``MPC_XY_CRUISE``, ``NAV_ACC_RAD``, ``RTL_*``, ``GF_*``) and ``MPC_XY_VEL_MAX`` are
+PX4's, with PX4's multicopter defaults (``sim.vehicle.VehicleParams``).
 """
 
 from __future__ import annotations
+
+import math
 
 from sim.autopilot import PARAMS as GAIN_PARAMS
 from sim.mavlink.parameters import (
@@ -33,6 +41,7 @@ _VEHICLE = {
     # Mission and RTL (sim.navigator). MPC_XY_CRUISE goes below PX4's 3 m/s so that a
     # mission can be flown at a planner's V_max; the rest keep PX4's ranges.
     "MPC_XY_CRUISE": (0.1, 20.0, "horizontal speed in Mission and RTL (m/s)"),
+    "MPC_XY_VEL_MAX": (0.5, 20.0, "largest horizontal velocity setpoint, every mode (m/s)"),
     "MPC_ACC_HOR": (0.5, 15.0, "acceleration in auto modes (m/s^2)"),
     "MPC_Z_VEL_MAX_UP": (0.5, 8.0, "largest climb rate (m/s)"),
     "MPC_Z_VEL_MAX_DN": (0.5, 4.0, "largest descent rate (m/s)"),
@@ -73,16 +82,38 @@ def _const(name: str, value: float, kind: int, doc: str) -> ParamSpec:
     return ParamSpec(name, kind, lambda: value, None, doc=doc)
 
 
+def _tilt_max_deg_spec(gains) -> ParamSpec:
+    """MPC_TILTMAX_AIR: the autopilot's ``tilt_max_rad`` in degrees (one value, two views)."""
+    spec = GAIN_PARAMS["tilt_max_rad"]
+    return ParamSpec("MPC_TILTMAX_AIR", MAV_PARAM_TYPE_REAL32,
+                     lambda: math.degrees(gains.tilt_max_rad),
+                     lambda v: gains.set("tilt_max_rad", min(spec.hi, max(spec.lo,
+                                                                         math.radians(v)))),
+                     round(math.degrees(spec.lo), 6), round(math.degrees(spec.hi), 6),
+                     "largest tilt the attitude references may ask for (deg; the same "
+                     "limit as MT_TILT_MAX_RAD)")
+
+
 def build_param_table(server) -> ParamTable:
     sim = server.sim
+    speedup = float(server.config.speedup)
     specs = [
-        _const("MAV_SYS_ID", 1, MAV_PARAM_TYPE_INT32, "MAVLink system id"),
+        _const("MAV_SYS_ID", server.system_id, MAV_PARAM_TYPE_INT32,
+               "MAVLink system id (PX4 SITL: instance + 1)"),
         _const("MAV_TYPE", 2, MAV_PARAM_TYPE_INT32, "MAV_TYPE_QUADROTOR"),
         _const("SYS_AUTOSTART", 10015, MAV_PARAM_TYPE_INT32, "airframe (PX4 Iris SITL)"),
         # The speed-up the vehicle was started with (PX4 SITL's PX4_SIM_SPEED_FACTOR): a
         # companion compares the clock rate it sees with it (bridge.flight_monitor).
-        _const("SIM_SPEED_FACTOR", float(server.config.speedup), MAV_PARAM_TYPE_REAL32,
+        _const("SIM_SPEED_FACTOR", speedup, MAV_PARAM_TYPE_REAL32,
                "simulated seconds per wall second (--speedup)"),
+        # PX4 SITL's start-up script sets these to speed factor × their defaults (10 s, 5 s:
+        # etc/init.d-posix/rcS); COM_DL_LOSS_T is INT32 on PX4. Reported, read-only: this
+        # vehicle has no GCS- or onboard-computer-link-loss failsafe.
+        _const("COM_DL_LOSS_T", round(10.0 * speedup), MAV_PARAM_TYPE_INT32,
+               "GCS link loss timeout (s; reported as PX4 SITL sets it: 10 x speed-up)"),
+        _const("COM_OBC_LOSS_T", 5.0 * speedup, MAV_PARAM_TYPE_REAL32,
+               "onboard computer link loss timeout (s; reported as PX4 SITL sets it: "
+               "5 x speed-up)"),
         # PX4's thrust figures (fractions of full thrust): what a companion compares a
         # plan's acceleration with before flying it (bridge.flight._check_limits).
         _const("MPC_THR_HOVER", sim.airframe.hover_thrust_n / sim.airframe.thrust_max_n,
@@ -95,6 +126,7 @@ def build_param_table(server) -> ParamTable:
     for name, (lo, hi, doc) in _VEHICLE_INT.items():
         specs.append(_int_attr_spec(name, sim.vehicle.params, name, lo, hi, doc))
     gains = sim.autopilot.gains
+    specs.append(_tilt_max_deg_spec(gains))
     for attr, spec in GAIN_PARAMS.items():
         specs.append(ParamSpec(f"MT_{attr.upper()}", MAV_PARAM_TYPE_REAL32,
                                lambda a=attr: getattr(gains, a),

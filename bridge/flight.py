@@ -220,11 +220,12 @@ class Flight:
 
     # -- reporting ----------------------------------------------------------------------
 
-    def event(self, text: str, level: str = "info") -> None:
+    def event(self, text: str, level: str = "info", echo: bool = True) -> None:
+        """``text`` to the log's events, and (``echo``) to the progress lines."""
         link = self.link
         if link.log is not None:
             link.log.event(level, text, link.time_ns(), link.publish_ns())
-        if self.cfg.progress:
+        if self.cfg.progress and echo:
             self.cfg.progress(("" if level == "info" else f"{level}: ") + text)
 
     def _progress_line(self, t_plan: float, dist: float) -> None:
@@ -318,16 +319,19 @@ class Flight:
             self._send(sample, now)
             self._keepalive_next = now + 1.0 / self.cfg.rate_hz
 
-    def _command(self, what: str, command: int, *params: float) -> None:
+    def _command(self, what: str, command: int, *params: float, done=None) -> None:
+        """``command``, its ACK awaited with the stream kept alive; FlightError when it is
+        refused or never acknowledged. ``done()``: its effect in the vehicle's heartbeat,
+        which stands for a lost ACK (``VehicleLink.command``)."""
         try:
             result, reason = self.link.command(command, *params,
-                                               while_waiting=self._keepalive)
+                                               while_waiting=self._keepalive, done=done)
         except LinkError as exc:
             raise FlightError(f"{what}: {exc}", ExitCode.COMMAND_TIMEOUT) from None
         if result != m.MAV_RESULT_ACCEPTED:
             raise FlightError(f"{what} refused by the vehicle: {RESULT_NAMES.get(result, result)}"
                               + (f" ({reason})" if reason else ""), ExitCode.REFUSED)
-        self.event(f"{what}: accepted")
+        self.event(f"{what}: accepted" + (f" ({reason})" if reason else ""))
 
     # -- the sequence -------------------------------------------------------------------
 
@@ -412,10 +416,19 @@ class Flight:
             self.replanner = InFlightReplanner(
                 self.traj, cfg.replan_hz, synchronous=not link.transport.paced,
                 deadline_periods=cfg.replan_deadline_periods, offset_ne=self.offset_ne,
-                record=self._record, fixed_latency_s=cfg.replan_latency_s)
+                record=self._record, fixed_latency_s=cfg.replan_latency_s,
+                say=lambda text, level: self.event(text, level))
         except (ReplanError, ValueError) as exc:
             raise FlightError(f"--replan: {exc}", ExitCode.REFUSED) from None
-        rate = link.clock.rate if link.transport.paced and link.clock.rate_fitted else 1.0
+        rate = 1.0
+        if link.transport.paced:
+            # a replan's wall time is charged at the vehicle's clock rate: fitted within a
+            # second of telemetry; until then, the speed factor the vehicle announced
+            try:
+                link.wait_for(lambda: link.clock.rate_fitted, 3.0, "the vehicle's clock rate")
+                rate = link.clock.rate
+            except LinkError:
+                rate = self.monitor.announced_speedup or 1.0
         text = self.replanner.start(rate)
         # What queued up while the transcriptions were built is not the flight's backlog.
         link.catch_up()
@@ -497,9 +510,11 @@ class Flight:
         else:
             self.startup = {"lockstep": True}
         self._holding = start  # PX4 needs a fresh setpoint when OFFBOARD is asked for
-        self._command("arm", m.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        self._command("arm", m.MAV_CMD_COMPONENT_ARM_DISARM, 1,
+                      done=lambda: link.state.armed)
         self._send(start, link.clock.now())
-        self._command("OFFBOARD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("OFFBOARD"))
+        self._command("OFFBOARD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("OFFBOARD"),
+                      done=lambda: link.state.custom_mode == OFFBOARD)
         self.phase = "switching to OFFBOARD"
         self._stream_hold(start, lambda: link.state.custom_mode == OFFBOARD,
                           MODE_CONFIRM_S,
@@ -735,7 +750,8 @@ class Flight:
                           watch_offboard=False)
         self._holding = start
         self._send(start, link.clock.now())
-        self._command("OFFBOARD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("OFFBOARD"))
+        self._command("OFFBOARD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("OFFBOARD"),
+                      done=lambda: link.state.custom_mode == OFFBOARD)
         self.phase = "switching to OFFBOARD"
         self._stream_hold(start, lambda: link.state.custom_mode == OFFBOARD,
                           MODE_CONFIRM_S,
@@ -805,7 +821,8 @@ class Flight:
         self._holding = pose
         self._keepalive_next = -math.inf
         try:
-            self._command("HOLD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("LOITER"))
+            self._command("HOLD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("LOITER"),
+                          done=lambda: self.link.state.custom_mode == HOLD)
         finally:
             self._holding = None  # HOLD is the vehicle's own: the stream ends here
             self.monitor.stream_paused()
@@ -842,13 +859,13 @@ class Flight:
             try:
                 self._end_degraded(str(exc), exc.code)
             except FlightError as err:
-                self.event(str(err), "error")
+                self.event(str(err), "error", echo=False)   # the caller says it, once
                 raise
         except KeyboardInterrupt:
             self._interrupted()
             raise
         except FlightError as exc:
-            self.event(str(exc), "error")
+            self.event(str(exc), "error", echo=False)
             raise
         return self.stats
 

@@ -89,6 +89,10 @@ VERSION_SCHEMA = {
 
 #: the budget is this many times the latency measured at start-up
 BUDGET_FACTOR = 1.5
+#: replans missing their deadline this many times in a row lower the rate in flight to
+#: one the latencies seen in flight sustain (a solve in flight shares the machine with
+#: the flight, and at 5x against PX4 SITL took twice what it took at start-up)
+MISSES_TO_SLOW_DOWN = 2
 #: the dead band on the deviation a replan takes up (m), at least; and in estimator
 #: sigmas (module docstring, 1.)
 DEADBAND_M = 0.02
@@ -120,6 +124,8 @@ class InFlightReplanner:
             many periods is dropped. synchronous: solve in line (lockstep).
         offset_ne: plan position + offset = vehicle local NED.
         record: called with each record (the flight logs it).
+        say: called with a line and its level ("info", "warning") for the flight's
+            events (a rate lowered in flight).
         fixed_latency_s: in lockstep, charge this vehicle time per replan instead of the
             measured wall time: a replanned lockstep flight then repeats exactly (a
             campaign's flights can be flown again to the bit), at the price of the
@@ -129,7 +135,8 @@ class InFlightReplanner:
 
     def __init__(self, trajectory, rate_hz: float, synchronous: bool,
                  deadline_periods: float = 2.0, offset_ne=(0.0, 0.0), record=None,
-                 fixed_latency_s: float | None = None, deadband_m: float = DEADBAND_M) -> None:
+                 fixed_latency_s: float | None = None, deadband_m: float = DEADBAND_M,
+                 say=None) -> None:
         if not (rate_hz > 0 and math.isfinite(rate_hz)):
             raise ValueError(f"--replan needs a rate > 0 Hz, got {rate_hz!r}")
         self.mission = mission_of(trajectory)
@@ -145,6 +152,8 @@ class InFlightReplanner:
         self.deadband_floor_m = deadband_m
         self.offset = np.array([offset_ne[0], offset_ne[1], 0.0])
         self.record = record or (lambda kind, doc: None)
+        self.say = say or (lambda text, level: None)
+        self._misses = 0   # replans in a row that missed their deadline
         self.reference: SplicedReference | None = None
         self.latency_s = 0.0          # vehicle seconds, measured at start-up
         self.replans = 0
@@ -340,6 +349,9 @@ class InFlightReplanner:
         if r.success and latency > self.deadline_s:
             doc["reason"] = (f"missed its deadline: {1e3 * latency:.0f} ms > "
                              f"{1e3 * self.deadline_s:.0f} ms")
+            self._missed(latency)
+        elif r.success:
+            self._misses = 0
         if r.success and doc["reason"] is None:
             ref = self.reference
             start = max(req.t_effect, done_at)
@@ -368,6 +380,22 @@ class InFlightReplanner:
         if not doc["accepted"]:
             self.failures += 1
         self.record("/plan/replans", doc)
+
+    def _missed(self, latency: float) -> None:
+        """A replan later than its deadline: after ``MISSES_TO_SLOW_DOWN`` in a row, the
+        rate and the budget follow what replans take in flight (the slowest of the last
+        ones), and the flight says so."""
+        self._misses += 1
+        if self._misses < MISSES_TO_SLOW_DOWN:
+            return
+        self._misses = 0
+        recent = self.latencies[-2 * MISSES_TO_SLOW_DOWN:]
+        worst, before, expected = max(recent), self.rate_hz, self.latency_s
+        self.latency_s = max(expected, statistics.median(recent))
+        self.rate_hz = min(before, self.deadline_periods / (BUDGET_FACTOR * worst))
+        self.say(f"replans take up to {1e3 * worst:.0f} ms of vehicle time in flight "
+                 f"(expected {1e3 * expected:.0f} ms): replanning at {self.rate_hz:.2g} Hz "
+                 f"instead of {before:.2g} Hz", "warning")
 
     def _version_doc(self, k: int, r: ReplanResult) -> dict:
         v = self.reference.versions[k]

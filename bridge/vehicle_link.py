@@ -498,17 +498,23 @@ class VehicleLink:
         return out
 
     def command(self, command: int, *params: float, timeout_s: float = 0.5,
-                attempts: int = 8, while_waiting=None) -> tuple[int, str]:
+                attempts: int = 8, while_waiting=None, done=None) -> tuple[int, str]:
         """COMMAND_LONG, resent until acknowledged: (MAV_RESULT, the vehicle's reason).
 
         ``while_waiting()`` is called between reads (the flight keeps its setpoint
         stream alive through a slow or lossy ACK). Eight sends, 0.5 s apart: on a link
         losing 20 % each way a send-and-ACK fails 36 % of the time, and eight failures
-        in a row happen once in 3500. Raises LinkError when no ACK arrives.
+        in a row happen once in 3500. ``done()``: the command's effect as the vehicle's
+        HEARTBEAT shows it (armed, the mode): a heartbeat after the first send that
+        shows it counts as the ACK (ACCEPTED), for an ACK lost on the way (against PX4
+        SITL at 5x on a loaded machine three of four arm ACKs were lost, and the vehicle
+        sat armed for 7 s before the bridge knew). Raises LinkError when neither comes.
         """
         p = list(params) + [math.nan] * (7 - len(params))
+        first_sent = None
         for attempt in range(attempts):
             sent_at = self.monotonic()
+            first_sent = sent_at if first_sent is None else first_sent
             self.send(m.MAVLink_command_long_message(self.target, AUTOPILOT_COMPONENT,
                                                      command, attempt, *p))
             deadline = sent_at + timeout_s
@@ -526,6 +532,9 @@ class VehicleLink:
                         refused = ack.result != m.MAV_RESULT_ACCEPTED
                         return ack.result, self._reason_since(sent_at,
                                                               0.3 if refused else 0.0)
+                hb = self.state.heartbeat_wall_s
+                if done is not None and hb is not None and hb > first_sent and done():
+                    return m.MAV_RESULT_ACCEPTED, "its ACK lost: seen in its heartbeat"
         raise LinkError(f"command {command} not acknowledged after {attempts} tries")
 
     def _reason_since(self, since_wall: float, wait_s: float = 0.0) -> str:

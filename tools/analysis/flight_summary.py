@@ -47,7 +47,8 @@ def flight_summary(fd: FlightData) -> dict:
         pos, vel = est["pos"], est["vel"]
         ok = np.isfinite(pos).all(axis=1)
         step = np.linalg.norm(np.diff(pos, axis=0), axis=1)
-        out["distance_m"] = float(np.sum(step[ok[1:] & ok[:-1]]))
+        if ok.any():
+            out["distance_m"] = float(np.sum(step[ok[1:] & ok[:-1]]))
         if np.isfinite(vel).any():
             h = np.hypot(vel[:, 0], vel[:, 1])
             out.update(max_speed_m_s=_max(np.linalg.norm(vel, axis=1)),

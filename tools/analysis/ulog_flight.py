@@ -1,8 +1,11 @@
 """The series of a PX4 ULog (``ulog_reader``) as the analysis's ``FlightData``.
 
-Times are seconds since the log's start (ULog ``timestamp`` / ``timestamp_sample`` less
-the file's start stamp, µs; a SITL in lockstep stamps with the Unix time); positions are
-PX4's local NED (m) around the EKF's origin. Where each series comes from:
+Times are PX4's clock in seconds: the ULog's ``timestamp`` / ``timestamp_sample`` (µs since
+PX4's boot, ``hrt_absolute_time``), the clock our MCAP's publish_time counts for the same
+vehicle (the MAVLink stamps PX4 sends, ``bridge.stamps``), so a ULog and our log of one
+flight line up to the millisecond. A log stamped with the Unix time instead (a SITL in
+lockstep with Gazebo Classic: stamps past ``UNIX_STAMPS_US``) is counted from its start.
+Positions are PX4's local NED (m) around the EKF's origin. Where each series comes from:
 
 - estimate: ``vehicle_local_position`` (x, y, z, vx, vy, vz at ``timestamp_sample``); its
   1-sigma from ``eph`` (north and east) and ``epv`` (down), ``evh`` / ``evv`` for velocity;
@@ -58,11 +61,22 @@ def _dataset(ulog, name: str):
     return None
 
 
+#: ULog stamps (µs) past this (~31.7 years of uptime) are the Unix time, not a boot time
+UNIX_STAMPS_US = 10**15
+
+
 class _Clock:
-    """ULog stamps (µs) as seconds since the log's start."""
+    """ULog stamps (µs) as seconds: since PX4's boot, or since the log's start when the
+    stamps are the Unix time."""
 
     def __init__(self, start_us: int) -> None:
-        self.start_us = int(start_us)
+        self.unix = int(start_us) >= UNIX_STAMPS_US
+        self.start_us = int(start_us) if self.unix else 0
+
+    @property
+    def name(self) -> str:
+        return ("s since the log's start (its stamps are the Unix time)" if self.unix else
+                "s since PX4's boot (the ULog's own stamps; our MCAP's publish_time)")
 
     def __call__(self, data: dict, key: str | None = None) -> np.ndarray:
         t = data.get("timestamp_sample") if key is None else data[key]
@@ -75,7 +89,20 @@ class _Clock:
 
 
 def _cols(data: dict, *names: str) -> np.ndarray:
-    return np.column_stack([np.asarray(data[n], dtype=float) for n in names])
+    """The columns ``names`` [N, k]; a column the topic lacks is NaN (its figures drop)."""
+    n = len(data["timestamp"])
+    return np.column_stack([np.asarray(data[k], dtype=float) if k in data
+                            else np.full(n, math.nan) for k in names]).reshape(n, len(names))
+
+
+def _absent(fd: FlightData, data: dict, topic: str, *names: str) -> bool:
+    """Whether every one of ``names`` is absent from ``topic``; the absent ones are named
+    in ``missing`` (the figures made from them are not computed)."""
+    gone = [k for k in names if k not in data]
+    if gone:
+        fd.missing[f"{topic} fields"] = (f"{topic} has no {', '.join(gone)}: the figures "
+                                         "made from them are not computed")
+    return len(gone) == len(names)
 
 
 def _quaternion(data: dict, prefix: str) -> np.ndarray | None:
@@ -89,6 +116,7 @@ def load_ulog_flight(ulog, log: RecoveredLog) -> FlightData:
     clock = _Clock(ulog.start_timestamp)
     fd.missing["reference"] = ("a PX4 log has no minimum-time plan: tracking is against "
                                "the vehicle's own setpoints")
+    fd.sources["time"] = clock.name
     _estimate(fd, ulog, clock)
     _truth(fd, ulog, clock)
     _setpoints(fd, ulog, clock)
@@ -102,7 +130,11 @@ def _estimate(fd: FlightData, ulog, clock: _Clock) -> None:
     lp = _dataset(ulog, "vehicle_local_position")
     if lp is None:
         fd.missing["estimate"] = "no vehicle_local_position in the log"
+    elif _absent(fd, lp, "vehicle_local_position", "x", "y", "z", "vx", "vy", "vz"):
+        fd.missing["estimate"] = "vehicle_local_position has no position or velocity"
     else:
+        _absent(fd, lp, "vehicle_local_position", "x", "y", "z", "vx", "vy", "vz", "eph",
+                "epv", "evh", "evv")
         t = clock(lp)
         fd.estimate = Series.clean(t, {"pos": _cols(lp, "x", "y", "z"),
                                        "vel": _cols(lp, "vx", "vy", "vz")})
@@ -131,6 +163,10 @@ def _truth(fd: FlightData, ulog, clock: _Clock) -> None:
     if gt is None:
         fd.missing["truth"] = ("no vehicle_local_position_groundtruth: a real vehicle's "
                                "log (or a SITL that does not log ground truth)")
+        return
+    if _absent(fd, gt, "vehicle_local_position_groundtruth", "x", "y", "z", "vx", "vy",
+               "vz"):
+        fd.missing["truth"] = "vehicle_local_position_groundtruth has no position"
         return
     t = clock(gt)
     pos = _cols(gt, "x", "y", "z")
@@ -201,9 +237,13 @@ def _modes(fd: FlightData, ulog, clock: _Clock) -> None:
     if vs is None or "nav_state" not in vs:
         fd.missing["modes"] = "no vehicle_status in the log: no mode timeline"
         return
+    if "arming_state" not in vs:
+        fd.missing["modes"] = ("vehicle_status has no arming_state: no mode timeline "
+                               "(flight time, the counted spans)")
+        return
     t = clock(vs, "timestamp")
     nav = np.asarray(vs["nav_state"], int)
-    armed = np.asarray(vs.get("arming_state", np.zeros(len(t))), int) == ARMING_STATE_ARMED
+    armed = np.asarray(vs["arming_state"], int) == ARMING_STATE_ARMED
     last = None
     for k in range(len(t)):
         state = (int(nav[k]), bool(armed[k]))
@@ -231,16 +271,43 @@ def _modes(fd: FlightData, ulog, clock: _Clock) -> None:
     flags = _dataset(ulog, "failsafe_flags")
     if flags is not None:
         tf = clock(flags, "timestamp")
+        nav_then = nav[np.clip(np.searchsorted(t, tf, side="right") - 1, 0, len(nav) - 1)]
         for key, col in flags.items():
             if key in ("timestamp",) or key.startswith("mode_req") or \
                     np.asarray(col).dtype.kind not in "bui":
                 continue
             on = np.asarray(col) != 0
+            req = flags.get(_MODE_REQUIREMENT.get(key, ""))
             # rises after the first sample: the state at boot (no estimate yet) is not one
             rises = np.flatnonzero(on[1:] & ~on[:-1]) + 1
             for k in rises:
+                mode = int(nav_then[k])
+                if req is not None and mode < 32 and not int(req[k]) >> mode & 1:
+                    # a condition the mode flown does not need: no failsafe (the offboard
+                    # signal lost once the companion stops streaming in HOLD)
+                    fd.events.append((float(tf[k]), "info", f"vehicle: {key} set, not "
+                                      f"needed in {nav_state_name(mode)}"))
+                    continue
                 fd.events.append((float(tf[k]), "failsafe", f"vehicle: failsafe flag {key}"))
-        fd.sources["failsafes"] = "vehicle_status.failsafe, failsafe_flags"
+        fd.sources["failsafes"] = ("vehicle_status.failsafe, failsafe_flags (a flag the "
+                                   "mode flown needs: its mode_req_* bit)")
+
+
+#: failsafe_flags: a condition -> the mode_req_* bitmask (one bit per nav_state) of the
+#: modes that need it (PX4's msg/FailsafeFlags.msg)
+_MODE_REQUIREMENT = {
+    "angular_velocity_invalid": "mode_req_angular_velocity",
+    "attitude_invalid": "mode_req_attitude",
+    "local_altitude_invalid": "mode_req_local_alt",
+    "local_position_invalid": "mode_req_local_position",
+    "local_position_invalid_relaxed": "mode_req_local_position_relaxed",
+    "global_position_invalid": "mode_req_global_position",
+    "global_position_invalid_relaxed": "mode_req_global_position_relaxed",
+    "auto_mission_missing": "mode_req_mission",
+    "offboard_control_signal_lost": "mode_req_offboard_signal",
+    "home_position_invalid": "mode_req_home_position",
+    "manual_control_signal_lost": "mode_req_manual_control",
+}
 
 
 def _events(fd: FlightData, ulog, clock: _Clock) -> None:

@@ -200,9 +200,11 @@ def test_without_truth_or_reference_it_says_what_it_cannot_compute(lockstep_log,
     proc = _analyze_cli(str(no_truth), "--json")
     assert proc.returncode == 0, proc.stderr
     r = json.loads(proc.stdout)
-    assert r["tracking_rms_m"] is None and r["estimation_rms_m"] is None
-    assert "SIM_STATE" in r["missing"]["truth"]
+    assert r["estimation_rms_m"] is None and "SIM_STATE" in r["missing"]["truth"]
     assert r["estimate_tracking_rms_m"] < 0.15  # the estimate against the plan still works
+    # and is the headline, said so (a flight on PX4 has no SIM_STATE either)
+    assert r["tracking_against"] == "plan (estimate)"
+    assert r["tracking_rms_m"] == r["estimate_tracking_rms_m"]
     assert r["setpoint_rate_hz"] > 45 and r["segments"][0]["source"] == "estimate"
     assert all(s["flown_s"] is not None for s in r["segments"])
 
@@ -218,7 +220,9 @@ def test_without_truth_or_reference_it_says_what_it_cannot_compute(lockstep_log,
     assert r["tracking_against"] == "SET_POSITION_TARGET_LOCAL_NED (truth)"
     full = analyze(lockstep_log).result
     assert r["tracking_max_m"] == pytest.approx(full["tracking_max_m"], rel=0.1, abs=0.01)
-    assert r["setpoint_tracking"] == full["setpoint_tracking"]
+    # (and the full log's also counted while the plan is flown)
+    assert r["setpoint_tracking"] == {k: v for k, v in full["setpoint_tracking"].items()
+                                      if k != "plan"}
     assert r["recovered_fraction"] == 1.0
     assert r["estimation_rms_m"] == pytest.approx(analyze(lockstep_log).result[
         "estimation_rms_m"], rel=0.15)  # over the whole log now, not the plan window

@@ -16,6 +16,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as m
 from sitl import start_vehicle, stop_client
@@ -75,10 +76,16 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
 
 
 def _close(a, b, rel):
-    """Nested figures equal to ``rel`` (floats), exactly otherwise."""
+    """Nested figures equal to ``rel`` (floats), exactly otherwise; the counted spans
+    (``spans_s``) to 0.1 s: where a mode change is timed by a message without a stamp of
+    its own (a COMMAND_ACK), each recorder puts it at its own receipt, MAVProxy's tens of
+    milliseconds before the bridge's."""
     if isinstance(a, dict):
         assert a.keys() == b.keys()
         for k in a:
+            if k == "spans_s":
+                assert np.allclose(np.array(a[k], float), np.array(b[k], float), atol=0.1)
+                continue
             _close(a[k], b[k], rel)
     elif isinstance(a, float):
         assert a == pytest.approx(b, rel=rel, abs=1e-9)
@@ -95,7 +102,15 @@ def test_a_mavproxy_tlog_gives_the_figures_of_our_mcap(recorded):
     assert t["format"] == "tlog" and m["format"] == "mcap" and t["complete"]
     # The same setpoints and truth through MAVProxy: the same tracking (to 1e-4: the
     # logs end at different times, and a sample at an edge can fall either way).
-    _close(t["setpoint_tracking"], m["setpoint_tracking"], rel=1e-4)
+    _close({k: v for k, v in t["setpoint_tracking"].items() if k != "plan"},
+           {k: v for k, v in m["setpoint_tracking"].items() if k != "plan"}, rel=1e-4)
+    # side by side, the tlog of the same flight is lent our plan window, and counts there
+    # what our MCAP counts
+    assert t["setpoint_tracking"]["plan"]["same_flight"]["log"] == m["log"].split("/")[-1]
+    for name in ("truth", "estimate"):
+        _close(t["setpoint_tracking"]["plan"][name], m["setpoint_tracking"]["plan"][name],
+               rel=1e-4)
+    assert t["setpoint_tracking_window"] == m["setpoint_tracking_window"]
     assert t["tracking_against"] == "SET_POSITION_TARGET_LOCAL_NED (truth)"
     # Against the setpoints (the plan sampled at 50 Hz) as the MCAP is against the plan.
     assert t["tracking_max_m"] == pytest.approx(m["tracking_max_m"], rel=0.1, abs=0.01)

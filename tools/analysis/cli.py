@@ -74,6 +74,10 @@ def run(args) -> int:
             return 2
     labels = _labels(args.logs)
     multi = len(analyses) > 1
+    if multi:
+        from tools.analysis.summary import lend_plan_window
+
+        lend_plan_window(analyses, labels)
     written: list[Path] = []
     if args.plots:
         from tools.analysis.plots import write_comparison_plots, write_flight_plots

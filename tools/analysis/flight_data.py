@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bridge.px4_modes import mode_name
+from bridge.px4_modes import LAND, MISSION, RTL, TAKEOFF, mode_name
 from bridge.vehicle_link import RESULT_NAMES
 from planner.geodetic import global_to_ned
 from planner.trajectory import Trajectory, TrajectoryFileError
@@ -69,6 +69,36 @@ class Series:
     def window(self, t_from: float, t_to: float) -> Series:
         keep = (self.t_s >= t_from) & (self.t_s <= t_to)
         return Series(self.t_s[keep], {k: v[keep] for k, v in self.values.items()})
+
+
+#: setpoints farther apart than this (s) around a sample leave it out: the stream stopped
+#: (PX4's logger writes trajectory_setpoint at 5 Hz by default: 0.2 s apart)
+MAX_SETPOINT_GAP_S = 1.0
+
+
+def interpolate(targets: Series, key: str, t: np.ndarray,
+                max_gap_s: float = MAX_SETPOINT_GAP_S) -> np.ndarray:
+    """``targets[key]`` linearly interpolated at ``t`` [N] -> [N, k]; NaN outside the
+    stream, across a gap longer than ``max_gap_s``, and where a neighbour is NaN."""
+    tt = targets.t_s
+    v = np.asarray(targets[key], float)
+    flat = v.ndim == 1
+    v = v.reshape(len(tt), -1)
+    out = np.full((len(t), v.shape[1]), math.nan)
+    if len(tt) == 0:
+        return out[:, 0] if flat else out
+    hi = np.searchsorted(tt, t, side="left")
+    exact = (hi < len(tt)) & (tt[np.minimum(hi, len(tt) - 1)] == t)
+    lo = hi - 1
+    ok = (lo >= 0) & (hi < len(tt))
+    lo_c, hi_c = np.clip(lo, 0, len(tt) - 1), np.clip(hi, 0, len(tt) - 1)
+    gap = tt[hi_c] - tt[lo_c]
+    ok &= gap <= max_gap_s
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w = np.where(gap > 0, (t - tt[lo_c]) / np.where(gap > 0, gap, 1.0), 0.0)
+    out[ok] = v[lo_c[ok]] + w[ok, None] * (v[hi_c[ok]] - v[lo_c[ok]])
+    out[exact] = v[hi_c[exact]]
+    return out[:, 0] if flat else out
 
 
 @dataclass
@@ -288,38 +318,69 @@ def _events(fd: FlightData) -> None:
             fd.events.append((pub * _NS, levels.get(_i(d.get("level")), "info"),
                               "bridge: " + str(d.get("message", ""))))
     st = fd.log.topic("/mavlink/in/STATUSTEXT")
+    said = set()
     if st is not None:
         for pub, d in zip(st.publish_ns, st.decoded(), strict=True):
             sev = _i(d.get("severity"), 6)
+            text = str(d.get("text", ""))
+            said.add((round(pub * _NS, 1), text))
             fd.events.append((pub * _NS, "warning" if sev <= 4 else "info",
-                              "vehicle: " + str(d.get("text", ""))))
+                              "vehicle: " + text))
+    vehicle_said = _vehicle_events(fd)
+    for t, level, text in vehicle_said:
+        if (round(t, 1), text) not in said:   # PX4 may send one report both ways
+            fd.events.append((t, levels.get(level, "info"), "vehicle: " + text))
     hb = fd.log.topic("/mavlink/in/HEARTBEAT")
     if hb is not None:
-        last = None
+        commanded = _commanded(fd)
+        last, last_seen, timed = None, -math.inf, 0
         for pub, d in zip(hb.publish_ns, hb.decoded(), strict=True):
             if source(d) != fd.log.vehicle:
                 continue  # another component's heartbeat (a GCS, the bridge's own echo)
             state = (_i(d.get("custom_mode")), bool(_i(d.get("base_mode"), 0) & 128))
+            t = pub * _NS
             if state != last:
+                at = _commanded_at(commanded, last, state, last_seen, t)
+                if last is not None and state[1] != last[1]:
+                    # armed or disarmed: PX4's own event says when, on its clock
+                    said_at = _said(vehicle_said, ARMING_EVENTS[state[1]], last_seen, t)
+                    at = at if said_at is None else said_at
+                timed += at is not None
+                t_change = t if at is None else at
                 mode = mode_name(state[0])
-                fd.events.append((pub * _NS, "mode", f"vehicle: {mode}, "
+                fd.events.append((t_change, "mode", f"vehicle: {mode}, "
                                   f"{'armed' if state[1] else 'disarmed'}"))
-                fd.modes.append(ModeChange(pub * _NS, mode, state[1],
+                fd.modes.append(ModeChange(t_change, mode, state[1],
                                            mode in POSITION_MODES))
                 last = state
+            last_seen = t
         if fd.modes:
-            fd.sources["modes"] = "HEARTBEAT (custom_mode, base_mode's armed flag)"
+            fd.sources["modes"] = (
+                "HEARTBEAT (custom_mode, base_mode's armed flag): a change from the first "
+                "heartbeat that shows it (1 Hz: up to a second late), or, when a command "
+                "accepted since the previous heartbeat leads there, from its COMMAND_ACK"
+                ", and an arming change from PX4's own event saying so (/vehicle/events)"
+                f" ({timed} of {len(fd.modes)} changes timed so)")
     ess = fd.log.topic("/mavlink/in/EXTENDED_SYS_STATE")
     if ess is not None:
+        last_seen, timed = -math.inf, 0
         for pub, d in zip(ess.publish_ns, ess.decoded(), strict=True):
             state = _i(d.get("landed_state"))
             if source(d) != fd.log.vehicle or not state:
                 continue  # MAV_LANDED_STATE_UNDEFINED
             landed = state == _MAV_LANDED_STATE_ON_GROUND
+            t = pub * _NS
             if not fd.landed or fd.landed[-1][1] != landed:
-                fd.landed.append((pub * _NS, landed))
+                at = _said(vehicle_said, LANDED_EVENTS[landed], last_seen, t) \
+                    if fd.landed else None
+                timed += at is not None
+                fd.landed.append((t if at is None else at, landed))
+            last_seen = t
         if fd.landed:
-            fd.sources["landed"] = "EXTENDED_SYS_STATE (landed_state)"
+            fd.sources["landed"] = (
+                "EXTENDED_SYS_STATE (landed_state; 5 Hz: up to 0.2 s late), a change from "
+                "PX4's own event saying so where the log has it (/vehicle/events: "
+                f"{timed} of {len(fd.landed)} changes)")
     ack = fd.log.topic("/mavlink/in/COMMAND_ACK")
     if ack is not None:
         for pub, d in zip(ack.publish_ns, ack.decoded(), strict=True):
@@ -327,6 +388,94 @@ def _events(fd: FlightData) -> None:
             fd.events.append((pub * _NS, "command", f"vehicle: command {d.get('command')} "
                               f"{RESULT_NAMES.get(result, result)}"))
     fd.events.sort(key=lambda e: e[0])
+
+
+#: PX4's events (commander) that say the vehicle was armed / disarmed, and that it took
+#: off / landed, as their text begins (PX4's event definitions, in English)
+ARMING_EVENTS = {True: ("Armed by",), False: ("Disarmed by",)}
+LANDED_EVENTS = {False: ("Takeoff detected",), True: ("Landing detected",)}
+
+
+def _vehicle_events(fd: FlightData) -> list[tuple[float, int, str]]:
+    """(PX4 time s, foxglove level, text) of the vehicle's own events the bridge decoded
+    (``/vehicle/events``: PX4's EVENTs, stamped with their event_time_boot_ms)."""
+    ev = fd.log.topic("/vehicle/events")
+    if ev is None:
+        return []
+    return [(pub * _NS, _i(d.get("level"), 2), str(d.get("message", "")))
+            for pub, d in zip(ev.publish_ns, ev.decoded(), strict=True)]
+
+
+def _said(events, prefixes: tuple[str, ...], t_from: float, t_to: float) -> float | None:
+    """When the vehicle first said one of ``prefixes`` in (t_from, t_to], or None."""
+    for t, _level, text in events:
+        if t_from < t <= t_to and text.startswith(prefixes):
+            return t
+    return None
+
+
+#: MAV_CMD_NAV_RETURN_TO_LAUNCH, _NAV_LAND, _NAV_TAKEOFF, _MISSION_START: the PX4 mode
+#: each switches to when accepted (PX4's commander)
+_MODE_COMMANDS = {20: RTL, 21: LAND, 22: TAKEOFF, 300: MISSION}
+_CMD_DO_SET_MODE, _CMD_ARM_DISARM = 176, 400
+
+
+def _effect(cmd: int, d: dict):
+    """What an accepted COMMAND_LONG does to (custom_mode, armed), or None."""
+    if cmd == _CMD_ARM_DISARM and math.isfinite(_f(d.get("param1"))):
+        armed = _f(d.get("param1")) >= 0.5
+        return lambda s: (s[0], armed)
+    if cmd == _CMD_DO_SET_MODE and math.isfinite(_f(d.get("param2"))):
+        sub = _f(d.get("param3"))
+        mode = int(_f(d.get("param2"))) << 16 | (int(sub) if math.isfinite(sub) else 0) << 24
+        return lambda s: (mode, s[1])
+    if cmd in _MODE_COMMANDS:
+        return lambda s: (_MODE_COMMANDS[cmd], s[1])
+    return None
+
+
+def _commanded(fd: FlightData) -> list[tuple[float, object]]:
+    """(vehicle time s, effect on (custom_mode, armed)) of each command sent to the
+    vehicle (COMMAND_LONG) at its first accepted COMMAND_ACK, in the order the logger
+    sent and received them (log time: its own clock)."""
+    sent, acks = (fd.log.topic("/mavlink/out/COMMAND_LONG"),
+                  fd.log.topic("/mavlink/in/COMMAND_ACK"))
+    if sent is None or acks is None:
+        return []
+    records = sorted([(w, 0, p, d) for w, p, d in zip(sent.log_ns, sent.publish_ns,
+                                                      sent.decoded(), strict=True)]
+                     + [(w, 1, p, d) for w, p, d in zip(acks.log_ns, acks.publish_ns,
+                                                        acks.decoded(), strict=True)
+                        if source(d) == fd.log.vehicle], key=lambda r: (r[0], r[1]))
+    pending: dict[int, dict] = {}
+    out = []
+    for _, is_ack, pub, d in records:
+        cmd = _i(d.get("command"))
+        if not is_ack:
+            pending[cmd] = d
+        elif cmd in pending and _i(d.get("result")) == 0:   # MAV_RESULT_ACCEPTED
+            effect = _effect(cmd, pending.pop(cmd))
+            if effect is not None:
+                out.append((pub * _NS, effect))
+    return out
+
+
+def _commanded_at(commanded, before, after, t_from: float, t_to: float) -> float | None:
+    """When the accepted commands in (t_from, t_to] took the vehicle from ``before`` to
+    ``after`` (the first of them that changed it), or None if they do not lead there."""
+    if before is None:
+        return None
+    state, first = before, None
+    for t, effect in commanded:
+        if not t_from < t <= t_to:
+            continue
+        new = effect(state)
+        if new != state:
+            first = t if first is None else first
+            state = new
+            if state == after:
+                return first
+    return None
 
 
 def _home(fd: FlightData) -> None:
@@ -438,10 +587,14 @@ def _masked_positions(rows) -> tuple[np.ndarray, np.ndarray]:
     return pos, yaw
 
 
+#: ``sources["position_setpoints"]`` of the stream sent to the vehicle (which it flies in
+#: OFFBOARD only: ``setpoint_tracking``)
+SENT_SETPOINTS = "SET_POSITION_TARGET_LOCAL_NED (sent to the vehicle)"
+
+
 def _targets(fd: FlightData) -> None:
     """Position targets (sent, else reported by the vehicle) and attitude targets."""
-    for topic, what in (("/mavlink/out/SET_POSITION_TARGET_LOCAL_NED",
-                         "SET_POSITION_TARGET_LOCAL_NED (sent to the vehicle)"),
+    for topic, what in (("/mavlink/out/SET_POSITION_TARGET_LOCAL_NED", SENT_SETPOINTS),
                         ("/mavlink/in/POSITION_TARGET_LOCAL_NED",
                          "POSITION_TARGET_LOCAL_NED (the vehicle's report)")):
         t = fd.log.topic(topic)

@@ -40,6 +40,10 @@ POSITION_MODES = frozenset({"POSCTL", "MISSION", "HOLD", "RTL", "RTGS", "TAKEOFF
 #: vehicle_status.arming_state: ARMED
 ARMING_STATE_ARMED = 2
 
+#: the mode in which the vehicle flies a companion's setpoints: NAVIGATION_STATE_OFFBOARD
+#: in a ULog, HEARTBEAT's OFFBOARD custom mode on the wire (both named so here)
+OFFBOARD = "OFFBOARD"
+
 
 def nav_state_name(nav_state: int) -> str:
     return NAV_STATE_NAMES.get(int(nav_state), f"nav_state {int(nav_state)}")
@@ -55,14 +59,16 @@ class ModeChange:
     position_controlled: bool
 
 
-def windows(changes: list[ModeChange], t_end_s: float,
-            position_only: bool = True) -> list[tuple[float, float]]:
+def windows(changes: list[ModeChange], t_end_s: float, position_only: bool = True,
+            modes: frozenset[str] | None = None) -> list[tuple[float, float]]:
     """The [from, to] spans (s) in which the vehicle was armed (and, with
-    ``position_only``, in a position-controlled mode); the last runs to ``t_end_s``."""
+    ``position_only``, in a position-controlled mode; with ``modes``, in one of those
+    modes); the last runs to ``t_end_s``."""
     out: list[tuple[float, float]] = []
     for k, c in enumerate(changes):
         end = changes[k + 1].t_s if k + 1 < len(changes) else t_end_s
-        if c.armed and (c.position_controlled or not position_only) and end > c.t_s:
+        if c.armed and (c.position_controlled or not position_only) and \
+                (modes is None or c.mode in modes) and end > c.t_s:
             if out and abs(out[-1][1] - c.t_s) < 1e-9:
                 out[-1] = (out[-1][0], end)
             else:

@@ -172,11 +172,19 @@ def _setpoint_section(sp: dict) -> list[str]:
     pos = sp.get("position")
     if pos:
         parts.append("<h3>Tracking against the vehicle's setpoints</h3>")
-        parts.append(f"<p class='note'>reference: {_e(pos['reference'])}; counted while "
-                     f"{_e(pos['counted'])}; {_e(pos['interpolation'])}</p>")
+        parts.append(f"<p class='note'>reference: {_e(pos['reference'])}; "
+                     f"{_e(pos['interpolation'])}; times: vehicle clock (s)</p>")
+    for key in ("position", "offboard", "plan"):
+        block = sp.get(key)
+        if not block or (key == "offboard" and pos and block["counted"] == pos["counted"]):
+            continue
+        spans = ", ".join(f"{fmt(a, digits=1)}-{fmt(b, digits=1)} s"
+                          for a, b in block.get("spans_s", []))
+        parts.append(f"<p class='note'>counted while {_e(block['counted'])} ({_e(spans)})"
+                     "</p>")
         rows = []
         for name in ("truth", "estimate"):
-            b = pos.get(name)
+            b = block.get(name)
             if not b:
                 continue
             for axis in ("n", "e", "d", "horizontal", "vertical"):

@@ -5,7 +5,9 @@ the plan's t = 0) where a key says ``at_s``, else vehicle seconds.
 
 - Tracking: truth (SIM_STATE) and estimate against the reference over the plan window,
   per axis (N, E, D), horizontal and vertical: RMS, max, and when; heading error (yaw
-  against the plan's ψ, wrapped).
+  against the plan's ψ, wrapped; the estimate's from ATTITUDE). The reference is the
+  plan or, for a flight replanned in flight, the setpoints it was sent
+  (``flown_reference``: each version spliced in as it was flown, not the first plan).
 - Estimation: estimate against truth (position, velocity, attitude), the EKF's reported
   1-sigma (ODOMETRY) beside it and the share of samples inside 2 sigma, per axis.
 - Segments: planned against flown time. A segment's flown time ends at the closest
@@ -31,7 +33,7 @@ import math
 import numpy as np
 
 from planner.geodetic import EARTH_RADIUS_M
-from tools.analysis.flight_data import FlightData, Series, source
+from tools.analysis.flight_data import FlightData, Series, interpolate, source
 
 NAV_WAYPOINT = 16   # MAV_CMD_NAV_WAYPOINT
 
@@ -120,8 +122,30 @@ def in_plan(fd: FlightData, s: Series | None) -> Series | None:
     return out if len(out) else None
 
 
+def replanned(fd: FlightData) -> bool:
+    """Replanned in flight, with the setpoints it flew in the log."""
+    return bool(fd.versions) and fd.position_targets is not None and \
+        len(fd.position_targets) > 1
+
+
+def flown_reference(fd: FlightData, t_vehicle: np.ndarray):
+    """Position [N, 3] (vehicle NED, m) and heading [N] (rad) of the reference at vehicle
+    times: the plan's or, for a flight replanned in flight, the setpoints it was sent
+    (linear between them; NaN across a hole in the stream). From the first splice on,
+    the first plan is no longer what the vehicle tracks, and after a pause it runs on
+    metres away."""
+    t_vehicle = np.asarray(t_vehicle, float)
+    if not replanned(fd):
+        s, pos = fd.reference(t_vehicle)
+        return pos, s.yaw_rad
+    sp = fd.position_targets
+    return (interpolate(sp, "pos", t_vehicle),
+            interpolate(Series(sp.t_s, {"yaw": unwrap(sp["yaw"])}), "yaw", t_vehicle))
+
+
 def tracking(fd: FlightData) -> dict:
-    """Truth and estimate against the reference, over the plan window."""
+    """Truth and estimate against the reference flown (``flown_reference``), over the
+    plan window."""
     out: dict = {}
     if fd.trajectory is None or fd.execution is None:
         return out
@@ -129,14 +153,27 @@ def tracking(fd: FlightData) -> dict:
         s = in_plan(fd, series)
         if s is None:
             continue
-        ref, ref_pos = fd.reference(s.t_s)
-        block = _error_block(s["pos"] - ref_pos, fd.plan_t(s.t_s))
-        if name == "truth":
-            yaw_err = np.degrees(np.abs(wrap(s["att"][:, 2] - ref.yaw_rad)))
-            mx, at = _max_at(yaw_err, fd.plan_t(s.t_s))
+        ref_pos, ref_yaw = flown_reference(fd, s.t_s)
+        live = np.isfinite(ref_pos).any(axis=1)
+        if not live.any():
+            continue
+        t = s.t_s[live]
+        block = _error_block(s["pos"][live] - ref_pos[live], fd.plan_t(t))
+        yaw = s["att"][live, 2] if name == "truth" else _yaw_at(fd, t)
+        if yaw is not None:
+            yaw_err = np.degrees(np.abs(wrap(yaw - ref_yaw[live])))
+            mx, at = _max_at(yaw_err, fd.plan_t(t))
             block["heading"] = {"rms_deg": _rms(yaw_err), "max_deg": mx, "max_at_s": at}
         out[name] = block
     return out
+
+
+def _yaw_at(fd: FlightData, t: np.ndarray) -> np.ndarray | None:
+    """The attitude estimate's yaw (rad) at ``t``, or None without one."""
+    att = fd.attitude
+    if att is None or len(att) < 2:
+        return None
+    return np.interp(t, att.t_s, unwrap(att["att"][:, 2]), left=np.nan, right=np.nan)
 
 
 def estimation(fd: FlightData) -> dict:
@@ -399,6 +436,24 @@ def recovered_fraction(fd: FlightData) -> float | None:
     if not math.isfinite(last):
         return 0.0
     return float(min(1.0, max(0.0, (min(last, t1) - t0) / (t1 - t0))))
+
+
+def estimates_apart_m(a: FlightData, b: FlightData, window: tuple[float, float]
+                      ) -> float | None:
+    """The median distance (m) between two logs' estimates over ``window`` (vehicle
+    clock), ``b``'s interpolated at ``a``'s samples; None without samples of both."""
+    if a.estimate is None or b.estimate is None or len(b.estimate) < 2:
+        return None
+    ea = a.estimate.window(*window)
+    tb = b.estimate.t_s
+    keep = (ea.t_s >= tb[0]) & (ea.t_s <= tb[-1])
+    if not keep.any():
+        return None
+    t = ea.t_s[keep]
+    pb = np.column_stack([np.interp(t, tb, b.estimate["pos"][:, k]) for k in range(3)])
+    d = np.linalg.norm(ea["pos"][keep] - pb, axis=1)
+    d = d[np.isfinite(d)]
+    return float(np.median(d)) if len(d) else None
 
 
 def time_span_s(fd: FlightData) -> tuple[float, float]:

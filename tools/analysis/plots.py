@@ -19,7 +19,10 @@ flight replanned in flight, the setpoints it was sent (``flown_reference``):
   setpoints as its reference, and the attitude plot the attitude setpoints.
 
 ``write_comparison_plots(datas, labels, out_dir)``: the paths and the tracking errors of
-several logs on common axes. Agg canvas only: no display, no pyplot state.
+several logs on common axes (``compare_path.png``, ``compare_tracking.png``: against the
+reference flown, the truth's or else the estimate's), and ``compare_setpoints.png``: each
+log's estimate against its own setpoints in OFFBOARD on the vehicle clock (our MCAP and
+PX4's ULog of one flight on one time axis). Agg canvas only: no display, no pyplot state.
 """
 
 from __future__ import annotations
@@ -31,11 +34,13 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from tools.analysis import flight_modes
-from tools.analysis.flight_data import FlightData, Series
+from tools.analysis.flight_data import FlightData
 from tools.analysis.metrics import (
     _slope,
     duration_end_s,
+    flown_reference,
     in_plan,
+    replanned,
     truth_resolution_std_m,
     unwrap,
     wrap,
@@ -59,7 +64,7 @@ def _style_row(ax, ylabel: str, legend: bool) -> None:
 
 def _ref_style(fd: FlightData) -> dict:
     """The reference's line: the plan, or the setpoints of a flight replanned in flight."""
-    return {**REF, "label": "reference (setpoints, replanned)"} if _replanned(fd) else REF
+    return {**REF, "label": "reference (setpoints, replanned)"} if replanned(fd) else REF
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -76,27 +81,6 @@ def _time_label(fd: FlightData) -> str:
         return "plan time (s)"
     return "time since the log's start (s)" if fd.log.format == "ulog" else \
         "vehicle time (s)"
-
-
-def _replanned(fd: FlightData) -> bool:
-    """Replanned in flight, with the setpoints it flew in the log."""
-    return bool(fd.versions) and fd.position_targets is not None and \
-        len(fd.position_targets) > 1
-
-
-def flown_reference(fd: FlightData, t_vehicle: np.ndarray):
-    """Position [N, 3] (vehicle NED, m) and heading [N] (rad) of the reference at vehicle
-    times: the plan's or, for a flight replanned in flight, the setpoints it was sent
-    (linear between them; NaN across a hole in the stream). From the first splice on,
-    the first plan is no longer what the vehicle tracks, and after a pause it runs on
-    metres away (the summary's tracking is against the setpoints too)."""
-    t_vehicle = np.asarray(t_vehicle, float)
-    if not _replanned(fd):
-        s, pos = fd.reference(t_vehicle)
-        return pos, s.yaw_rad
-    sp = fd.position_targets
-    return (interpolate(sp, "pos", t_vehicle),
-            interpolate(Series(sp.t_s, {"yaw": unwrap(sp["yaw"])}), "yaw", t_vehicle))
 
 
 def _ref_grid(fd: FlightData, n: int = 2000):
@@ -371,31 +355,67 @@ def write_comparison_plots(datas: list[FlightData], labels: list[str], out_dir) 
     ax = fig.add_subplot()
     fig2 = Figure(figsize=(10, 4))
     ax2 = fig2.add_subplot()
+    fig3 = Figure(figsize=(10, 4))
+    ax3 = fig3.add_subplot()
     drew_ref = False
     for fd, label in zip(datas, labels, strict=True):
         if fd.trajectory is not None and fd.execution is not None and not drew_ref:
             _, _, pos = _ref_grid(fd)
             ax.plot(pos[:, 1], pos[:, 0], **_ref_style(fd))
             drew_ref = True
-        truth = in_plan(fd, fd.truth)
-        if truth is None:
+        _setpoint_error(fd, label, ax3)
+        # the truth against the reference flown, else the estimate (a PX4 flight)
+        flown, what = in_plan(fd, fd.truth), "truth"
+        if flown is None:
+            flown, what = in_plan(fd, fd.estimate), "estimate"
+        if flown is None:
             # no plan (a ULog, a tlog): its whole flown path, on the map only
             flown = fd.truth if fd.truth is not None else fd.estimate
             if fd.trajectory is None and flown is not None and len(flown):
                 ax.plot(flown["pos"][:, 1], flown["pos"][:, 0], linewidth=1.2,
                         label=f"{label} ({'truth' if flown is fd.truth else 'estimate'})")
             continue
-        ax.plot(truth["pos"][:, 1], truth["pos"][:, 0], linewidth=1.2, label=label)
-        ref_pos, _ = flown_reference(fd, truth.t_s)
-        err = np.hypot(*(truth["pos"][:, :2] - ref_pos[:, :2]).T) * 100.0
-        ax2.plot(fd.plan_t(truth.t_s), err, linewidth=1.0, label=label)
+        ax.plot(flown["pos"][:, 1], flown["pos"][:, 0], linewidth=1.2,
+                label=label if what == "truth" else f"{label} (estimate)")
+        ref_pos, _ = flown_reference(fd, flown.t_s)
+        err = np.hypot(*(flown["pos"][:, :2] - ref_pos[:, :2]).T) * 100.0
+        ax2.plot(fd.plan_t(flown.t_s), err, linewidth=1.0,
+                 label=label if what == "truth" else f"{label} (estimate)")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
     ax2.set_xlabel("plan time (s)")
     ax2.set_ylabel("horizontal tracking error (cm)")
     ax2.grid(True, alpha=0.3)
-    ax2.legend(fontsize=8)
-    return [_save(fig, out / "compare_path.png"), _save(fig2, out / "compare_tracking.png")]
+    ax3.set_xlabel("vehicle clock (s)")
+    ax3.set_ylabel("estimate - setpoint, horizontal (cm)")
+    ax3.set_title("against the setpoints, in OFFBOARD (armed, in the air)", fontsize=9)
+    ax3.grid(True, alpha=0.3)
+    for a in (ax, ax2, ax3):
+        if a.get_legend_handles_labels()[0]:
+            a.legend(fontsize=8)
+    return [_save(fig, out / "compare_path.png"), _save(fig2, out / "compare_tracking.png"),
+            _save(fig3, out / "compare_setpoints.png")]
+
+
+def _setpoint_error(fd: FlightData, label: str, ax) -> None:
+    """The estimate's horizontal error against the log's own setpoints in OFFBOARD
+    (armed, in the air), on the vehicle clock: what our MCAP and PX4's ULog of one flight
+    both hold (``setpoint_tracking``'s ``offboard``)."""
+    sp, est = fd.position_targets, fd.estimate
+    if sp is None or len(sp) < 2 or est is None or not len(est) or not fd.modes:
+        return
+    end = duration_end_s(fd)
+    spans = flight_modes.windows(fd.modes, end, modes=frozenset({flight_modes.OFFBOARD}))
+    if fd.landed:
+        spans = flight_modes.intersect(spans, flight_modes.airborne(fd.landed, end))
+    keep = np.zeros(len(est), bool)
+    for lo, hi in spans:
+        keep |= (est.t_s >= lo) & (est.t_s < hi)
+    if not keep.any():
+        return
+    t = est.t_s[keep]
+    err = est["pos"][keep, :2] - interpolate(sp, "pos", t)[:, :2]
+    ax.plot(t, np.hypot(err[:, 0], err[:, 1]) * 100.0, linewidth=0.8,
+            label=f"{label} ({str(fd.sources.get('position_setpoints')).split(' (')[0]})")

@@ -6,9 +6,24 @@ Position: the position setpoints (``FlightData.position_targets``: PX4's
 or the vehicle's POSITION_TARGET_LOCAL_NED reports) interpolated linearly at each sample of
 the flown position (the truth where the log has one, and the estimate), per axis (N, E,
 D), horizontal and vertical: RMS, max and when (vehicle clock, s). Counted only while the
-vehicle is armed in a position-controlled mode (``flight_modes``: which modes count) and
-where the setpoints bracket the sample no more than ``MAX_SETPOINT_GAP_S`` apart (the
-stream is live); an axis the setpoint leaves unset (NaN) is not counted.
+vehicle is armed and in the air in a mode whose controller follows these setpoints
+(``flight_modes``): setpoints *sent* to the vehicle are flown only in OFFBOARD (in HOLD or
+LAND the vehicle makes its own, and the stream stops), the vehicle's own setpoints in
+every position-controlled mode; and only where the setpoints bracket the sample no more
+than ``MAX_SETPOINT_GAP_S`` apart (the stream is live); an axis the setpoint leaves unset
+(NaN) is not counted.
+
+``offboard``: the same restricted to OFFBOARD (armed, in the air), for every log that has
+OFFBOARD time, and ``plan``: that within the plan window (our MCAP's; a ULog side by side
+with our MCAP of the same flight is lent its window: ``summary.lend_plan_window``). In
+OFFBOARD the vehicle flies a companion's setpoints, and our MCAP and PX4's ULog of one
+flight see it on one clock (PX4's boot time): the side by side compares them there. PX4's
+``trajectory_setpoint`` in OFFBOARD is the setpoints the companion sent as PX4 received
+them (at the logger's rate, 5 Hz by default), so the two logs' figures agree to the
+interpolation between PX4's samples and the edges of the window: our log sees a mode
+change in the next 1 Hz heartbeat, or at the accepted COMMAND_ACK of the command that
+asked for it (``flight_data``), and the lift-off in the next 5 Hz EXTENDED_SYS_STATE (up
+to 0.2 s late, while the climb's first step to the start altitude is metres off).
 
 Attitude: the attitude setpoints (``vehicle_attitude_setpoint``, ATTITUDE_TARGET)
 against the attitude estimate, roll, pitch and yaw (wrapped), while armed in any mode.
@@ -21,37 +36,14 @@ import math
 import numpy as np
 
 from tools.analysis import flight_modes
-from tools.analysis.flight_data import FlightData, Series
+from tools.analysis.flight_data import (
+    MAX_SETPOINT_GAP_S,
+    SENT_SETPOINTS,
+    FlightData,
+    Series,
+    interpolate,
+)
 from tools.analysis.metrics import _error_block, _max_at, _rms, duration_end_s, unwrap, wrap
-
-#: setpoints farther apart than this (s) around a sample leave it out: the stream stopped
-#: (PX4's logger writes trajectory_setpoint at 5 Hz by default: 0.2 s apart)
-MAX_SETPOINT_GAP_S = 1.0
-
-
-def interpolate(targets: Series, key: str, t: np.ndarray,
-                max_gap_s: float = MAX_SETPOINT_GAP_S) -> np.ndarray:
-    """``targets[key]`` linearly interpolated at ``t`` [N] -> [N, k]; NaN outside the
-    stream, across a gap longer than ``max_gap_s``, and where a neighbour is NaN."""
-    tt = targets.t_s
-    v = np.asarray(targets[key], float)
-    flat = v.ndim == 1
-    v = v.reshape(len(tt), -1)
-    out = np.full((len(t), v.shape[1]), math.nan)
-    if len(tt) == 0:
-        return out[:, 0] if flat else out
-    hi = np.searchsorted(tt, t, side="left")
-    exact = (hi < len(tt)) & (tt[np.minimum(hi, len(tt) - 1)] == t)
-    lo = hi - 1
-    ok = (lo >= 0) & (hi < len(tt))
-    lo_c, hi_c = np.clip(lo, 0, len(tt) - 1), np.clip(hi, 0, len(tt) - 1)
-    gap = tt[hi_c] - tt[lo_c]
-    ok &= gap <= max_gap_s
-    with np.errstate(invalid="ignore", divide="ignore"):
-        w = np.where(gap > 0, (t - tt[lo_c]) / np.where(gap > 0, gap, 1.0), 0.0)
-    out[ok] = v[lo_c[ok]] + w[ok, None] * (v[hi_c[ok]] - v[lo_c[ok]])
-    out[exact] = v[hi_c[exact]]
-    return out[:, 0] if flat else out
 
 
 def _in_windows(t: np.ndarray, spans: list[tuple[float, float]]) -> np.ndarray:
@@ -62,46 +54,93 @@ def _in_windows(t: np.ndarray, spans: list[tuple[float, float]]) -> np.ndarray:
     return keep
 
 
-def _spans(fd: FlightData, position_only: bool) -> tuple[list[tuple[float, float]], str]:
+def _spans(fd: FlightData, position_only: bool, modes: frozenset[str] | None = None
+           ) -> tuple[list[tuple[float, float]], str]:
     end = duration_end_s(fd)
     if not fd.modes:
         return [(-math.inf, math.inf)], "no mode timeline in the log: every sample counted"
     counted = sorted({c.mode for c in fd.modes if c.armed and
-                      (c.position_controlled or not position_only)})
-    what = ("armed in a position-controlled mode" if position_only else "armed")
-    spans = flight_modes.windows(fd.modes, end, position_only)
+                      (c.position_controlled or not position_only) and
+                      (modes is None or c.mode in modes)})
+    what = ("armed" if not position_only else
+            f"armed in {' or '.join(sorted(modes))}" if modes else
+            "armed in a position-controlled mode")
+    spans = flight_modes.windows(fd.modes, end, position_only, modes)
     if position_only and fd.landed:
         spans = flight_modes.intersect(spans, flight_modes.airborne(fd.landed, end))
         what += ", in the air"
+    if modes:
+        return spans, what if counted else f"{what}: never in this log"
     return spans, f"{what}: {', '.join(counted) if counted else 'none in this log'}"
 
 
+#: counted for setpoints sent to the vehicle: the only mode in which it flies them
+_OFFBOARD_ONLY = frozenset({flight_modes.OFFBOARD})
+
+
+def _sent(fd: FlightData) -> bool:
+    """The position setpoints are the stream sent to the vehicle (not its own)."""
+    return str(fd.sources.get("position_setpoints", "")).startswith(SENT_SETPOINTS)
+
+
+def _position_block(fd: FlightData, spans: list[tuple[float, float]], counted: str
+                    ) -> dict | None:
+    sp = fd.position_targets
+    block: dict = {"reference": fd.sources.get("position_setpoints"),
+                   "counted": counted, "time": "vehicle clock (s)",
+                   "spans_s": [[a, b] for a, b in spans],
+                   "interpolation": "linear between setpoints, none across gaps > "
+                                    f"{MAX_SETPOINT_GAP_S:g} s"}
+    for name, series in (("truth", fd.truth), ("estimate", fd.estimate)):
+        if series is None or not len(series):
+            continue
+        keep = _in_windows(series.t_s, spans)
+        t = series.t_s[keep]
+        ref = interpolate(sp, "pos", t)
+        err = series["pos"][keep] - ref
+        live = np.isfinite(err).any(axis=1)
+        if not live.any():
+            continue
+        entry = _error_block(err[live], t[live])
+        entry["source"] = fd.sources.get(name, name)
+        entry["counted_s"] = _covered_s(t[live])
+        entry["from_s"], entry["to_s"] = float(t[live][0]), float(t[live][-1])
+        block[name] = entry
+    return block if "truth" in block or "estimate" in block else None
+
+
+def plan_block(fd: FlightData, window: tuple[float, float], label: str) -> dict | None:
+    """The position block counted in OFFBOARD (armed, in the air) within ``window`` (the
+    plan's, on the vehicle clock), or None."""
+    if fd.position_targets is None or len(fd.position_targets) < 2:
+        return None
+    spans, counted = _spans(fd, True, _OFFBOARD_ONLY)
+    spans = flight_modes.intersect(spans, [(float(window[0]), float(window[1]))])
+    block = _position_block(fd, spans, f"{counted}, in {label}")
+    if block is not None:
+        block["window_s"] = [float(window[0]), float(window[1])]
+    return block
+
+
 def setpoint_tracking(fd: FlightData) -> dict:
-    """Position and attitude against the setpoints; {} when the log has neither."""
+    """Position (``position``; ``offboard`` and ``plan``, see the module docstring) and
+    attitude against the setpoints; {} when the log has neither."""
     out: dict = {}
     sp = fd.position_targets
     if sp is not None and len(sp) >= 2:
-        spans, counted = _spans(fd, position_only=True)
-        block: dict = {"reference": fd.sources.get("position_setpoints"),
-                       "counted": counted, "time": "vehicle clock (s)",
-                       "interpolation": "linear between setpoints, none across gaps > "
-                                        f"{MAX_SETPOINT_GAP_S:g} s"}
-        for name, series in (("truth", fd.truth), ("estimate", fd.estimate)):
-            if series is None or not len(series):
-                continue
-            keep = _in_windows(series.t_s, spans)
-            t = series.t_s[keep]
-            ref = interpolate(sp, "pos", t)
-            err = series["pos"][keep] - ref
-            live = np.isfinite(err).any(axis=1)
-            if not live.any():
-                continue
-            entry = _error_block(err[live], t[live])
-            entry["source"] = fd.sources.get(name, name)
-            entry["counted_s"] = _covered_s(t[live])
-            block[name] = entry
-        if "truth" in block or "estimate" in block:
+        only = _OFFBOARD_ONLY if _sent(fd) else None
+        block = _position_block(fd, *_spans(fd, True, only))
+        if block:
             out["position"] = block
+        if any(c.armed and c.mode == flight_modes.OFFBOARD for c in fd.modes):
+            off = dict(block) if only and block else \
+                _position_block(fd, *_spans(fd, True, _OFFBOARD_ONLY))
+            if off:
+                out["offboard"] = off
+            if fd.plan_window is not None:
+                plan = plan_block(fd, fd.plan_window, "the plan window")
+                if plan:
+                    out["plan"] = plan
     at = fd.attitude_targets
     if at is not None and len(at) >= 2 and fd.attitude is not None and len(fd.attitude):
         spans, counted = _spans(fd, position_only=False)

@@ -6,8 +6,14 @@ reason is in ``missing``):
 ``log``, ``complete``, ``stopped_at``, ``messages``, ``bytes_read``, ``bytes_total``,
 ``mission``, ``duration_s``, ``planned_time_s``, ``flown_time_s``, ``recovered_fraction``,
 ``tracking_rms_m``, ``tracking_max_m``, ``tracking_max_at_s`` (horizontal, truth against
-reference), ``vertical_rms_m``, ``heading_rms_deg``, ``estimate_tracking_rms_m``
-(estimate against reference), ``estimation_rms_m`` (3D position, estimate against
+reference; the estimate where the log has no truth, a PX4 flight: ``tracking_against``
+says which), ``vertical_rms_m``, ``heading_rms_deg``, ``estimate_tracking_rms_m``
+(estimate against reference), ``setpoint_tracking_window``, ``setpoint_tracking_rms_m``,
+``setpoint_tracking_max_m``, ``setpoint_tracking_vertical_rms_m`` (the estimate against
+the setpoints in OFFBOARD, armed, in the air, while the plan is flown; else in all of
+OFFBOARD; else in the modes ``setpoint_tracking`` counts: the figure every log kind has,
+and the one to compare our MCAP and PX4's ULog of one flight by, side by side in one
+window: ``lend_plan_window``), ``estimation_rms_m`` (3D position, estimate against
 truth), ``estimation_inside_2sigma`` (position, mean over N/E/D), ``setpoint_rate_hz``,
 ``setpoint_jitter_ms``, ``link_loss_fraction``, ``segments``, ``vehicle_mission`` (a
 ground-station mission's waypoints, fence margin and MISSION_ITEM_REACHED; {} without
@@ -25,8 +31,9 @@ flight time, distance, speeds, tilt, vehicle, software, mode timeline, failsafes
 warnings), ``setpoint_tracking`` (``setpoint_tracking``: position and attitude against
 the vehicle's own setpoints), ``sources`` (the topics each series came from) and
 ``tracking_against``: what the headline ``tracking_*`` figures compare, ``"plan
-(truth)"`` for our MCAP, else the setpoints against the truth (a SITL's ground truth) or
-the estimate.
+(truth)"`` for our MCAP (``"plan (estimate)"`` without SIM_STATE, ``"setpoints, replanned
+(...)"`` for a flight replanned in flight), else the setpoints against the truth (a SITL's
+ground truth) or the estimate.
 """
 
 from __future__ import annotations
@@ -87,20 +94,23 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
         missing["tracking"] = "no truth samples inside the plan window"
     if not est and "truth" not in missing:
         missing["estimation"] = "no estimate and truth samples to compare"
-    h = track.get("truth", {}).get("horizontal", {})
-    against = "plan (truth)" if h else None
+    # The headline tracking: the truth against the plan (or, replanned in flight, the
+    # setpoints it flew: metrics.tracking), else the estimate (a real vehicle, PX4 SITL:
+    # no SIM_STATE); without a plan, the same against the vehicle's setpoints.
+    replanned = metrics.replanned(fd)
+    head_name = next((n for n in ("truth", "estimate") if n in track), None)
+    head = track.get(head_name, {})
+    against = (f"{'setpoints, replanned' if replanned else 'plan'} ({head_name})"
+               if head_name else None)
     sp_pos = sp_track.get("position", {})
-    if replan.get("accepted"):
-        # Replanned in flight: the reference flown is the setpoints, not the first plan.
-        h = sp_pos.get("truth", {}).get("horizontal", {})
-        against = "setpoints, replanned (truth)" if h else None
-    if not h and fd.trajectory is None:
+    if not head and fd.trajectory is None:
         for name in ("truth", "estimate"):
             if name in sp_pos:
-                h = sp_pos[name]["horizontal"]
+                head = sp_pos[name]
                 # the topic's name, without what the loader says about it
                 against = f"{str(sp_pos['reference']).split(' (')[0]} ({name})"
                 break
+    h = head.get("horizontal", {})
     eh = track.get("estimate", {}).get("horizontal", {})
     pos = est.get("position", {})
     inside = [pos[a]["inside_2sigma"] for a in "ned" if "inside_2sigma" in pos.get(a, {})]
@@ -123,12 +133,12 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
         "tracking_rms_m": h.get("rms_m"),
         "tracking_max_m": h.get("max_m"),
         "tracking_max_at_s": h.get("max_at_s"),
-        "vertical_rms_m": (track.get("truth") or sp_pos.get("truth") or sp_pos.get(
-            "estimate") or {}).get("vertical", {}).get("rms_m") if against else None,
-        "heading_rms_deg": track.get("truth", {}).get("heading", {}).get("rms_deg"),
+        "vertical_rms_m": head.get("vertical", {}).get("rms_m"),
+        "heading_rms_deg": head.get("heading", {}).get("rms_deg"),
         "estimate_tracking_rms_m": eh.get("rms_m"),
         "estimation_rms_m": pos.get("rms_3d_m"),
         "estimation_inside_2sigma": sum(inside) / len(inside) if inside else None,
+        **setpoint_headline(sp_track),
         "setpoint_rate_hz": sp.get("rate_hz"),
         "setpoint_jitter_ms": sp.get("jitter_ms"),
         "link_loss_fraction": link.get("loss", {}).get("fraction"),
@@ -156,6 +166,67 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
         "missing": missing,
     }
     return Analysis(fd, _json_safe(result))
+
+
+def setpoint_headline(sp_track: dict) -> dict:
+    """The headline setpoint figures (``setpoint_tracking_*``): the estimate against the
+    setpoints in OFFBOARD while the plan is flown (``plan``), else in all of OFFBOARD
+    (``offboard``), else in the modes the ``position`` block counts; the window named."""
+    name = next((k for k in ("plan", "offboard", "position") if sp_track.get(k, {}).get(
+        "estimate")), None)
+    block = sp_track.get(name, {})
+    est = block.get("estimate", {})
+    return {"setpoint_tracking_window": _window_text(name, block, est),
+            "setpoint_tracking_rms_m": est.get("horizontal", {}).get("rms_m"),
+            "setpoint_tracking_max_m": est.get("horizontal", {}).get("max_m"),
+            "setpoint_tracking_vertical_rms_m": est.get("vertical", {}).get("rms_m")}
+
+
+def _window_text(name: str | None, block: dict, est: dict) -> str | None:
+    """Where the headline setpoint figures were counted, short: the modes and the
+    vehicle-clock span of the samples counted."""
+    if not est:
+        return None
+    what = {"plan": "plan, OFFBOARD", "offboard": "OFFBOARD"}.get(name, "position modes")
+    if name == "position" and not str(block.get("counted", "")).startswith("armed in a "):
+        what = "OFFBOARD" if "OFFBOARD" in str(block.get("counted")) else "all"
+    spans = sum(1 for a, b in block.get("spans_s", []) if a is None or b is None or b > a)
+    return (f"{what}{f' ({spans} spans)' if spans > 1 else ''} "
+            f"{est['from_s']:.1f}-{est['to_s']:.1f} s")
+
+
+#: the median distance (m) within which two logs' estimates over a plan window are one
+#: flight's (our MCAP's LOCAL_POSITION_NED and PX4's vehicle_local_position are one EKF:
+#: they differ by its float32 and the stamps' milliseconds)
+SAME_FLIGHT_M = 0.25
+
+
+def lend_plan_window(analyses: list[Analysis], labels: list[str]) -> None:
+    """Side by side: a log without a plan (PX4's ULog) of the flight another log (our
+    MCAP) flew a plan in is given that plan window for its setpoint tracking (``plan``,
+    the headline ``setpoint_tracking_*``), so both count the same vehicle-clock span.
+    The same flight: their estimates agree there (``SAME_FLIGHT_M``); a log of another
+    flight, or on another clock (a ULog stamped with the Unix time), is left as it is."""
+    from tools.analysis.setpoint_tracking import plan_block
+
+    donors = [(a, label) for a, label in zip(analyses, labels, strict=True)
+              if a.data.plan_window is not None]
+    for a in analyses:
+        if a.data.plan_window is not None or not donors or a.data.position_targets is None:
+            continue
+        for donor, label in donors:
+            window = donor.data.plan_window
+            apart = metrics.estimates_apart_m(a.data, donor.data, window)
+            if apart is None or apart > SAME_FLIGHT_M:
+                continue
+            block = plan_block(a.data, window, f"the plan window of {label}")
+            if block is None:
+                continue
+            block["same_flight"] = {"log": label, "estimates_apart_median_m": apart}
+            sp = a.result["setpoint_tracking"]
+            sp["plan"] = _json_safe(block)
+            a.result.update(setpoint_headline(sp))
+            break
 
 
 def read_flight(path: str | Path) -> FlightData:
@@ -214,6 +285,10 @@ HEADLINE = (
     ("vertical RMS", "vertical_rms_m", "cm", 100.0, 2),
     ("heading RMS", "heading_rms_deg", "deg", 1.0, 2),
     ("estimate vs reference RMS", "estimate_tracking_rms_m", "cm", 100.0, 2),
+    ("estimate vs setpoints in", "setpoint_tracking_window", "", 1.0, 0),
+    ("  RMS (horizontal)", "setpoint_tracking_rms_m", "cm", 100.0, 2),
+    ("  max (horizontal)", "setpoint_tracking_max_m", "cm", 100.0, 2),
+    ("  RMS (vertical)", "setpoint_tracking_vertical_rms_m", "cm", 100.0, 2),
     ("estimation RMS (3D)", "estimation_rms_m", "cm", 100.0, 2),
     ("estimate inside 2 sigma", "estimation_inside_2sigma", "%", 100.0, 1),
     ("setpoint rate", "setpoint_rate_hz", "Hz", 1.0, 2),
@@ -295,16 +370,26 @@ def _setpoint_lines(sp: dict) -> list[str]:
     lines = []
     pos = sp.get("position")
     if pos:
-        lines.append(f"  against the setpoints ({pos['reference']}; {pos['counted']}):")
+        lines.append(f"  against the setpoints ({pos['reference']}):")
+    for key, title in (("position", "counted"), ("offboard", "in OFFBOARD"),
+                       ("plan", "while the plan is flown")):
+        block = sp.get(key)
+        if not block or (key == "offboard" and block.get("counted") == (pos or {}).get(
+                "counted")):
+            continue   # the OFFBOARD block of setpoints flown only there: the one above
+        lines.append(f"    {title}: {block['counted']}; spans (vehicle s) "
+                     + ", ".join(f"{fmt(a, digits=1)}-{fmt(b, digits=1)}"
+                                 for a, b in block.get("spans_s", [])))
         for name in ("truth", "estimate"):
-            b = pos.get(name)
+            b = block.get(name)
             if b:
                 lines.append(
-                    f"    {name:9s} horizontal RMS {fmt(b['horizontal']['rms_m'], 'cm', 100.0)}"
+                    f"      {name:9s} horizontal RMS {fmt(b['horizontal']['rms_m'], 'cm', 100.0)}"
                     f", max {fmt(b['horizontal']['max_m'], 'cm', 100.0)} at "
                     f"{fmt(b['horizontal']['max_at_s'], 's', digits=1)}; vertical RMS "
                     f"{fmt(b['vertical']['rms_m'], 'cm', 100.0)} over "
-                    f"{fmt(b['counted_s'], 's', digits=1)}")
+                    f"{fmt(b['counted_s'], 's', digits=1)} ({b['samples']} samples, "
+                    f"{fmt(b['from_s'], digits=1)}-{fmt(b['to_s'], digits=1)} s)")
     att = sp.get("attitude")
     if att:
         lines.append(f"  attitude against {att['reference']}: " + ", ".join(

@@ -140,9 +140,8 @@ class FlyConfig:
     startup_window_wall_s: float = 1.0
     #: refuse to fly when the start-up window shows this machine cannot hold the pace
     startup_check: bool = True
-    #: the share of one core the bridge, and of its loop the vehicle, may be busy at the
-    #: start-up check: above it the check refuses, and the speed-up it names would bring
-    #: both down to it
+    #: the share of one core the bridge may be busy at the start-up check (above it the
+    #: check refuses), and of its loop the vehicle at the speed-up the check names
     startup_load_max: float = 0.75
     limits: MonitorLimits = field(default_factory=MonitorLimits)
     relative: bool = False
@@ -525,8 +524,9 @@ class Flight:
 
         Measured over the pre-arm stream (at least ``startup_window_wall_s`` of wall time,
         telemetry in, setpoints out, everything logged, as in flight): the bridge's own
-        CPU share (``bridge_load``, of one core), the vehicle's loop load (SYS_STATUS),
-        its clock rate against the speed-up it announced, and the monitor's timing error.
+        CPU share (``bridge_load``, of one core), the vehicle's clock rate against the
+        speed-up it announced, and the monitor's timing and backlog. The vehicle's load
+        (SYS_STATUS) is reported, and predicts the speed-up that would hold.
         ``aborted``: the monitor's verdict if it ended the window early. Raises
         FlightError(DEGRADED) naming what is short and a speed-up that would hold.
         """
@@ -542,11 +542,13 @@ class Flight:
         if bridge_load > limit:
             short.append(f"the bridge needs {100 * bridge_load:.0f} % of a core (more than "
                          f"{100 * limit:.0f} %)")
-        if vehicle_load is not None and vehicle_load > limit:
-            short.append(f"the vehicle's loop is {100 * vehicle_load:.0f} % busy (more than "
-                         f"{100 * limit:.0f} %)")
+        # The vehicle's pace is its clock against the speed-up it announced: its load
+        # (SYS_STATUS) says why it falls behind, not whether (PX4 SITL at 5x reports
+        # 70-80 % CPU load while its clock holds 4.9x of 5x).
         if announced and rate is not None and rate < mon.limits.vehicle_rate_warn * announced:
-            short.append(f"the vehicle's clock runs at {rate:.1f}x of {announced:g}x")
+            short.append(f"the vehicle's clock runs at {rate:.1f}x of {announced:g}x"
+                         + (f" (it reports {100 * vehicle_load:.0f} % load)"
+                            if vehicle_load is not None else ""))
         for fig in (mon.timing, mon.backlog):
             if fig.worst > fig.warn:
                 short.append(f"{fig.name} {fig.worst:.3f} s (vehicle) already"

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import subprocess
 import sys
 import tempfile
@@ -78,6 +79,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--keep", type=Path, default=None, help="keep the runs here")
     args = parser.parse_args(argv)
     folder = args.keep or Path(tempfile.mkdtemp(prefix="px4-starts."))
+    # SIGTERM as Ctrl-C, so that the PX4 of the run in progress is stopped (one_run)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     rows = []
     for k in range(args.runs):
         try:

@@ -105,5 +105,5 @@ def text_lines(f: dict) -> list[str]:
             shown = "; ".join(f"{r['t_s']:.1f} s {r['text'].replace('vehicle: ', '')}"
                               for r in rows[:6])
             more = f" (+{len(rows) - 6} more)" if len(rows) > 6 else ""
-            lines.append(f"    {key}: {shown}{more}")
+            lines.append(f"    {key} (vehicle s): {shown}{more}")
     return lines

@@ -345,15 +345,17 @@ class Flight:
         self.monitor.setpoint_sent(t_vehicle, 1.0 / self.cfg.rate_hz)
 
     def _stream_hold(self, sample, until: Callable[[], bool], timeout_s: float,
-                     what: str, watch_offboard: bool = True) -> None:
-        """Stream ``sample`` at the rate until ``until()`` (vehicle-time timeout);
-        ``sample`` may be a function giving the pose to send each time (one that moves)."""
+                     what: str, watch_offboard: bool = True, min_wall_s: float = 0.0) -> None:
+        """Stream ``sample`` at the rate until ``until()`` (vehicle-time timeout, and not
+        before ``min_wall_s`` of the link's clock); ``sample`` may be a function giving
+        the pose to send each time (one that moves)."""
         link, period = self.link, 1.0 / self.cfg.rate_hz
         t_end = link.clock.now() + timeout_s
+        wall_end = link.monotonic() + min_wall_s
         next_t = link.clock.now()
         while not until():
             now = link.clock.now()
-            if now > t_end:
+            if now > t_end and link.monotonic() > wall_end:
                 raise FlightError(f"timed out after {timeout_s:g} s (vehicle time) "
                                   f"waiting for {what}", ExitCode.WAIT_TIMEOUT)
             if now >= next_t:
@@ -495,10 +497,13 @@ class Flight:
         window_wall_s = cfg.startup_window_wall_s if paced else 0.0
         aborted = None
         try:
+            # the wall window's share of the timeout counts in wall time: at 10x a clock
+            # rate not fitted yet (1.0) left 0.7 s of wall for a 1 s window
             self._stream_hold(start, lambda: link.clock.now() - t_stream >= cfg.pre_stream_s
                               and time.monotonic() - wall0 >= window_wall_s,
-                              cfg.pre_stream_s + 5.0 + window_wall_s * link.clock.rate,
-                              "the pre-arm setpoint stream", watch_offboard=False)
+                              cfg.pre_stream_s + 5.0, "the pre-arm setpoint stream",
+                              watch_offboard=False,
+                              min_wall_s=window_wall_s + 5.0 if paced else 0.0)
         except _Degraded as exc:  # nothing is armed yet: this is the start-up check's
             aborted = str(exc)
         if paced:

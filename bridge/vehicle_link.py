@@ -147,6 +147,7 @@ class VehicleLink:
         #: seconds the clock estimate stood ahead of a stamp at its arrival
         self.max_backlog_s = 0.0
         self.max_clock_lead_s = 0.0
+        self._last_now_s: float | None = None   # the last "now" stamp read (s)
         #: mission-protocol messages addressed to us, for ``bridge.mission_transfer``
         self.mission_inbox: deque = deque(maxlen=1000)
         #: MAVLink FTP replies addressed to us while a transfer waits for them
@@ -175,11 +176,15 @@ class VehicleLink:
         then = self.monotonic() - (self.time_ns() - log_ns) * 1e-9
         return max(0, int(clock.now(then) * 1e9))   # not before the vehicle's boot
 
-    def _message_ns(self, msg, from_vehicle: bool, arrival: float) -> int | None:
+    def _message_ns(self, msg, from_vehicle: bool, arrival: float,
+                    sent_s: float | None = None) -> int | None:
         """What a received message is logged at: its own stamp where PX4 means one
-        (``bridge.stamps.sample_stamp_s``), else the vehicle's clock at its arrival."""
+        (``bridge.stamps.sample_stamp_s``), else when it was sent (``sent_s``, the last
+        "now" stamp before it), else the vehicle's clock at its arrival."""
         if from_vehicle:
             stamp = sample_stamp_s(msg)
+            if stamp is None:
+                stamp = sent_s
             if stamp is not None:
                 return int(stamp * 1e9)
         clock = self.clock
@@ -232,8 +237,7 @@ class VehicleLink:
         while n < max_messages:
             if not inbox and not self._read_datagram():
                 break
-            msg, arrival = inbox.popleft()
-            self._handle(msg, arrival)
+            self._handle(*inbox.popleft())
             n += 1
             if self.monotonic() >= deadline:
                 break
@@ -250,9 +254,13 @@ class VehicleLink:
 
     def _arrived(self, msgs: list, arrival: float) -> None:
         """Messages of one datagram: their stamps to the clock at their arrival, then to
-        the inbox. The clock lead is measured on the datagram's freshest stamp: the
-        vehicle packs what one loop pass made, older stamps first."""
+        the inbox, each with the last "now" stamp sent before it (this datagram's or an
+        earlier one's): a message without a stamp of its own was sent then, in the same
+        pass of the vehicle's loop, and is logged at it. The clock lead is measured on
+        the datagram's freshest stamp: the vehicle packs what one loop pass made, older
+        stamps first."""
         clock, newest = self.clock, None
+        entries = []
         for msg in msgs:
             if self.target is None or msg.get_srcSystem() != self.target:
                 self._autopilot_heard(msg)
@@ -260,13 +268,15 @@ class VehicleLink:
                 stamp = clock_stamp_s(msg)
                 if stamp is not None:
                     clock.observe(stamp, arrival)
+                    self._last_now_s = stamp
                     if newest is None or stamp > newest:
                         newest = stamp
+            entries.append((msg, arrival, self._last_now_s))
         if newest is not None:
             lead = clock.now(arrival) - newest
             if lead > self.max_clock_lead_s:
                 self.max_clock_lead_s = lead
-        self._inbox.extend((msg, arrival) for msg in msgs)
+        self._inbox.extend(entries)
 
     def _autopilot_heard(self, msg) -> None:
         """A message from a system other than the vehicle: an autopilot's heartbeat makes
@@ -283,7 +293,7 @@ class VehicleLink:
         return msg.get_srcSystem() == self.target and \
             msg.get_srcComponent() == AUTOPILOT_COMPONENT
 
-    def _handle(self, msg, arrival: float) -> None:
+    def _handle(self, msg, arrival: float, sent_s: float | None = None) -> None:
         if msg.get_type() == "BAD_DATA":
             return
         wall = self.monotonic()
@@ -296,10 +306,10 @@ class VehicleLink:
             self._track_loss(msg.get_seq())
             self._update_state(msg, wall)
         if self.log is not None:
-            self.log.mavlink(msg, "in", self.time_ns(), self._message_ns(msg, from_vehicle,
-                                                                         arrival))
+            self.log.mavlink(msg, "in", self.time_ns(),
+                             self._message_ns(msg, from_vehicle, arrival, sent_s))
             if from_vehicle:
-                self._log_derived(msg, arrival)
+                self._log_derived(msg, arrival, sent_s)
         if self.on_message is not None:
             self.on_message(msg, wall)
 
@@ -391,7 +401,7 @@ class VehicleLink:
                 return f"the vehicle's event definitions could not be used: {exc!r}"
         return how
 
-    def _log_derived(self, msg, arrival: float) -> None:
+    def _log_derived(self, msg, arrival: float, sent_s: float | None) -> None:
         kind = msg.get_type()
         st = self.state
         if kind == "LOCAL_POSITION_NED":
@@ -400,7 +410,7 @@ class VehicleLink:
         elif kind == "SIM_STATE" and st.truth_ned_m is not None:
             self.log.pose("/vehicle/truth_pose", *st.truth_ned_m,
                           (msg.q1, msg.q2, msg.q3, msg.q4), self.time_ns(),
-                          self._message_ns(msg, True, arrival))
+                          self._message_ns(msg, True, arrival, sent_s))
 
     # -- conveniences -------------------------------------------------------------------
 

@@ -15,7 +15,7 @@ Channels, as the bridge writes them (``bridge.flight_log``):
 - payloads are the bridge's JSON (``bridge.schemas.mavlink_json``: fields, ``_src``,
   ``_seq``); ``log_time`` is the record's stamp; ``publish_time`` the message's own
   vehicle-clock stamp where PX4 means one (``bridge.stamps``) or, for a message without
-  one, the vehicle's clock at its record, from the nearest "now" stamp, as the bridge does;
+  one, the last "now" stamp the vehicle sent before it, as the bridge does;
 - the record sequence is the record's index: receipt order, for the loss count.
 
 What could not be read is counted in ``notes`` (corrupt bytes, messages of a dialect we
@@ -75,23 +75,22 @@ def read_tlog(path: str | Path) -> RecoveredLog:
                            f"({size} bytes, {bad_bytes} of them corrupt)")
     vehicle = _vehicle(msgs)
     topics: dict[str, Topic] = {}
-    # A message without a stamp of its own is put at the vehicle's clock of its record:
-    # the nearest earlier "now" stamp (bridge.stamps) moved on by the records' wall time
-    # between them (the first one's for what came before it).
-    anchor = next(((wall_s, stamp) for wall_s, msg in msgs if msg.get_srcSystem() ==
-                   vehicle[0] and (stamp := clock_stamp_s(msg)) is not None), None)
+    # A message without a stamp of its own is put where the bridge puts it: at the last
+    # "now" stamp (bridge.stamps) the vehicle sent before it (the first one, for what
+    # came before any).
+    last_now = next((stamp for _, msg in msgs if msg.get_srcSystem() == vehicle[0]
+                     and (stamp := clock_stamp_s(msg)) is not None), None)
     for k, (wall_s, msg) in enumerate(msgs):
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         own = sample_stamp_s(msg) if src == vehicle else None
         now = clock_stamp_s(msg) if src == vehicle else None
         if now is not None:
-            anchor = (wall_s, now)
+            last_now = now
         name = f"/mavlink/{'in' if src == vehicle else 'out'}/{msg.get_type()}"
         topic = topics.get(name)
         if topic is None:
             topic = topics[name] = Topic(name, f"mavlink.{msg.get_type()}", "json")
-        stamp = own if own is not None else \
-            None if anchor is None else max(0.0, anchor[1] + wall_s - anchor[0])
+        stamp = own if own is not None else last_now
         topic.log_ns.append(int(wall_s * 1e9))
         topic.publish_ns.append(int(stamp * 1e9) if stamp is not None else 0)
         topic.sequence.append(k)

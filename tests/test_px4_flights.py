@@ -13,13 +13,11 @@ issue: the flights run with the live tracking abort at 4 m (``--max-tracking-err
 since at the default 2 m (held 1 s) one real-time replanned flight of fast_2d was ended
 in HOLD (exit 7: "tracking error past 2 m for 51 % of the last 2 s ... worst 2.13 m").
 
-PX4 runs at speed factor 5 where that keeps the suite short, and the replanned flight
-also at real time (1x). A real-time flight is handed to the bridge once PX4's clock has
-run 15 s: armed within ~5 s of boot (before EKF2 has learnt the magnetic declination on
-the ground), PX4's heading estimate drifted to 20-23 degrees off its truth in two runs
-of two, the SIH vehicle wandered up to 1 m while holding, and the bridge's climb to the
-start pose (0.3 m held 2 s) took 39-52 s instead of 10-20 s. At 5x the bridge's start-up
-check alone gives PX4 25 s of its clock before arming.
+PX4 runs at speed factor 5, which keeps the suite short; real time is measured by
+``python -m tools.px4_starts``, outside the suite. (Flown at real time as soon as PX4
+says it is ready, about 5 s after boot, PX4's heading estimate drifted 20-23 degrees
+off its truth in two runs of two and the climb to the start pose took 39-52 s instead of
+10-20; at 5x the bridge's start-up check alone gives PX4 25 s of its clock before arming.)
 """
 
 from __future__ import annotations
@@ -42,12 +40,13 @@ from bridge.sitl_process import free_udp_port
 from planner.missions import MISSIONS_DIR
 from tools.px4_sitl import Px4Sitl
 
-pytestmark = [pytest.mark.slow, pytest.mark.alone]   # against PX4's wall clock
+# Against PX4's wall clock, in the realtime lane (tests/conftest.py). Not alone: PX4 SITL
+# runs in lockstep with its simulator (a busy host slows its clock, which the bridge
+# follows), and the cpu lane beside it runs at nice 19.
+pytestmark = [pytest.mark.slow, pytest.mark.realtime]
 
 REPO = Path(__file__).resolve().parents[1]
 WAYPOINTS_PLAN = MISSIONS_DIR / "table_ii_waypoints.plan"
-#: PX4's clock (s) at hand-over for a real-time flight (module docstring)
-SETTLED_BOOT_S = 15.0
 #: analyze's flight time (armed) against the flown time plus climb and landing (s)
 FLIGHT_TIME_TOLERANCE_S = 3.0
 #: the live tracking abort the flights run with (--max-tracking-error; default 2 m):
@@ -262,13 +261,13 @@ def test_vehicle_mission_uploaded_over_mavlink_flies_on_px4_at_5x(px4_start, tmp
     assert a["fence_margin_m"] > 1.0
 
 
-@pytest.mark.parametrize("speed_factor", [1.0, 5.0], ids=["1x", "5x"])
-def test_a_replanned_flight_on_px4(px4_start, tmp_path, speed_factor):
-    """``--replan 10``: the bridge measures a replan before arming and sets a rate the
-    solver sustains (bridge.replanning), so in flight most replans meet their deadline
-    and are spliced in. At 1x PX4's own ULog (its analysis) agrees on the flight time."""
-    px4 = px4_start(speed_factor=speed_factor,
-                    boot_s=SETTLED_BOOT_S if speed_factor == 1.0 else 0.0)
+def test_a_replanned_flight_on_px4(px4_start, tmp_path):
+    """``--replan 10`` at 5x: the bridge measures a replan before arming and sets a rate
+    the solver sustains, lowered in flight if replans come late (bridge.replanning), so
+    most replans meet their deadline and are spliced in; PX4's own ULog (its analysis)
+    agrees on the flight time."""
+    speed_factor = 5.0
+    px4 = px4_start(speed_factor=speed_factor)
     flight = fly(px4, tmp_path, "fast_2d", "--replan", "10",
                  timeout_s=120.0 + 100.0 / speed_factor)
     s, msgs, a = check_flight(flight, replanned=True)
@@ -280,13 +279,12 @@ def test_a_replanned_flight_on_px4(px4_start, tmp_path, speed_factor):
     assert replanning["accepted"] >= 0.5 * replanning["replans"], \
         (f"{replanning['accepted']} of {replanning['replans']} replans spliced in at "
          f"{speed_factor:g}x; failures (first 5): {reasons}; the bridge said: {said}")
-    if speed_factor == 1.0:
-        assert px4.stop() == 0   # its ULog closed
-        ulog = analyze(px4.ulogs()[-1])
-        assert ulog["format"] == "ulog" and ulog["complete"]
-        assert abs(ulog["flight"]["flight_time_s"] - a["flight"]["flight_time_s"]) \
-            < FLIGHT_TIME_TOLERANCE_S, (ulog["flight"]["flight_time_s"],
-                                        a["flight"]["flight_time_s"])
+    assert px4.stop() == 0   # its ULog closed
+    ulog = analyze(px4.ulogs()[-1])
+    assert ulog["format"] == "ulog" and ulog["complete"]
+    assert abs(ulog["flight"]["flight_time_s"] - a["flight"]["flight_time_s"]) \
+        < FLIGHT_TIME_TOLERANCE_S, (ulog["flight"]["flight_time_s"],
+                                    a["flight"]["flight_time_s"])
 
 
 # -- bad input ---------------------------------------------------------------------------

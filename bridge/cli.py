@@ -93,6 +93,13 @@ def add_monitor_arguments(parser: argparse.ArgumentParser) -> None:
                         help="replan the rest of the mission in flight, HZ times a vehicle "
                              "second, from the vehicle's estimate (warm-started IPOPT), and "
                              "splice it into the setpoint stream (bridge.replanning)")
+    parser.add_argument("--drag-ff", default="off", metavar="auto|off|C",
+                        help="the drag feed-forward on the acceleration setpoints "
+                             "(bridge.vehicle_response): auto identifies the vehicle's drag "
+                             "in a 4 s manoeuvre before the plan (out along its first "
+                             "heading and back) and adds it (PX4 SITL: fast_2d 111 -> 35 cm "
+                             "RMS); off (default) identifies it from the plan's motion and "
+                             "logs it only; C adds C m/s2 per m/s from the start")
     parser.add_argument("--replan-latency", type=float, default=None, metavar="S",
                         help="lockstep only: charge each replan S vehicle seconds instead of "
                              "its measured solve time, so the flight repeats exactly")
@@ -102,9 +109,11 @@ def add_monitor_arguments(parser: argparse.ArgumentParser) -> None:
 def monitor_limits(args: argparse.Namespace):
     """``MonitorLimits`` from the command line (ValueError on a bad value)."""
     from bridge.flight_monitor import MonitorLimits
+    from bridge.vehicle_response import drag_compensation
 
     d = MonitorLimits()
     timing = args.max_timing_error
+    drag_compensation(getattr(args, "drag_ff", None))   # ValueError for a bad one
     replan = getattr(args, "replan", None)
     if replan is not None and not (0.05 <= replan <= 100.0):
         raise ValueError(f"--replan must be in 0.05..100 Hz, got {replan:g}")
@@ -258,7 +267,8 @@ def run(args: argparse.Namespace) -> int:
     config = FlyConfig(rate_hz=args.rate, relative=args.relative, land=not args.no_land,
                        on_interrupt=args.on_interrupt, progress=progress,
                        connect_timeout_wall_s=args.connect_timeout, limits=limits,
-                       startup_check=not args.no_startup_check, replan_hz=args.replan)
+                       startup_check=not args.no_startup_check, replan_hz=args.replan,
+                       drag_ff=args.drag_ff)
     if args.system_id is not None and not 1 <= args.system_id <= 255:
         print("mintime fly: error: --system-id must be in 1..255", file=sys.stderr)
         return 2

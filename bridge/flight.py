@@ -40,6 +40,7 @@ from bridge.px4_modes import HOLD, OFFBOARD, set_mode_params
 from bridge.replanning import REPLAN_SCHEMA, VERSION_SCHEMA, InFlightReplanner
 from bridge.setpoints import setpoint_message
 from bridge.vehicle_link import RESULT_NAMES, LinkError, VehicleLink
+from bridge.vehicle_response import MIN_SPEED_M_S, RESPONSE_SCHEMA, drag_compensation
 from planner.replan import ReplanError
 from planner.splice import SplicedReference
 
@@ -83,6 +84,11 @@ class _MissionChanged(_Degraded):
 
     code = ExitCode.MISSION_CHANGED
 
+
+#: the drag identification manoeuvre (``Flight.identify_drag``): its duration (vehicle s)
+#: and its top speed (m/s, or the plan's, if lower)
+MANOEUVRE_S = 4.0
+MANOEUVRE_SPEED_M_S = 1.5
 
 #: PX4's defaults of the link-loss timeouts its SITL start-up script multiplies by
 #: ``PX4_SIM_SPEED_FACTOR`` (``etc/init.d-posix/rcS``): COM_DL_LOSS_T, COM_OBC_LOSS_T (s)
@@ -168,6 +174,11 @@ class FlyConfig:
     progress: Callable[[str], None] | None = None
     #: set (by a SIGINT handler) to stop the flight at the next loop turn, cleanly
     interrupt: threading.Event | None = None
+    #: the drag feed-forward (``bridge.vehicle_response``): "auto" identifies the
+    #: vehicle's drag in a manoeuvre before the plan and adds it to the acceleration
+    #: setpoints, "off" (for now the default) identifies it from the plan's motion and
+    #: logs it only, a number (1/s) adds that drag from the start
+    drag_ff: str = "off"
 
 
 @dataclass
@@ -216,6 +227,8 @@ class Flight:
         self.reference: SplicedReference | None = None
         self.replanner: InFlightReplanner | None = None
         self._pause_measure = False   # no live tracking check while paused
+        #: how the vehicle answers the stream, and the feed-forward that carries it
+        self.response = drag_compensation(self.cfg.drag_ff)
 
     # -- reporting ----------------------------------------------------------------------
 
@@ -640,7 +653,7 @@ class Flight:
                 # differently left a wait of 0 with nothing due, which in lockstep (where
                 # only a wait moves the vehicle's clock) never ended
                 if now >= t0 + k * period:
-                    sample = reference.sample_at(now)
+                    sample = self._compensated(reference.sample_at(now), now)
                     self._send(sample, now)
                     k = max(k + 1, int(t_plan / period) + 1)
                     pos = link.state.pos_ned_m
@@ -665,6 +678,7 @@ class Flight:
                 rp.close()
                 self.stats.replan = rp.summary()
         self.stats.flown_s = link.clock.now() - t0
+        self._log_response("the plan flown")
         extra = ""
         if rp is not None:
             extra = (f"; {rp.replans} replans, {rp.failures} kept the plan being flown, "
@@ -774,11 +788,84 @@ class Flight:
         p = np.asarray(st.pos_ned_m) - np.array([*self.offset_ne, 0.0])
         return dataclasses.replace(pose, pos_m=p * np.array([1.0, 1.0, -1.0]))
 
+    def _compensated(self, sample, t_vehicle: float):
+        """``sample`` with the drag feed-forward on its acceleration (``self.response``)."""
+        acc = self.response.acceleration(t_vehicle, sample.acc_m_s2, sample.vel_m_s)
+        if acc is None:
+            return sample
+        return dataclasses.replace(sample, acc_m_s2=np.array(acc))
+
+    def _log_response(self, when: str) -> None:
+        link = self.link
+        if link.log is not None:
+            link.log.document("/vehicle/response", "mintime.vehicle_response",
+                              RESPONSE_SCHEMA, self.response.summary(self._t0_vehicle, when),
+                              link.time_ns(), link.publish_ns())
+
+    def _observe(self, msg, _wall=None) -> bool:
+        """The drag identification's samples (attitude, velocity); True for a
+        LOCAL_POSITION_NED (what the live tracking check measures)."""
+        kind, st = msg.get_type(), self.link.state
+        if kind == "ATTITUDE_QUATERNION":
+            self.response.identifier.attitude(msg.time_boot_ms / 1000.0, st.q_wxyz)
+        elif kind == "LOCAL_POSITION_NED":
+            self.response.identifier.velocity(st.pos_stamp_s, st.vel_ned_m_s)
+            return True
+        return False
+
+    def identify_drag(self) -> None:
+        """The identification manoeuvre (``bridge.vehicle_response``): from the start
+        pose, out along the plan's initial heading and back, at up to the plan's speed
+        (1.5 m/s at most), then settle at the start pose again. The feed-forward is
+        known before the plan starts: switched on in flight, it found PX4's velocity
+        integrator already carrying the drag, and the two together overshot (fast_2d on
+        PX4 SITL, identified 3 s into the plan: 68 cm RMS, against 34 with the drag
+        known from the start)."""
+        resp, link = self.response, self.link
+        peak = min(MANOEUVRE_SPEED_M_S, self.monitor.plan_speed_m_s)
+        if resp.mode != "auto" or peak < 2.0 * MIN_SPEED_M_S:
+            return   # given, or turned off (identified from the plan's motion, logged only)
+        start = self._start_sample()
+        amp = peak * MANOEUVRE_S / math.pi   # d(t) = amp (1 - cos 2pi t/T) / 2
+        w = 2.0 * math.pi / MANOEUVRE_S
+        u = np.array([math.cos(float(start.yaw_rad)), math.sin(float(start.yaw_rad)), 0.0])
+        self.phase = "identifying the vehicle's drag"
+        self.event(f"identifying the vehicle's drag: {amp:.1f} m out along the plan's first "
+                   f"heading and back in {MANOEUVRE_S:g} s, at up to {peak:.1f} m/s")
+        t0 = link.clock.now()
+
+        def pose():
+            t = min(link.clock.now() - t0, MANOEUVRE_S)
+            d = amp * (1.0 - math.cos(w * t)) / 2.0
+            return dataclasses.replace(start, pos_m=start.pos_m + d * u,
+                                       vel_m_s=amp * w * math.sin(w * t) / 2.0 * u,
+                                       acc_m_s2=amp * w * w * math.cos(w * t) / 2.0 * u)
+
+        link.on_message = self._observe
+        try:
+            self._stream_hold(pose, lambda: link.clock.now() - t0 >= MANOEUVRE_S,
+                              MANOEUVRE_S + 5.0, "the identification manoeuvre")
+        finally:
+            link.on_message = None
+        fit = resp.identifier.fit()
+        now = link.clock.now()
+        if resp.update(now):
+            self.event(f"the vehicle's drag: {fit.c_per_s:.3f} /s (+- {fit.stderr_per_s:.3f}, "
+                       f"{fit.samples} samples): "
+                       + f"the plan's acceleration setpoints carry {resp.gain_per_s:.3f} "
+                       "m/s2 per m/s")
+        else:
+            self.event(f"the vehicle's drag could not be identified ({fit.samples} samples"
+                       + (f", {fit.c_per_s:.3f} +- {fit.stderr_per_s:.3f} /s" if
+                          fit.c_per_s is not None and fit.stderr_per_s is not None else "")
+                       + "): flying without a drag feed-forward", "warning")
+        self._log_response("identification manoeuvre")
+        self.climb_to_start()
+
     def _measure(self, msg, _wall) -> None:
         """The live tracking check: the vehicle's estimate (LOCAL_POSITION_NED) against
-        the plan at the estimate's own stamp."""
-        if self._t0_vehicle is None or msg.get_type() != "LOCAL_POSITION_NED" or \
-                self._pause_measure:
+        the plan at the estimate's own stamp; the drag identification's samples."""
+        if not self._observe(msg) or self._t0_vehicle is None or self._pause_measure:
             return
         st = self.link.state
         t_plan = st.pos_stamp_s - self._t0_vehicle
@@ -853,6 +940,7 @@ class Flight:
             self.preflight()
             self.arm_and_offboard()
             self.climb_to_start()
+            self.identify_drag()
             while True:
                 try:
                     self.fly_plan()

@@ -384,10 +384,11 @@ class InFlightReplanner:
     def _missed(self, latency: float) -> None:
         """A replan later than its deadline: after ``MISSES_TO_SLOW_DOWN`` in a row, the
         rate and the budget follow what replans take in flight (the slowest of the last
-        ones), and the flight says so."""
+        ones), and the flight says so. Over a paced link only: a lockstep flight keeps its
+        rate, as it did before this, whatever its solves were charged."""
         self._misses += 1
-        if self._misses < MISSES_TO_SLOW_DOWN:
-            return
+        if self._misses < MISSES_TO_SLOW_DOWN or self.synchronous:
+            return   # in lockstep a solve costs no vehicle time but what it is charged
         self._misses = 0
         recent = self.latencies[-2 * MISSES_TO_SLOW_DOWN:]
         worst, before, expected = max(recent), self.rate_hz, self.latency_s

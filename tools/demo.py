@@ -226,7 +226,8 @@ def _fly(args, traj, name, source, text, speedup: float, limits, progress):
     try:
         progress(f"vehicle up ({vehicle.banner}); flying over {vehicle.url}")
         config = FlyConfig(rate_hz=args.rate, progress=progress, limits=limits,
-                           startup_check=not args.no_startup_check, replan_hz=args.replan)
+                           startup_check=not args.no_startup_check, replan_hz=args.replan,
+                           drag_ff=args.drag_ff)
         return fly_session(traj, vehicle.url, args.out / "flight.mcap", config, name, source,
                            text, extra_metadata={"seed": args.seed, "profile": args.profile,
                                                  "speedup": speedup,
@@ -252,5 +253,6 @@ def _fly_lockstep(args, traj, name, source, text, limits, progress):
     progress(f"flying in lockstep (profile {args.profile}, seed {args.seed}): the vehicle "
              "in this process, on its own clock")
     config = FlyConfig(rate_hz=args.rate, progress=progress, limits=limits,
-                       replan_hz=args.replan, replan_latency_s=args.replan_latency)
+                       replan_hz=args.replan, replan_latency_s=args.replan_latency,
+                       drag_ff=args.drag_ff)
     return fly_lockstep(traj, args.out / "flight.mcap", vehicle, config, name, source, text)

@@ -145,6 +145,9 @@ class FlightData:
     #: (``bridge.replanning``): one record per replan, one per plan spliced in
     replans: list[dict] = field(default_factory=list)
     versions: list[dict] = field(default_factory=list)
+    #: ``/vehicle/response`` (``bridge.vehicle_response``): the drag the bridge
+    #: identified in flight and the feed-forward it flew; the last one (None: none)
+    response: dict | None = None
     #: the vehicle and its software as the log names them
     info: dict[str, str] = field(default_factory=dict)
     #: series name -> the topics / messages it was read from
@@ -234,6 +237,8 @@ def load_flight(log: RecoveredLog) -> FlightData:
     _mission(fd)
     fd.replans = [d for d in fd.log.decoded("/plan/replans") if isinstance(d, dict)]
     fd.versions = [d for d in fd.log.decoded("/plan/versions") if isinstance(d, dict)]
+    responses = [d for d in fd.log.decoded("/vehicle/response") if isinstance(d, dict)]
+    fd.response = responses[-1] if responses else None
     return fd
 
 

@@ -23,7 +23,10 @@ vehicle's MISSION_ITEM_REACHED, or the plan's arrival), ``constraints``,
 ``violations``, ``tracking``, ``estimation``, ``link``, ``timeline``, ``missing``;
 ``replans``, ``replan_failures``, ``replan_latency_p50_ms``, ``replan_latency_p95_ms``
 (vehicle ms) and ``replanning`` for a flight replanned in flight (``--replan``; None and
-{} otherwise): its headline tracking is then against the setpoints it flew.
+{} otherwise): its headline tracking is then against the setpoints it flew;
+``drag_identified_per_s``, ``drag_feed_forward_per_s`` and ``vehicle_response`` (the
+drag the bridge identified in flight and the feed-forward it flew, ``/vehicle/response``;
+None without one).
 
 And for every log kind (our MCAP, a PX4 ULog, a MAVLink tlog; ``log_format``): ``format``,
 ``reader_notes`` (what the reader skipped), ``flight`` (``flight_summary``: duration,
@@ -152,6 +155,9 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
         "replan_latency_p50_ms": replan.get("latency_p50_ms"),
         "replan_latency_p95_ms": replan.get("latency_p95_ms"),
         "replanning": replan,
+        "vehicle_response": fd.response,
+        "drag_identified_per_s": (fd.response or {}).get("drag_per_s"),
+        "drag_feed_forward_per_s": (fd.response or {}).get("feed_forward_per_s"),
         "constraints": cons,
         "violations": [c for c in cons if c["violated"]],
         "tracking": track,
@@ -298,6 +304,8 @@ HEADLINE = (
     ("  kept the plan being flown", "replan_failures", "", 1.0, 0),
     ("  latency p50", "replan_latency_p50_ms", "ms", 1.0, 1),
     ("  latency p95", "replan_latency_p95_ms", "ms", 1.0, 1),
+    ("drag identified in flight", "drag_identified_per_s", "1/s", 1.0, 3),
+    ("  feed-forward flown", "drag_feed_forward_per_s", "1/s", 1.0, 3),
 )
 
 

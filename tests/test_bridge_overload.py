@@ -46,7 +46,8 @@ class Starver(threading.Thread):
 
     def stop(self) -> None:
         self.done.set()
-        self.join(timeout=5)
+        if self.ident is not None:   # started (a thread never started cannot be joined)
+            self.join(timeout=5)
         try:
             os.kill(self.pid, signal.SIGCONT)
         except ProcessLookupError:
@@ -90,7 +91,11 @@ def _vehicle_mode(port: int, timeout_s: float = 10.0) -> tuple[int, bool] | None
 def _run_starved(tmp_path, start_after: str | None):
     v = start_sitl("--param", "COM_OF_LOSS_T=20", speedup=10.0, gcs=True)
     log = tmp_path / "starved.mcap"
-    bridge = _fly(v.url, log)
+    try:
+        bridge = _fly(v.url, log)
+    except BaseException:
+        v.stop()
+        raise
     starver = Starver(bridge.pid)
     try:
         if start_after is not None:

@@ -241,17 +241,23 @@ def _vertex_count(item: WireItem) -> int:
     return round(n)
 
 
-def check_fence_item(item: WireItem) -> None:
-    """ItemError if a FENCE item is refused (command, frame, position, param1)."""
-    if item.command not in FENCE_CMDS:
+def _check_placed(item: WireItem, commands, what: str) -> None:
+    """ItemError unless ``item`` is one of ``commands``, in an INT frame, with a position
+    (what a FENCE and a RALLY item have in common)."""
+    if item.command not in commands:
         raise ItemError(m.MAV_MISSION_UNSUPPORTED,
-                        f"item {item.seq}: command {item.command} is not a fence item")
+                        f"item {item.seq}: command {item.command} is not a {what}")
     if item.frame not in INT_FRAME:
         raise ItemError(m.MAV_MISSION_UNSUPPORTED_FRAME,
                         f"item {item.seq}: frame {item.frame} not supported")
     if _lat_lon_deg(item) is None:
-        raise ItemError(m.MAV_MISSION_INVALID_PARAM5_X, f"item {item.seq}: fence item needs "
+        raise ItemError(m.MAV_MISSION_INVALID_PARAM5_X, f"item {item.seq}: {what} needs "
                         "a position")
+
+
+def check_fence_item(item: WireItem) -> None:
+    """ItemError if a FENCE item is refused (command, frame, position, param1)."""
+    _check_placed(item, FENCE_CMDS, "fence item")
     if item.command in POLYGON_CMDS:
         _vertex_count(item)
     elif item.command in CIRCLE_CMDS:
@@ -263,15 +269,7 @@ def check_fence_item(item: WireItem) -> None:
 
 def check_rally_item(item: WireItem) -> None:
     """ItemError if a RALLY item is refused (command, frame, position)."""
-    if item.command != m.MAV_CMD_NAV_RALLY_POINT:
-        raise ItemError(m.MAV_MISSION_UNSUPPORTED,
-                        f"item {item.seq}: command {item.command} is not a rally point")
-    if item.frame not in INT_FRAME:
-        raise ItemError(m.MAV_MISSION_UNSUPPORTED_FRAME,
-                        f"item {item.seq}: frame {item.frame} not supported")
-    if _lat_lon_deg(item) is None:
-        raise ItemError(m.MAV_MISSION_INVALID_PARAM5_X, f"item {item.seq}: rally point needs "
-                        "a position")
+    _check_placed(item, (m.MAV_CMD_NAV_RALLY_POINT,), "rally point")
     if not math.isfinite(item.z):
         raise ItemError(m.MAV_MISSION_INVALID_PARAM7,
                         f"item {item.seq}: altitude {item.z:g} invalid")

@@ -847,13 +847,12 @@ class Flight:
                               MANOEUVRE_S + 5.0, "the identification manoeuvre")
         finally:
             link.on_message = None
-        fit = resp.identifier.fit()
-        now = link.clock.now()
-        if resp.update(now):
+        identified = resp.update(link.clock.now())
+        fit = resp.fit
+        if identified:
             self.event(f"the vehicle's drag: {fit.c_per_s:.3f} /s (+- {fit.stderr_per_s:.3f}, "
-                       f"{fit.samples} samples): "
-                       + f"the plan's acceleration setpoints carry {resp.gain_per_s:.3f} "
-                       "m/s2 per m/s")
+                       f"{fit.samples} samples): the plan's acceleration setpoints carry "
+                       f"{resp.gain_per_s:.3f} m/s2 per m/s")
         else:
             self.event(f"the vehicle's drag could not be identified ({fit.samples} samples"
                        + (f", {fit.c_per_s:.3f} +- {fit.stderr_per_s:.3f} /s" if

@@ -16,7 +16,8 @@ Channels (JSON encoding, JSON-schema schemas):
 Times: ``log_time`` is when the bridge received (or sent) the message, wall clock in ns
 since the Unix epoch; ``publish_time`` is the vehicle-clock time (ns since its boot) the
 message refers to: its own stamp where PX4 means it as one (``bridge.stamps``), else the
-bridge's estimate of the vehicle's clock at its arrival (``bridge.vehicle_clock``). A
+last "now" stamp the vehicle sent before it, else the bridge's estimate of the vehicle's
+clock at its arrival (``bridge.vehicle_clock``; ``VehicleLink``). A
 record written before the bridge has any estimate (the first heartbeat, a refusal before
 the vehicle answered) waits, and is written once there is one (``vehicle_ns``); only a
 log whose vehicle was never heard has records at publish_time 0.

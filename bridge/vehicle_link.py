@@ -281,7 +281,7 @@ class VehicleLink:
     def _autopilot_heard(self, msg) -> None:
         """A message from a system other than the vehicle: an autopilot's heartbeat makes
         it the vehicle when none was asked for and none is taken yet."""
-        if msg.get_type() != "HEARTBEAT" or not is_autopilot_heartbeat(msg):
+        if not is_autopilot_heartbeat(msg):
             return
         if self.target is None:
             self.target = msg.get_srcSystem()
@@ -521,10 +521,9 @@ class VehicleLink:
         sat armed for 7 s before the bridge knew). Raises LinkError when neither comes.
         """
         p = list(params) + [math.nan] * (7 - len(params))
-        first_sent = None
+        first_sent = self.monotonic()
         for attempt in range(attempts):
             sent_at = self.monotonic()
-            first_sent = sent_at if first_sent is None else first_sent
             self.send(m.MAVLink_command_long_message(self.target, AUTOPILOT_COMPONENT,
                                                      command, attempt, *p))
             deadline = sent_at + timeout_s
@@ -552,8 +551,8 @@ class VehicleLink:
         ``since_wall``, waiting up to ``wait_s`` for it: the reason of a refusal comes
         with its ACK or just after."""
         deadline = self.monotonic() + wait_s
+        self.poll(0.0)
         while True:
-            self.poll(0.0)
             texts = [t for wall, sev, t in self.state.statustexts if wall >= since_wall - 0.05
                      and sev <= m.MAV_SEVERITY_WARNING]
             left = deadline - self.monotonic()

@@ -31,6 +31,8 @@ that lacks a channel.
 from __future__ import annotations
 
 import math
+import re
+from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -249,12 +251,60 @@ _MAV_AUTOPILOT_INVALID = 8
 
 
 def _vehicle(fd: FlightData) -> None:
-    """The vehicle's (system, component): the first autopilot HEARTBEAT's source."""
+    """The vehicle's (system, component): the system the bridge addressed its setpoints
+    and commands to (the one it flew), its autopilot component; without any, the first
+    autopilot HEARTBEAT's source. Then ``_only_the_vehicle``."""
+    addressed: Counter = Counter()
+    for name in ("/mavlink/out/SET_POSITION_TARGET_LOCAL_NED", "/mavlink/out/COMMAND_LONG"):
+        for d in fd.log.decoded(name):
+            system = _i(d.get("target_system"))
+            if system:
+                addressed[system] += 1
+    flown = addressed.most_common(1)[0][0] if addressed else None
     for d in fd.log.decoded("/mavlink/in/HEARTBEAT"):
-        if _i(d.get("autopilot")) not in (None, _MAV_AUTOPILOT_INVALID) and \
-                source(d) != (0, 0):
-            fd.log.vehicle = source(d)
-            return
+        src = source(d)
+        if _i(d.get("autopilot")) not in (None, _MAV_AUTOPILOT_INVALID) and src != (0, 0) \
+                and (flown is None or src[0] == flown):
+            fd.log.vehicle = src
+            break
+    else:
+        if flown is not None:
+            fd.log.vehicle = (flown, 1)
+    _only_the_vehicle(fd)
+
+
+#: a logged MAVLink message's source, as the bridge writes it (``bridge.flight_log``)
+_SRC = re.compile(rb'"_src":\s*\[\s*(\d+)\s*,')
+
+
+def _only_the_vehicle(fd: FlightData) -> None:
+    """Leave out of ``/mavlink/in/*`` what other systems sent: the log keeps every
+    message the bridge heard (another vehicle's on the same port, a ground station's),
+    but the flight's figures are the vehicle's own. Said in the reader's notes."""
+    system = fd.log.vehicle[0]
+    others: Counter = Counter()
+    for name, topic in fd.log.topics.items():
+        if not name.startswith("/mavlink/in/"):
+            continue
+        keep = []
+        for k, raw in enumerate(topic.raw):
+            found = _SRC.search(raw)
+            if found is None or int(found.group(1)) in (system, 0):   # 0: not known
+                keep.append(k)
+            else:
+                others[int(found.group(1))] += 1
+        if len(keep) == len(topic.raw):
+            continue
+        for attr in ("log_ns", "publish_ns", "sequence", "raw"):
+            values = getattr(topic, attr)
+            if len(values) == len(topic.raw):
+                setattr(topic, attr, [values[k] for k in keep])
+        topic._decoded = None
+    if others:
+        fd.log.notes.append(
+            "left out what other systems sent (the flight is system "
+            f"{system}'s): " + ", ".join(f"system {s}: {n} messages"
+                                        for s, n in sorted(others.items())))
 
 
 def _mission(fd: FlightData) -> None:

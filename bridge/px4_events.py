@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import lzma
+import struct
 import time
 from collections import deque
 
@@ -103,12 +104,17 @@ def _download(link, path: str) -> bytes:
     logging.getLogger().setLevel(logging.CRITICAL)   # mavftp logs each step at INFO/ERROR
     try:
         ftp = mavftp.MAVFTP(master, link.target, 1)
-        ftp.cmd_get([path], callback=lambda fh: got.append(fh.read()))
+        # mavftp calls back with None when it gives a transfer up (a session it ends
+        # on a timeout): a file not read, not a file object
+        ftp.cmd_get([path], callback=lambda fh: got.append(None if fh is None else fh.read()))
         ret = ftp.process_ftp_reply("OpenFileRO", timeout=_FTP_TIMEOUT_S)
+    except (AttributeError, KeyError, TypeError, ValueError, struct.error) as exc:
+        raise OSError(f"MAVLink FTP failed reading {path} ({type(exc).__name__}: {exc})") \
+            from None
     finally:
         link.ftp_inbox = None
         logging.getLogger().setLevel(quiet)
-    if not got:
+    if not got or got[0] is None:
         raise OSError(f"MAVLink FTP could not read {path} ({ret.error_code.name})")
     data = got[0]
     return lzma.decompress(data) if path.endswith(".xz") else data

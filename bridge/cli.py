@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -100,6 +101,11 @@ def add_monitor_arguments(parser: argparse.ArgumentParser) -> None:
                              "heading and back) and adds it (PX4 SITL: fast_2d 111 -> 35 cm "
                              "RMS); off (default) identifies it from the plan's motion and "
                              "logs it only; C adds C m/s2 per m/s from the start")
+    parser.add_argument("--max-heading-std", type=float, default=3.0, metavar="DEG",
+                        help="start the plan only once the vehicle's own heading "
+                             "uncertainty (ODOMETRY's yaw variance, 1 sigma) is at most DEG, "
+                             "flying out-and-back manoeuvres until it is (PX4 arms at about "
+                             "11 deg and learns its heading only in flight); 0: do not wait")
     parser.add_argument("--replan-latency", type=float, default=None, metavar="S",
                         help="lockstep only: charge each replan S vehicle seconds instead of "
                              "its measured solve time, so the flight repeats exactly")
@@ -114,6 +120,9 @@ def monitor_limits(args: argparse.Namespace):
     d = MonitorLimits()
     timing = args.max_timing_error
     drag_compensation(getattr(args, "drag_ff", None))   # ValueError for a bad one
+    heading = getattr(args, "max_heading_std", 3.0)
+    if not (math.isfinite(heading) and 0.0 <= heading <= 90.0):
+        raise ValueError(f"--max-heading-std must be in 0..90 deg, got {heading:g}")
     replan = getattr(args, "replan", None)
     if replan is not None and not (0.05 <= replan <= 100.0):
         raise ValueError(f"--replan must be in 0.05..100 Hz, got {replan:g}")
@@ -268,7 +277,7 @@ def run(args: argparse.Namespace) -> int:
                        on_interrupt=args.on_interrupt, progress=progress,
                        connect_timeout_wall_s=args.connect_timeout, limits=limits,
                        startup_check=not args.no_startup_check, replan_hz=args.replan,
-                       drag_ff=args.drag_ff)
+                       drag_ff=args.drag_ff, max_heading_std_deg=args.max_heading_std)
     if args.system_id is not None and not 1 <= args.system_id <= 255:
         print("mintime fly: error: --system-id must be in 1..255", file=sys.stderr)
         return 2

@@ -179,6 +179,12 @@ class FlyConfig:
     #: setpoints, "off" (for now the default) identifies it from the plan's motion and
     #: logs it only, a number (1/s) adds that drag from the start
     drag_ff: str = "off"
+    #: start the plan only once the vehicle's own heading uncertainty (ODOMETRY's yaw
+    #: variance) is at most this (degrees, 1 sigma; 0: do not wait), flying the
+    #: out-and-back manoeuvre up to ``heading_manoeuvres`` times for it
+    #: (``Flight.settle_heading``); a vehicle that does not report it is not waited for
+    max_heading_std_deg: float = 3.0
+    heading_manoeuvres: int = 6
 
 
 @dataclass
@@ -211,6 +217,8 @@ class Flight:
         self.stats = FlightStats(planned_s=trajectory.duration_s)
         #: the plan at 10 Hz, for the pre-flight limit check and the monitor's thresholds
         self._samples = plan_samples(trajectory)
+        #: MPC_TILTMAX_AIR (rad), MPC_THR_HOVER, MPC_THR_MAX as the vehicle reports them
+        self._vehicle_limits: tuple = (None, None, None)
         self.monitor = FlightMonitor(self.cfg.limits, float(np.max(np.linalg.norm(
             self._samples.vel_ned_m_s, axis=1))), wall=link.monotonic)
         #: what the start-up check measured (bridge load, vehicle load and clock rate)
@@ -456,38 +464,35 @@ class Flight:
             link.log.document(topic, name, schema, doc, link.time_ns(), link.publish_ns())
 
     def _check_limits(self) -> None:
-        """The plan's demands within what the vehicle says it can do, each with margin
-        ``LIMIT_MARGIN``: the tilt its horizontal acceleration needs, atan(a_h / g), against
-        PX4's ``MPC_TILTMAX_AIR``; the collective thrust it needs, ``MPC_THR_HOVER`` ×
-        |a − g| / g, against ``MPC_THR_MAX``; its speed against ``MPC_XY_VEL_MAX``. Only
-        PX4's names are asked for. A limit the vehicle does not report is not checked,
-        and said. Also learns a SITL's speed factor (``sitl_speed_factor``)."""
-        acc = self._samples.acc_ned_m_s2
-        acc_h = float(np.max(np.hypot(acc[:, 0], acc[:, 1])))
-        g = 9.80665
-        specific = float(np.max(np.linalg.norm(acc - np.array([0.0, 0.0, g]), axis=1)))
+        """The plan's demands within what the vehicle says it can do (``_infeasible``),
+        and its speed against ``MPC_XY_VEL_MAX``. Only PX4's names are asked for. Also
+        reads the velocity loop's damping of the acceleration feed-forward,
+        ``MPC_XY_VEL_D_ACC`` (``DragCompensation.damping``), and learns a SITL's speed
+        factor (``sitl_speed_factor``). A limit the vehicle does not report is not
+        checked, and said. FlightError (REFUSED) before arming."""
         speed = self.monitor.plan_speed_m_s
-        tilt_needed = math.atan2(acc_h, g)
         p = self.link.read_params(["MPC_TILTMAX_AIR", "MPC_XY_VEL_MAX", "MPC_THR_HOVER",
-                                   "MPC_THR_MAX", "COM_DL_LOSS_T", "COM_OBC_LOSS_T"])
+                                   "MPC_THR_MAX", "COM_DL_LOSS_T", "COM_OBC_LOSS_T",
+                                   "MPC_XY_VEL_D_ACC"])
+        resp = self.response
+        resp.damping(p["MPC_XY_VEL_D_ACC"])
+        if resp.on and resp.accel_gain != 1.0:
+            self.event(f"the plan's acceleration is streamed {resp.accel_gain:.2f}x: the "
+                       f"vehicle's velocity loop damps it by MPC_XY_VEL_D_ACC "
+                       f"{p['MPC_XY_VEL_D_ACC']:g}")
         tilt = None if p["MPC_TILTMAX_AIR"] is None else math.radians(p["MPC_TILTMAX_AIR"])
-        vmax, hover, thr_max = p["MPC_XY_VEL_MAX"], p["MPC_THR_HOVER"], p["MPC_THR_MAX"]
+        vmax = p["MPC_XY_VEL_MAX"]
+        self._vehicle_limits = (tilt, p["MPC_THR_HOVER"], p["MPC_THR_MAX"])
         self.monitor.announced_speedup = sitl_speed_factor(p["COM_DL_LOSS_T"],
                                                            p["COM_OBC_LOSS_T"])
-        thrust_needed = None if hover is None else hover * specific / g
-        margin = LIMIT_MARGIN
-        if tilt is not None and tilt_needed > margin * tilt:
-            raise FlightError(f"the plan needs {math.degrees(tilt_needed):.1f} deg of tilt; "
-                              f"the vehicle allows {math.degrees(tilt):.1f} deg (flown with "
-                              f"{100 * (1 - margin):.0f} % margin)", ExitCode.REFUSED)
-        if thrust_needed is not None and thr_max is not None and \
-                thrust_needed > margin * thr_max:
-            raise FlightError(f"the plan needs {100 * thrust_needed:.0f} % of full thrust; "
-                              f"the vehicle allows {100 * thr_max:.0f} % (MPC_THR_MAX, flown "
-                              f"with {100 * (1 - margin):.0f} % margin)", ExitCode.REFUSED)
+        drag = resp.fixed_per_s or 0.0
+        refusal, tilt_needed, thrust_needed = self._infeasible(drag)
+        if refusal:
+            raise FlightError(refusal, ExitCode.REFUSED)
         if vmax is not None and speed > vmax:
             raise FlightError(f"the plan flies at up to {speed:.2f} m/s; the vehicle allows "
                               f"{vmax:.2f} m/s (MPC_XY_VEL_MAX)", ExitCode.REFUSED)
+        thr_max = p["MPC_THR_MAX"]
         unchecked = [name for name, value in (("tilt", tilt), ("thrust", thr_max),
                                               ("speed", vmax)) if value is None]
         self.event(f"limits ok: the plan needs {math.degrees(tilt_needed):.2f} deg of tilt"
@@ -495,9 +500,37 @@ class Flight:
                    + (f", {100 * thrust_needed:.0f} % of full thrust (vehicle "
                       f"{100 * thr_max:.0f} %)" if thrust_needed is not None
                       and thr_max is not None else "")
-                   + f", {speed:.2f} m/s" + (f"; not reported by the vehicle, not checked: "
-                                            f"{', '.join(unchecked)}" if unchecked else ""),
+                   + f", {speed:.2f} m/s" + (f" with a drag of {drag:g} /s" if drag else "")
+                   + (f"; not reported by the vehicle, not checked: {', '.join(unchecked)}"
+                      if unchecked else ""),
                    "warning" if len(unchecked) == 3 else "info")
+
+    def _infeasible(self, drag_per_s: float) -> tuple[str | None, float, float | None]:
+        """What the plan asks of the vehicle with a linear drag of ``drag_per_s``, each
+        within margin ``LIMIT_MARGIN`` of what it reports (``_vehicle_limits``): the tilt
+        its horizontal acceleration and the drag at its speed need, atan(|a_h + c·v_h| /
+        g), against ``MPC_TILTMAX_AIR``; the collective thrust, ``MPC_THR_HOVER`` ×
+        |a + c·v_h − g| / g, against ``MPC_THR_MAX``. (refusal or None, tilt needed
+        (rad), thrust needed (share of full, None without a hover thrust))."""
+        tilt, hover, thr_max = self._vehicle_limits
+        g = 9.80665
+        acc = np.array(self._samples.acc_ned_m_s2, float)
+        acc[:, :2] += drag_per_s * np.asarray(self._samples.vel_ned_m_s, float)[:, :2]
+        tilt_needed = math.atan2(float(np.max(np.hypot(acc[:, 0], acc[:, 1]))), g)
+        specific = float(np.max(np.linalg.norm(acc - np.array([0.0, 0.0, g]), axis=1)))
+        thrust_needed = None if hover is None else hover * specific / g
+        margin, why = LIMIT_MARGIN, f" with its drag of {drag_per_s:.2f} /s" \
+            if drag_per_s else ""
+        if tilt is not None and tilt_needed > margin * tilt:
+            return (f"the plan needs {math.degrees(tilt_needed):.1f} deg of tilt{why}; the "
+                    f"vehicle allows {math.degrees(tilt):.1f} deg (flown with "
+                    f"{100 * (1 - margin):.0f} % margin)", tilt_needed, thrust_needed)
+        if thrust_needed is not None and thr_max is not None and \
+                thrust_needed > margin * thr_max:
+            return (f"the plan needs {100 * thrust_needed:.0f} % of full thrust{why}; the "
+                    f"vehicle allows {100 * thr_max:.0f} % (MPC_THR_MAX, flown with "
+                    f"{100 * (1 - margin):.0f} % margin)", tilt_needed, thrust_needed)
+        return None, tilt_needed, thrust_needed
 
     def arm_and_offboard(self) -> None:
         link, cfg = self.link, self.cfg
@@ -813,25 +846,18 @@ class Flight:
             return True
         return False
 
-    def identify_drag(self) -> None:
-        """The identification manoeuvre (``bridge.vehicle_response``): from the start
-        pose, out along the plan's initial heading and back, at up to the plan's speed
-        (1.5 m/s at most), then settle at the start pose again. The feed-forward is
-        known before the plan starts: switched on in flight, it found PX4's velocity
-        integrator already carrying the drag, and the two together overshot (fast_2d on
-        PX4 SITL, identified 3 s into the plan: 68 cm RMS, against 34 with the drag
-        known from the start)."""
-        resp, link = self.response, self.link
-        peak = min(MANOEUVRE_SPEED_M_S, self.monitor.plan_speed_m_s)
-        if resp.mode != "auto" or peak < 2.0 * MIN_SPEED_M_S:
-            return   # given, or turned off (identified from the plan's motion, logged only)
+    def _out_and_back(self, peak_m_s: float, what: str) -> None:
+        """From the start pose, out along the plan's initial heading and back in
+        ``MANOEUVRE_S`` at up to ``peak_m_s`` (a raised cosine: the setpoints carry its
+        velocity and acceleration), the drag identification watching the telemetry. The
+        caller settles at the start pose again (``climb_to_start``)."""
+        link = self.link
         start = self._start_sample()
-        amp = peak * MANOEUVRE_S / math.pi   # d(t) = amp (1 - cos 2pi t/T) / 2
+        amp = peak_m_s * MANOEUVRE_S / math.pi   # d(t) = amp (1 - cos 2pi t/T) / 2
         w = 2.0 * math.pi / MANOEUVRE_S
         u = np.array([math.cos(float(start.yaw_rad)), math.sin(float(start.yaw_rad)), 0.0])
-        self.phase = "identifying the vehicle's drag"
-        self.event(f"identifying the vehicle's drag: {amp:.1f} m out along the plan's first "
-                   f"heading and back in {MANOEUVRE_S:g} s, at up to {peak:.1f} m/s")
+        self.event(f"{what}: {amp:.1f} m out along the plan's first heading and back in "
+                   f"{MANOEUVRE_S:g} s, at up to {peak_m_s:.1f} m/s")
         t0 = link.clock.now()
 
         def pose():
@@ -844,22 +870,89 @@ class Flight:
         link.on_message = self._observe
         try:
             self._stream_hold(pose, lambda: link.clock.now() - t0 >= MANOEUVRE_S,
-                              MANOEUVRE_S + 5.0, "the identification manoeuvre")
+                              MANOEUVRE_S + 5.0, f"the manoeuvre ({what})")
         finally:
             link.on_message = None
-        identified = resp.update(link.clock.now())
+
+    def _manoeuvre_speed(self) -> float:
+        return min(MANOEUVRE_SPEED_M_S, self.monitor.plan_speed_m_s)
+
+    def identify_drag(self) -> None:
+        """The identification manoeuvre (``bridge.vehicle_response``, ``_out_and_back``)
+        at up to the plan's speed (1.5 m/s at most). The feed-forward is known before
+        the plan starts: switched on in flight, it found PX4's velocity integrator
+        already carrying the drag, and the two together overshot (fast_2d on PX4 SITL,
+        identified 3 s into the plan: 68 cm RMS, against 34 with the drag known from
+        the start)."""
+        resp = self.response
+        peak = self._manoeuvre_speed()
+        if resp.mode != "auto" or peak < 2.0 * MIN_SPEED_M_S:
+            return   # given, or turned off (identified from the plan's motion, logged only)
+        self.phase = "identifying the vehicle's drag"
+        self._out_and_back(peak, "identifying the vehicle's drag")
+        identified = resp.update(self.link.clock.now())
         fit = resp.fit
         if identified:
-            self.event(f"the vehicle's drag: {fit.c_per_s:.3f} /s (+- {fit.stderr_per_s:.3f}, "
-                       f"{fit.samples} samples): the plan's acceleration setpoints carry "
-                       f"{resp.gain_per_s:.3f} m/s2 per m/s")
+            self._say_drag()
+            self._check_identified()
         else:
             self.event(f"the vehicle's drag could not be identified ({fit.samples} samples"
                        + (f", {fit.c_per_s:.3f} +- {fit.stderr_per_s:.3f} /s" if
                           fit.c_per_s is not None and fit.stderr_per_s is not None else "")
                        + "): flying without a drag feed-forward", "warning")
         self._log_response("identification manoeuvre")
-        self.climb_to_start()
+        self.climb_to_start()   # the feed-forward fades in meanwhile (FADE_S)
+
+    def _check_identified(self) -> None:
+        """The plan against the vehicle's limits with the drag identified in the air:
+        one it cannot fly ends the flight in HOLD, before the plan."""
+        refusal, _, _ = self._infeasible(self.response.gain_per_s)
+        if refusal:
+            raise _Degraded(f"{refusal}: not flying it")
+
+    def _say_drag(self) -> None:
+        resp = self.response
+        fit = resp.fit
+        self.event(f"the vehicle's drag: {fit.c_per_s:.3f} /s (+- {fit.stderr_per_s:.3f}, "
+                   f"{fit.samples} samples): the plan's acceleration setpoints carry "
+                   f"{resp.gain_per_s:.3f} m/s2 per m/s")
+
+    def settle_heading(self) -> None:
+        """Start the plan only on a heading the vehicle itself is sure of
+        (``FlyConfig.max_heading_std_deg``, from ODOMETRY's yaw variance). PX4 says it
+        is ready to arm with its heading known to about 11 degrees (1 sigma), and on
+        the ground it does not learn more (9 degrees after 3 minutes in SITL): its
+        estimator learns the heading from horizontal acceleration against GNSS, in
+        flight. Flown at 11 degrees, PX4 SITL's heading error grew to 25, and every
+        acceleration setpoint was flown rotated by that much. So, in the air, the
+        out-and-back manoeuvre is flown until the heading settles; a heading that does
+        not settle ends the flight in HOLD before the plan (exit 3, degraded)."""
+        link, cfg = self.link, self.cfg
+        limit = math.radians(cfg.max_heading_std_deg)
+        std = link.state.heading_std_rad
+        if limit <= 0.0 or std is None or std <= limit:
+            return
+        self.phase = "settling the vehicle's heading"
+        t0 = link.clock.now()
+        for k in range(cfg.heading_manoeuvres):
+            self._out_and_back(self._manoeuvre_speed(),
+                               f"the vehicle's heading is known to +-{math.degrees(std):.1f} "
+                               f"deg (flying the plan at +-{cfg.max_heading_std_deg:g})")
+            if self.response.mode == "auto" and self.response.update(link.clock.now()):
+                self._say_drag()   # more samples: identified now, before the plan
+                self._log_response("identification manoeuvre")
+                self._check_identified()
+            self.climb_to_start()
+            std = link.state.heading_std_rad
+            if std <= limit:
+                self.event(f"the vehicle's heading settled: +-{math.degrees(std):.1f} deg "
+                           f"after {k + 1} manoeuvre{'s' * (k > 0)} "
+                           f"({link.clock.now() - t0:.1f} s)")
+                return
+        raise _Degraded(f"the vehicle's heading is still known to only "
+                        f"+-{math.degrees(std):.1f} deg after {cfg.heading_manoeuvres} "
+                        f"manoeuvres (the plan is flown at +-{cfg.max_heading_std_deg:g}): "
+                        f"check its compass, or fly with --max-heading-std 0")
 
     def _measure(self, msg, _wall) -> None:
         """The live tracking check: the vehicle's estimate (LOCAL_POSITION_NED) against
@@ -940,6 +1033,7 @@ class Flight:
             self.arm_and_offboard()
             self.climb_to_start()
             self.identify_drag()
+            self.settle_heading()
             while True:
                 try:
                     self.fly_plan()

@@ -63,6 +63,9 @@ class VehicleState:
     #: ESTIMATOR_STATUS.pos_horiz_accuracy: the estimator's own 1-sigma horizontal
     #: position error (m), None until a finite positive one arrives
     pos_horiz_accuracy_m: float | None = None
+    #: ODOMETRY's yaw variance (pose_covariance[20]) as a standard deviation (rad): the
+    #: estimator's own heading uncertainty; None until a finite one arrives
+    heading_std_rad: float | None = None
     q_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
     home: tuple[float, float, float] | None = None     # lat deg, lon deg, alt m AMSL
     home_local_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # home in local NED
@@ -339,6 +342,10 @@ class VehicleLink:
         elif kind == "ESTIMATOR_STATUS":
             acc = msg.pos_horiz_accuracy
             st.pos_horiz_accuracy_m = acc if math.isfinite(acc) and acc > 0.0 else None
+        elif kind == "ODOMETRY":
+            var = msg.pose_covariance[20]
+            if math.isfinite(var) and var >= 0.0 and math.isfinite(msg.pose_covariance[0]):
+                st.heading_std_rad = math.sqrt(var)
         elif kind == "SYS_STATUS":
             st.prearm_ok = bool(msg.onboard_control_sensors_health
                                 & m.MAV_SYS_STATUS_PREARM_CHECK)

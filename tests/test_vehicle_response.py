@@ -8,6 +8,8 @@ import math
 import numpy as np
 import pytest
 
+from bridge.exit_codes import ExitCode
+
 from bridge.vehicle_response import (
     FADE_S,
     MIN_SAMPLES,
@@ -143,3 +145,44 @@ def test_a_lockstep_flight_identifies_the_drag_before_the_plan_and_flies_it(tmp_
     events = [e["text"] for e in auto["timeline"] if e.get("kind") != "mode"]
     assert any("identifying the vehicle's drag" in e for e in events), events
     assert not any("identifying" in e["text"] for e in off["timeline"])
+
+
+def test_the_plan_acceleration_is_scaled_by_the_autopilots_damping_of_it():
+    """A velocity loop that subtracts D times the measured acceleration (PX4's
+    MPC_XY_VEL_D_ACC) flies a feed-forward a as a/(1 + D): the setpoints carry (1 + D) a
+    horizontally, with the drag on top; a gain the vehicle does not report, or one out
+    of 0..2, leaves the plan's acceleration as it is; "off" adds nothing at all."""
+    acc, vel = (0.5, -1.0, 0.3), (3.0, 1.0, 0.0)
+    fixed = drag_compensation("1.0")
+    fixed.damping(0.2)
+    assert fixed.accel_gain == pytest.approx(1.2)
+    assert fixed.acceleration(0.0, acc, vel) == pytest.approx((0.6 + 3.0, -1.2 + 1.0, 0.3))
+    assert fixed.summary(0.0, "the plan flown")["accel_gain"] == pytest.approx(1.2)
+    auto = drag_compensation("auto")     # drag not identified yet: the scale alone
+    auto.damping(0.2)
+    assert auto.acceleration(0.0, acc, vel) == pytest.approx((0.6, -1.2, 0.3))
+    for unknown in (None, float("nan"), -0.1, 3.0):
+        c = drag_compensation("auto")
+        c.damping(unknown)
+        assert c.accel_gain == 1.0 and c.acceleration(0.0, acc, vel) is None
+    off = drag_compensation("off")
+    off.damping(0.2)
+    assert off.acceleration(0.0, acc, vel) is None
+    assert off.summary(0.0, "the plan flown")["accel_gain"] == 1.0
+
+
+@pytest.mark.slow
+def test_a_plan_the_vehicle_cannot_fly_against_its_drag_is_refused_before_arming(tmp_path):
+    """The tilt a plan needs is that of its acceleration and of the drag at its speed:
+    fast_2d (3 m/s) needs 20.6 deg on its own; with a drag of 3 /s given, 9 m/s2 more
+    at cruise, far past our vehicle's tilt limit: refused before arming, saying why."""
+    from bridge.flight import FlyConfig
+    from planner import load_mission, plan_mission
+    from tools.lockstep import LockstepVehicle, fly_lockstep
+
+    traj = plan_mission(load_mission("fast_2d")).trajectory
+    result = fly_lockstep(traj, tmp_path / "refused.mcap", LockstepVehicle(),
+                          FlyConfig(drag_ff="3"), mission_name="fast_2d")
+    assert result.code == ExitCode.REFUSED, result.message
+    assert "with its drag of 3.00 /s" in result.message and "deg of tilt" in result.message
+    assert result.phase == "pre-flight checks"

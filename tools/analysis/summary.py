@@ -24,9 +24,10 @@ vehicle's MISSION_ITEM_REACHED, or the plan's arrival), ``constraints``,
 ``replans``, ``replan_failures``, ``replan_latency_p50_ms``, ``replan_latency_p95_ms``
 (vehicle ms) and ``replanning`` for a flight replanned in flight (``--replan``; None and
 {} otherwise): its headline tracking is then against the setpoints it flew;
-``drag_identified_per_s``, ``drag_feed_forward_per_s`` and ``vehicle_response`` (the
-drag the bridge identified in flight and the feed-forward it flew, ``/vehicle/response``;
-None without one).
+``drag_identified_per_s``, ``drag_feed_forward_per_s``,
+``acceleration_feed_forward_gain`` and ``vehicle_response`` (the drag the bridge
+identified in flight, the feed-forward it flew and the scale of the plan's acceleration
+in it, ``/vehicle/response``; None without one).
 
 And for every log kind (our MCAP, a PX4 ULog, a MAVLink tlog; ``log_format``): ``format``,
 ``reader_notes`` (what the reader skipped), ``flight`` (``flight_summary``: duration,
@@ -158,6 +159,7 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
         "vehicle_response": fd.response,
         "drag_identified_per_s": (fd.response or {}).get("drag_per_s"),
         "drag_feed_forward_per_s": (fd.response or {}).get("feed_forward_per_s"),
+        "acceleration_feed_forward_gain": (fd.response or {}).get("accel_gain"),
         "constraints": cons,
         "violations": [c for c in cons if c["violated"]],
         "tracking": track,
@@ -306,6 +308,7 @@ HEADLINE = (
     ("  latency p95", "replan_latency_p95_ms", "ms", 1.0, 1),
     ("drag identified in flight", "drag_identified_per_s", "1/s", 1.0, 3),
     ("  feed-forward flown", "drag_feed_forward_per_s", "1/s", 1.0, 3),
+    ("  plan acceleration scaled", "acceleration_feed_forward_gain", "x", 1.0, 2),
 )
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import ulog_figures as uf
 from mcap.reader import make_reader
 from pyulog import ULog
 
@@ -32,7 +33,6 @@ MCAP, ULOG = DATA / "flight.mcap", DATA / "px4.ulg"
 AGREE_M = 0.05
 #: PX4's nav_state numbers (vehicle_status.msg) and their HEARTBEAT names
 NAV_NAMES = {4: "HOLD", 14: "OFFBOARD", 18: "LAND"}
-OFFBOARD_NAV = 14
 
 
 # -- the logs, read here without the analysis ---------------------------------------------
@@ -71,57 +71,9 @@ def side_by_side():
     return [a.result for a in analyses]
 
 
-def _topic(ulog: ULog, name: str) -> dict:
-    return ulog.get_dataset(name).data
-
-
-def _previous(t_change: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """The value last set at or before each t (-1 before the first)."""
-    i = np.searchsorted(t_change, t, side="right") - 1
-    return np.where(i >= 0, values[np.clip(i, 0, None)], -1)
-
-
-def _ulog_changes(ulog: ULog) -> list[tuple[float, int, bool]]:
-    """(PX4 s, nav_state, armed) at each change of vehicle_status."""
-    vs = _topic(ulog, "vehicle_status")
-    out, last = [], None
-    for t, nav, arm in zip(vs["timestamp"], vs["nav_state"], vs["arming_state"], strict=True):
-        state = (int(nav), int(arm) == 2)
-        if state != last:
-            out.append((int(t) * 1e-6, *state))
-            last = state
-    return out
-
-
 def _offboard_in_air(ulog: ULog, t: np.ndarray) -> np.ndarray:
     """PX4's own record: armed in OFFBOARD and not landed, at PX4 times t (s)."""
-    vs, ld = _topic(ulog, "vehicle_status"), _topic(ulog, "vehicle_land_detected")
-    tv, tl = vs["timestamp"] * 1e-6, ld["timestamp"] * 1e-6
-    return ((_previous(tv, vs["nav_state"].astype(int), t) == OFFBOARD_NAV)
-            & (_previous(tv, vs["arming_state"].astype(int), t) == 2)
-            & (_previous(tl, ld["landed"].astype(int), t) == 0))
-
-
-def _interpolate(t: np.ndarray, t_ref: np.ndarray, ref: np.ndarray) -> np.ndarray:
-    """ref [M, 3] linear at t [N]; NaN outside, and between samples over 1 s apart."""
-    hi = np.searchsorted(t_ref, t)
-    ok = (hi > 0) & (hi < len(t_ref))
-    hi_c = np.clip(hi, 1, len(t_ref) - 1)
-    ok &= t_ref[hi_c] - t_ref[hi_c - 1] <= 1.0
-    out = np.full((len(t), 3), np.nan)
-    for k in range(3):
-        out[ok, k] = np.interp(t[ok], t_ref, ref[:, k])
-    return out
-
-
-def _figures(t: np.ndarray, pos: np.ndarray, t_ref: np.ndarray, ref: np.ndarray,
-             keep: np.ndarray) -> dict:
-    """Horizontal and vertical RMS (m), the horizontal max, and the samples counted."""
-    err = pos[keep] - _interpolate(t[keep], t_ref, ref)
-    err = err[np.isfinite(err).any(axis=1)]
-    h = np.hypot(err[:, 0], err[:, 1])
-    return {"h": float(np.sqrt(np.mean(h * h))), "v": float(np.sqrt(np.mean(err[:, 2] ** 2))),
-            "max": float(np.max(h)), "n": len(err)}
+    return uf.counted(ulog, t, uf.OFFBOARD_NAV)
 
 
 def _sorted(t: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -151,7 +103,7 @@ def test_the_mcaps_mode_timeline_and_flight_time_are_px4s(ours, ulog, channels):
     the timeline is PX4's (vehicle_status in its ULog) to a few milliseconds, and so is
     the flight time armed."""
     f = ours.result["flight"]
-    px4 = [(t, NAV_NAMES[nav], armed) for t, nav, armed in _ulog_changes(ulog)]
+    px4 = [(t, NAV_NAMES[nav], armed) for t, nav, armed in uf.changes(ulog)]
     # a state PX4 left within a heartbeat (armed in HOLD for 24 ms, then OFFBOARD) is not
     # one our log can show
     seen = [c for c, nxt in zip(px4, px4[1:] + [(np.inf, "", False)], strict=True)
@@ -160,7 +112,7 @@ def test_the_mcaps_mode_timeline_and_flight_time_are_px4s(ours, ulog, channels):
     assert [(m["mode"], m["armed"]) for m in modes] == [(m, a) for _, m, a in seen]
     for m, (t, _, _) in zip(modes[1:], seen[1:], strict=True):   # the first: the log's start
         assert m["from_s"] == pytest.approx(t, abs=0.03), m
-    armed = [(t, a) for t, _, a in _ulog_changes(ulog)]
+    armed = [(t, a) for t, _, a in uf.changes(ulog)]
     on = next(t for t, a in armed if a)
     off = next(t for t, a in armed if not a and t > on)
     assert f["flight_time_s"] == pytest.approx(off - on, abs=0.03)
@@ -203,7 +155,7 @@ def test_the_mcaps_setpoint_tracking_is_numpys_in_px4s_window(ours, ulog, channe
     t0, t1 = _plan_window(channels)
     in_air = _offboard_in_air(ulog, t)
     for key, keep in (("offboard", in_air), ("plan", in_air & (t >= t0) & (t <= t1))):
-        want = _figures(t, pos, t_sp, sp, keep)
+        want = uf.tracking(t, pos, t_sp, sp, keep)
         got = st[key]["estimate"]
         assert got["samples"] == want["n"], key
         assert got["horizontal"]["rms_m"] == pytest.approx(want["h"], rel=1e-9), key
@@ -225,7 +177,7 @@ def test_a_replanned_px4_flight_is_compared_with_the_setpoints_it_flew(ours, cha
     t, pos = _mcap_series(channels, "/mavlink/in/LOCAL_POSITION_NED")
     t_sp, sp = _mcap_series(channels, "/mavlink/out/SET_POSITION_TARGET_LOCAL_NED")
     t0, t1 = _plan_window(channels)
-    want = _figures(t, pos, t_sp, sp, (t >= t0) & (t <= t1))
+    want = uf.tracking(t, pos, t_sp, sp, (t >= t0) & (t <= t1))
     assert r["estimate_tracking_rms_m"] == pytest.approx(want["h"], rel=1e-9)
     assert r["tracking_rms_m"] == r["estimate_tracking_rms_m"]
     assert r["vertical_rms_m"] == pytest.approx(want["v"], rel=1e-9)
@@ -235,7 +187,7 @@ def test_a_replanned_px4_flight_is_compared_with_the_setpoints_it_flew(ours, cha
     fd = ours.data
     keep = (t >= t0) & (t <= t1)
     _, first = fd.reference(t[keep])
-    assert np.max(np.linalg.norm(_interpolate(t[keep], t_sp, sp) - first, axis=1)) > 0.3
+    assert np.max(np.linalg.norm(uf.interpolate(t[keep], t_sp, sp) - first, axis=1)) > 0.3
     h = np.hypot(*(pos[keep, :2] - first[:, :2]).T)
     assert abs(np.sqrt(np.mean(h * h)) - r["estimate_tracking_rms_m"]) > 0.1
 
@@ -247,26 +199,15 @@ def test_the_ulog_is_read_on_px4s_clock_with_sih_ground_truth(px4, ulog):
     its tracking against trajectory_setpoint and its estimation error are against SIH's
     ground truth (vehicle_local_position_groundtruth), as pyulog and numpy compute them."""
     r = px4.result
-    changes = _ulog_changes(ulog)
-    offboard = next(t for t, nav, _ in changes if nav == OFFBOARD_NAV)
+    changes = uf.changes(ulog)
+    offboard = next(t for t, nav, _ in changes if nav in uf.OFFBOARD_NAV)
     assert any(m["mode"] == "OFFBOARD" and m["from_s"] == pytest.approx(offboard, abs=1e-9)
                for m in r["flight"]["modes"])
-    lp = _topic(ulog, "vehicle_local_position")
-    gt = _topic(ulog, "vehicle_local_position_groundtruth")
-    ts = _topic(ulog, "trajectory_setpoint")
-    t_sp = ts["timestamp"] * 1e-6
-    sp = np.column_stack([ts[f"position[{k}]"] for k in range(3)]).astype(float)
-    t_est = lp["timestamp_sample"] * 1e-6
-    est = np.column_stack([lp[k] for k in "xyz"]).astype(float)
-    t_gt = gt["timestamp_sample"] * 1e-6
+    t_sp, sp = uf.setpoints(ulog)                 # trajectory_setpoint's position[3]
     # the truth's frame onto the estimate's: PX4's origins (ref_lat/lon) differ a little
-    lat, lon = lp["ref_lat"][-1], lp["ref_lon"][-1]
-    dn = np.radians(gt["ref_lat"][-1] - lat) * 6371000.0
-    de = np.radians(gt["ref_lon"][-1] - lon) * 6371000.0 * np.cos(np.radians(lat))
-    truth = np.column_stack([gt["x"] + dn, gt["y"] + de, gt["z"]]).astype(float)
     st = r["setpoint_tracking"]
-    for name, t, pos in (("estimate", t_est, est), ("truth", t_gt, truth)):
-        want = _figures(t, pos, t_sp, sp, _offboard_in_air(ulog, t))
+    for name, (t, pos) in (("estimate", uf.estimate(ulog)), ("truth", uf.truth(ulog))):
+        want = uf.tracking(t, pos, t_sp, sp, _offboard_in_air(ulog, t))
         got = st["offboard"][name]
         assert got["samples"] == want["n"], name
         assert got["horizontal"]["rms_m"] == pytest.approx(want["h"], rel=1e-6), name
@@ -274,9 +215,7 @@ def test_the_ulog_is_read_on_px4s_clock_with_sih_ground_truth(px4, ulog):
     assert "vehicle_local_position_groundtruth" in st["offboard"]["truth"]["source"]
     assert r["tracking_against"] == "trajectory_setpoint (truth)"
     # the estimate against the truth, over the whole log (no plan here)
-    keep = (t_est >= t_gt[0]) & (t_est <= t_gt[-1])
-    at = np.column_stack([np.interp(t_est[keep], t_gt, truth[:, k]) for k in range(3)])
-    err = est[keep] - at
+    err = uf.estimation_error(ulog)
     assert r["estimation_rms_m"] == pytest.approx(np.sqrt(np.mean(np.sum(err * err, axis=1))),
                                                   rel=1e-6)
     assert r["estimation"]["position"]["d"]["max_m"] == pytest.approx(np.max(np.abs(err[:, 2])),
@@ -286,11 +225,11 @@ def test_the_ulog_is_read_on_px4s_clock_with_sih_ground_truth(px4, ulog):
 def test_a_condition_the_mode_does_not_need_is_no_failsafe(px4, ulog):
     """The offboard signal is lost once the bridge stops streaming in HOLD: PX4 sets the
     flag, but HOLD does not need it (mode_req_offboard_signal), and PX4 took no action."""
-    ff = _topic(ulog, "failsafe_flags")
+    ff = uf.topic(ulog, "failsafe_flags")
     rises = np.flatnonzero(np.diff(ff["offboard_control_signal_lost"].astype(int)) > 0) + 1
     assert len(rises)   # the flight this test is about
-    nav = _previous(_topic(ulog, "vehicle_status")["timestamp"] * 1e-6,
-                    _topic(ulog, "vehicle_status")["nav_state"].astype(int),
+    nav = uf.previous(uf.topic(ulog, "vehicle_status")["timestamp"] * 1e-6,
+                    uf.topic(ulog, "vehicle_status")["nav_state"].astype(int),
                     ff["timestamp"][rises] * 1e-6)
     assert all(int(ff["mode_req_offboard_signal"][k]) >> int(n) & 1 == 0
                for k, n in zip(rises, nav, strict=True))
@@ -397,9 +336,7 @@ def test_a_log_of_another_flight_is_not_lent_our_plan_window():
     """Side by side with a ULog of another flight whose clock spans our plan window (PX4's
     sample log, counted from its start: 0-31 s), nothing is lent: its estimate is metres
     from ours there."""
-    other = ROOT.parent / "shared" / "data" / "ulog" / "sample_px4_events.ulg"
-    if not other.exists():
-        pytest.skip(f"PX4's sample ULogs are not at {other.parent}")
+    other = ROOT / "tests" / "data" / "ulog" / "sample_px4_events.ulg"
     analyses = [analyze(MCAP), analyze(other)]
     t0, t1 = analyses[0].data.plan_window
     est = analyses[1].data.estimate

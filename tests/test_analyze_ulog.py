@@ -1,9 +1,8 @@
-"""`mintime analyze` on real PX4 logs (ULog), checked against an independent computation
-with pyulog and numpy: the flight summary, the tracking against the vehicle's own
-setpoints, the estimate against SITL ground truth; cut, damaged and incomplete logs.
+"""`mintime analyze` on a real PX4 log (ULog), checked against an independent computation
+with pyulog and numpy (``ulog_figures``): the flight summary, the tracking against the
+vehicle's own setpoints; cut and incomplete logs, and logs with nothing logged.
 
-The logs are PX4's own test logs (pyulog's test set, ``../shared/data/ulog/`` beside the
-repository), read where they stand.
+The log is PX4's own (``tests/data/ulog/``, from pyulog's test set, with its licence).
 """
 
 from __future__ import annotations
@@ -15,22 +14,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import ulog_figures as uf
 from browser import chromium, console_errors, needs_chromium, png_ok, render
+from px4_ulog_shapes import flight
 from pyulog import ULog
 from scipy.spatial.transform import Rotation
+from ulog_writer import Topic, records, write_ulog
 
+from tools.analysis.log_format import LogFileError
 from tools.analysis.summary import analyze
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT.parent / "shared" / "data" / "ulog"
-EVENTS = DATA / "sample_px4_events.ulg"           # SITL: takeoff, hold, RTL, land
-TRUTH = DATA / "sample_logging_tagged_and_default_params.ulg"  # SITL with ground truth
-
-pytestmark = pytest.mark.skipif(not EVENTS.exists() or not TRUTH.exists(),
-                                reason=f"PX4's sample ULogs are not at {DATA}")
-
-#: nav_states counted for position tracking, written out here independently
-POSITION_NAV = {2, 3, 4, 5, 6, 14, 17, 18, 19, 20, 21, 22}
+EVENTS = ROOT / "tests" / "data" / "ulog" / "sample_px4_events.ulg"  # SITL: takeoff, RTL
 
 
 def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
@@ -38,22 +33,10 @@ def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=timeout)
 
 
-def _topic(ulog: ULog, name: str) -> dict:
-    return ulog.get_dataset(name).data
-
-
-def _previous(t_change: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """The value last set at or before each t (what a state topic says at that time)."""
-    i = np.searchsorted(t_change, t, side="right") - 1
-    return np.where(i >= 0, values[np.clip(i, 0, None)], values[0])
-
-
 def test_flight_summary_is_what_pyulog_reads():
     ulog = ULog(str(EVENTS))
     t0 = ulog.start_timestamp
-    lp = _topic(ulog, "vehicle_local_position")
-    vs = _topic(ulog, "vehicle_status")
-    att = _topic(ulog, "vehicle_attitude")
+    lp = uf.topic(ulog, "vehicle_local_position")
     r = analyze(EVENTS).result
     f = r["flight"]
     assert r["format"] == "ulog" and r["complete"] is True
@@ -61,21 +44,19 @@ def test_flight_summary_is_what_pyulog_reads():
         np.max(np.hypot(lp["vx"], lp["vy"])), rel=1e-6)
     assert f["max_speed_up_m_s"] == pytest.approx(np.max(-lp["vz"]), rel=1e-6)
     assert f["max_speed_down_m_s"] == pytest.approx(np.max(lp["vz"]), rel=1e-6)
-    xyz = np.column_stack([lp["x"], lp["y"], lp["z"]]).astype(float)
-    assert f["distance_m"] == pytest.approx(np.sum(np.linalg.norm(np.diff(xyz, axis=0),
+    assert f["distance_m"] == pytest.approx(np.sum(np.linalg.norm(np.diff(uf.xyz(lp), axis=0),
                                                                   axis=1)), rel=1e-6)
-    # tilt from the quaternion directly: the body z axis against the vertical
-    qx, qy = att["q[1]"].astype(float), att["q[2]"].astype(float)
-    assert f["max_tilt_deg"] == pytest.approx(
-        np.degrees(np.max(np.arccos(1 - 2 * (qx * qx + qy * qy)))), abs=1e-3)
-    armed = [(t, s) for t, s in vs_changes(vs, "arming_state")]
-    on = [t for t, s in armed if s == 2]
-    off = [t for t, s in armed if s != 2 and t > on[0]]
-    assert f["flight_time_s"] == pytest.approx((off[0] - on[0]) * 1e-6, abs=1e-6)
+    assert f["max_tilt_deg"] == pytest.approx(uf.tilt_deg(ulog), abs=1e-3)
+    armed = [(t, a) for t, _, a in uf.changes(ulog)]
+    on = next(t for t, a in armed if a)
+    off = next(t for t, a in armed if not a and t > on)
+    assert f["flight_time_s"] == pytest.approx(off - on, abs=1e-6)
     assert [m["mode"] for m in f["modes"]] == ["AUTO_LOITER", "AUTO_TAKEOFF", "AUTO_LOITER",
                                               "AUTO_RTL", "AUTO_LOITER"]
-    assert f["modes"][1]["from_s"] == pytest.approx((on[0] - t0) * 1e-6)
-    assert f["log_duration_s"] == pytest.approx((ulog.last_timestamp - t0) * 1e-6, abs=1e-3)
+    assert f["modes"][1]["from_s"] == pytest.approx(on)
+    # the log's duration as Flight Review shows it, one figure in both places
+    assert f["log_duration_s"] == pytest.approx((ulog.last_timestamp - t0) * 1e-6, abs=1e-6)
+    assert r["duration_s"] == f["log_duration_s"]
     assert f["software"].startswith("v1.15.0") and "PX4_SITL" in f["vehicle"]
     texts = [e["text"] for e in r["timeline"]]
     # PX4's events, decoded with the definitions the log carries (nothing downloaded)
@@ -86,44 +67,18 @@ def test_flight_summary_is_what_pyulog_reads():
                                  "attitude_setpoints", "modes", "events"}
 
 
-def vs_changes(vs: dict, key: str):
-    last = None
-    for t, v in zip(vs["timestamp"], vs[key], strict=True):
-        if v != last:
-            yield int(t), int(v)
-            last = v
-
-
-def _counted_mask(ulog: ULog, t_us: np.ndarray) -> np.ndarray:
-    """Armed, in a position-controlled nav_state, not landed: the samples PX4 tracks."""
-    vs = _topic(ulog, "vehicle_status")
-    ld = _topic(ulog, "vehicle_land_detected")
-    nav = _previous(vs["timestamp"], vs["nav_state"].astype(int), t_us)
-    arm = _previous(vs["timestamp"], vs["arming_state"].astype(int), t_us)
-    landed = _previous(ld["timestamp"], ld["landed"].astype(int), t_us)
-    return np.isin(nav, list(POSITION_NAV)) & (arm == 2) & (landed == 0)
-
-
 def test_position_tracking_against_trajectory_setpoint():
     ulog = ULog(str(EVENTS))
-    lp = _topic(ulog, "vehicle_local_position")
-    sp = _topic(ulog, "trajectory_setpoint")
-    t = lp["timestamp_sample"].astype(np.int64)
-    keep = _counted_mask(ulog, t) & (t >= sp["timestamp"][0]) & (t <= sp["timestamp"][-1])
-    ref = np.column_stack([np.interp(t[keep], sp["timestamp"], sp[f"position[{k}]"])
-                           for k in range(3)])
-    err = np.column_stack([lp["x"], lp["y"], lp["z"]])[keep] - ref
-    h = np.hypot(err[:, 0], err[:, 1])
-    ok = np.isfinite(h)
+    t, est = uf.estimate(ulog)
+    t_sp, sp = uf.setpoints(ulog)
+    want = uf.tracking(t, est, t_sp, sp, uf.counted(ulog, t))
     r = analyze(EVENTS).result
     block = r["setpoint_tracking"]["position"]["estimate"]
     assert r["setpoint_tracking"]["position"]["reference"] == "trajectory_setpoint"
-    assert block["horizontal"]["rms_m"] == pytest.approx(np.sqrt(np.mean(h[ok] ** 2)),
-                                                         rel=1e-9)
-    assert block["horizontal"]["max_m"] == pytest.approx(np.max(h[ok]), rel=1e-9)
-    v = np.abs(err[:, 2])
-    assert block["vertical"]["max_m"] == pytest.approx(np.nanmax(v), rel=1e-9)
-    assert block["samples"] == int(np.isfinite(err).any(axis=1).sum())
+    assert block["horizontal"]["rms_m"] == pytest.approx(want["h"], rel=1e-9)
+    assert block["horizontal"]["max_m"] == pytest.approx(want["max"], rel=1e-9)
+    assert block["vertical"]["max_m"] == pytest.approx(want["v_max"], rel=1e-9)
+    assert block["samples"] == want["n"]
     assert r["tracking_against"] == "trajectory_setpoint (estimate)"
     assert r["tracking_rms_m"] == block["horizontal"]["rms_m"]
     assert r["missing"]["truth"].startswith("no vehicle_local_position_groundtruth")
@@ -131,20 +86,19 @@ def test_position_tracking_against_trajectory_setpoint():
 
 def test_attitude_tracking_against_the_attitude_setpoint():
     ulog = ULog(str(EVENTS))
-    att = _topic(ulog, "vehicle_attitude")
-    sp = _topic(ulog, "vehicle_attitude_setpoint")
-    vs = _topic(ulog, "vehicle_status")
+    att = uf.topic(ulog, "vehicle_attitude")
+    sp = uf.topic(ulog, "vehicle_attitude_setpoint")
 
     def euler(d, p):  # scipy: quaternions as (x, y, z, w), intrinsic ZYX = yaw, pitch, roll
         q = np.column_stack([d[f"{p}[{k}]"] for k in (1, 2, 3, 0)])
         return Rotation.from_quat(q).as_euler("ZYX")[:, ::-1]
 
-    t = att["timestamp_sample"].astype(np.int64)
-    armed = _previous(vs["timestamp"], vs["arming_state"].astype(int), t) == 2
-    keep = armed & (t >= sp["timestamp"][0]) & (t <= sp["timestamp"][-1])
+    t = uf.seconds(ulog, att)
+    t_sp = uf.seconds(ulog, sp, "timestamp")
+    armed = uf.state(ulog, "vehicle_status", "arming_state", t) == uf.ARMED
+    keep = armed & (t >= t_sp[0]) & (t <= t_sp[-1])
     e_sp = euler(sp, "q_d")
-    ref = np.column_stack([np.interp(t[keep], sp["timestamp"], np.unwrap(e_sp[:, k]))
-                           for k in range(3)])
+    ref = np.column_stack([np.interp(t[keep], t_sp, np.unwrap(e_sp[:, k])) for k in range(3)])
     err = np.degrees(np.abs((euler(att, "q")[keep] - ref + np.pi) % (2 * np.pi) - np.pi))
     got = analyze(EVENTS).result["setpoint_tracking"]["attitude"]
     for k, axis in enumerate(("roll", "pitch", "yaw")):
@@ -153,32 +107,47 @@ def test_attitude_tracking_against_the_attitude_setpoint():
         assert got[axis]["max_deg"] == pytest.approx(np.max(err[:, k]), rel=1e-6)
 
 
-def test_estimation_against_sitl_ground_truth():
-    ulog = ULog(str(TRUTH))
-    lp = _topic(ulog, "vehicle_local_position")
-    gt = _topic(ulog, "vehicle_local_position_groundtruth")
-    # the two frames' origins: ground truth's N/E onto the estimate's (1e-7 deg apart here)
-    lat_e, lon_e = lp["ref_lat"][-1], lp["ref_lon"][-1]
-    dn = np.radians(gt["ref_lat"][-1] - lat_e) * 6371000.0
-    de = np.radians(gt["ref_lon"][-1] - lon_e) * 6371000.0 * np.cos(np.radians(lat_e))
-    tg = gt["timestamp"].astype(np.int64)  # its timestamp_sample is not filled in (0)
-    t = lp["timestamp_sample"].astype(np.int64)
-    keep = (t >= tg[0]) & (t <= tg[-1])
-    truth = np.column_stack([np.interp(t[keep], tg, gt["x"]) + dn,
-                             np.interp(t[keep], tg, gt["y"]) + de,
-                             np.interp(t[keep], tg, gt["z"])])
-    err = np.column_stack([lp["x"], lp["y"], lp["z"]])[keep] - truth
-    r = analyze(TRUTH).result
-    assert r["estimation_rms_m"] == pytest.approx(
-        np.sqrt(np.mean(np.sum(err * err, axis=1))), rel=1e-4)
-    assert r["estimation"]["position"]["n"]["max_m"] == pytest.approx(
-        np.max(np.abs(err[:, 0])), rel=1e-4)
-    assert "vehicle_local_position_groundtruth" in r["sources"]["truth"]
-    # never armed, no position setpoints: named, and the rest computed
-    assert r["flight"]["flight_time_s"] == 0.0
-    assert [m["mode"] for m in r["flight"]["modes"]] == ["MANUAL"]
-    assert "trajectory_setpoint" in r["missing"]["position_setpoints"]
-    assert r["tracking_rms_m"] is None
+def test_the_duration_is_the_logs_as_flight_review_shows_it(tmp_path):
+    """One message stamped long after the others (a topic published once, late): the
+    headline duration is the log's, its last stamp less its header's, as pyulog counts it
+    for Flight Review; the span of the telemetry is a figure of its own."""
+    spec = flight("v1.14")
+    late_us = spec.start_us + 1_174_058_246
+    spec.topics.append(Topic("parameter_update", "uint64_t timestamp;uint32_t instance;",
+                             {"timestamp": np.array([late_us], np.uint64)}))
+    path = write_ulog(tmp_path / "late.ulg", spec)
+    ulog = ULog(str(path))
+    r = analyze(path).result
+    assert r["duration_s"] == pytest.approx(
+        (ulog.last_timestamp - ulog.start_timestamp) * 1e-6, abs=1e-6)
+    assert r["duration_s"] == pytest.approx(1174.058246, abs=1e-6)
+    assert r["flight"]["log_duration_s"] == r["duration_s"]
+    ends = [uf.seconds(ulog, uf.topic(ulog, name)) for name in ("vehicle_local_position",
+                                                          "vehicle_attitude")]
+    span = max(t.max() for t in ends) - min(t.min() for t in ends)
+    assert r["data_span_s"] == pytest.approx(span, abs=1e-9) and span < 41.0
+
+
+def test_a_ulog_with_no_data_messages_is_one_line_and_exit_2(tmp_path):
+    """The 16-byte header only; the header and the definitions (formats, info); those and
+    the subscriptions, without a data message: nothing was logged, and the analysis says
+    so in one line and exits 2, as for an empty file."""
+    data = write_ulog(tmp_path / "full.ulg", flight("v1.14")).read_bytes()
+    kinds = records(data)
+    first = {chr(kind): next(at for at, _, k in kinds if k == kind)
+             for kind in (ord("A"), ord("D"))}
+    for name, size in (("header", 16), ("definitions", first["A"]),
+                       ("subscriptions", first["D"])):
+        path = tmp_path / f"{name}.ulg"
+        path.write_bytes(data[:size])
+        with pytest.raises(LogFileError, match="a ULog with no data messages") as refused:
+            analyze(path)
+        assert "\n" not in str(refused.value), name
+    proc = _cli(str(tmp_path / "subscriptions.ulg"), "--json")
+    assert proc.returncode == 2 and proc.stdout == "", proc.stderr
+    assert proc.stderr.startswith("mintime analyze: error: ") and \
+        "a ULog with no data messages" in proc.stderr, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
 
 
 @pytest.mark.slow
@@ -194,7 +163,7 @@ def test_a_cut_ulog_is_analysed_as_far_as_it_goes(tmp_path, share):
     assert r["complete"] is False and "ends inside a ULog message" in r["stopped_at"]
     assert 0.99 < r["recovered_fraction"] < 1.0  # the share of the file that was whole
     # what was recovered is exactly what pyulog reads of the cut file
-    lp = _topic(ULog(str(cut)), "vehicle_local_position")
+    lp = uf.topic(ULog(str(cut)), "vehicle_local_position")
     assert r["flight"]["max_speed_up_m_s"] == pytest.approx(np.max(-lp["vz"]), rel=1e-6)
     full = analyze(EVENTS).result
     assert r["messages"] < full["messages"]

@@ -2,7 +2,7 @@
 parse of the same file (the baseline, measured in the same run).
 
 No 20-minute PX4 log ships with the test data, so one is made from PX4's SITL sample
-(``../shared/data/ulog/sample_px4_events.ulg``, 31 s): its data tiled end to end with
+(``tests/data/ulog/sample_px4_events.ulg``, 31 s): its data tiled end to end with
 shifted stamps up to 20 minutes and written with pyulog's ULog writer, at two sizes:
 
 - ``full``: every sample of the SITL log's rates (~60 MB);
@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-SAMPLE = ROOT.parent / "shared" / "data" / "ulog" / "sample_px4_events.ulg"
+SAMPLE = ROOT / "tests" / "data" / "ulog" / "sample_px4_events.ulg"
 
 
 def tiled(src: Path, minutes: float, target_bytes: int | None, out: Path) -> Path:

@@ -4,7 +4,9 @@ Top-level keys (always present; None/NaN-free: what cannot be computed is None a
 reason is in ``missing``):
 
 ``log``, ``complete``, ``stopped_at``, ``messages``, ``bytes_read``, ``bytes_total``,
-``mission``, ``duration_s``, ``planned_time_s``, ``flown_time_s``, ``recovered_fraction``,
+``mission``, ``duration_s`` (the log's duration, ``flight.log_duration_s``: a ULog's as
+Flight Review shows it, its last data stamp less its header's), ``data_span_s`` (the span
+the telemetry covers), ``planned_time_s``, ``flown_time_s``, ``recovered_fraction``,
 ``tracking_rms_m``, ``tracking_max_m``, ``tracking_max_at_s`` (horizontal, truth against
 reference; the estimate where the log has no truth, a PX4 flight: ``tracking_against``
 says which), ``vertical_rms_m``, ``heading_rms_deg``, ``estimate_tracking_rms_m``
@@ -129,7 +131,8 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) ->
         "bytes_read": log.bytes_read,
         "bytes_total": log.bytes_total,
         "mission": (fd.trajectory.metadata.get("mission") if fd.trajectory else None),
-        "duration_s": metrics.duration_s(fd),
+        "duration_s": flight.get("log_duration_s", metrics.duration_s(fd)),
+        "data_span_s": metrics.duration_s(fd),
         "planned_time_s": fd.trajectory.duration_s if fd.trajectory else None,
         "flown_time_s": metrics.flown_time_s(fd),
         "recovered_fraction": metrics.recovered_fraction(fd),

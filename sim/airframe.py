@@ -5,6 +5,10 @@ inertia, arm length); its motor thrust limit, time constant and yaw-moment
 coefficient are round figures of the same class. The paper's model (Eq. 2d-2f,
 η̈ = τ̃) uses normalised torques τ̃ = I⁻¹τ; the inertia here turns the motors'
 physical torques (N·m) into those angular accelerations (rad/s²).
+
+``px4_sih`` is PX4's SIH quadrotor (``simulator_sih``, airframe 10040) at its default
+parameters, so that our vehicle answers a setpoint stream as PX4 SITL does; its
+autopilot tuning (``sim.autopilot.tuning``) is PX4's, without the drag feed-forward.
 """
 
 from __future__ import annotations
@@ -64,7 +68,20 @@ class Airframe:
         return 4.0 * self.motor_thrust_max_n
 
 
-AIRFRAMES = {"iris": Airframe()}
+#: PX4's SIH quadrotor at its default parameters (PX4-Autopilot
+#: ``src/modules/simulation/simulator_sih/sih_params.yaml``, as PX4 SITL reports them):
+#: SIH_MASS 1 kg; SIH_IXX, SIH_IYY 0.025 and SIH_IZZ 0.03 kg·m²; SIH_T_MAX 5 N per
+#: motor; SIH_T_TAU 0.05 s; SIH_Q_MAX 0.1 N·m at full thrust (0.02 N·m per N);
+#: SIH_KDV 1 N per m/s of linear drag (F = −KDV·v, in the earth frame as here). SIH
+#: flies an X frame whose four motors all roll and pitch it at SIH_L_ROLL = SIH_L_PITCH
+#: = 0.2 m (τ = L·Σ±f); in our '+' frame two motors do at ℓ (τ = ℓ·(f_a − f_b)), so
+#: ℓ = 2·0.2 m gives the same torque per motor's thrust change, and the same authority.
+#: SIH's angular damper (SIH_KDW, 0.025 N·m per rad/s) is not modelled.
+PX4_SIH = Airframe(name="px4_sih", mass_kg=1.0, arm_length_m=0.4, ixx_kg_m2=0.025,
+                   iyy_kg_m2=0.025, izz_kg_m2=0.03, motor_thrust_max_n=5.0,
+                   motor_time_constant_s=0.05, yaw_moment_m=0.02, drag_n_per_m_s=1.0)
+
+AIRFRAMES = {"iris": Airframe(), "px4_sih": PX4_SIH}
 
 
 def airframe(name: str) -> Airframe:

@@ -5,6 +5,9 @@ Per physics tick (default 500 Hz, fixed step, RK4 — ``sim.dynamics``):
     wind → rigid body step → truth → sensors (their own rates) → EKF
          → every control tick (default 250 Hz): vehicle modes → autopilot → mixer
 
+The autopilot flies with its airframe's tuning (``sim.autopilot.tuning``) unless given
+gains; its integrators are held at zero while the vehicle is landed.
+
 The clock is the simulation's own: ``t_s = tick / physics_rate_hz``, an integer count,
 so a run is the same bit for bit for the same seed whatever the wall clock does. The
 autopilot flies on the EKF's estimate; the truth is kept beside it for logging and
@@ -62,7 +65,7 @@ class Simulation:
             cfg.wind_ned_m_s
         self.sensors = SensorSuite(profile(cfg.sensor_profile), self.rng)
         self.ekf = Ekf(EkfTuning.from_profile(self.sensors.profile))
-        self.autopilot = Autopilot(self.airframe, gains)
+        self.autopilot = Autopilot(self.airframe, gains, 1.0 / cfg.control_rate_hz)
         self.vehicle = Vehicle(params)
         self.tick = 0
         self.dt = 1.0 / cfg.physics_rate_hz
@@ -136,7 +139,10 @@ class Simulation:
         vehicle = self.vehicle
         sp = vehicle.update(NavState(t_s, pos, vel, psi, healthy, thrust_frac))
         self.active_setpoint = sp
-        if not vehicle.status.armed:
+        status = vehicle.status
+        if status.landed:   # the integrators start from zero at each take-off (as PX4's)
+            self.autopilot.reset_integrators()
+        if not status.armed:
             self.motor_cmd = (0.0, 0.0, 0.0, 0.0)
             self.last_output = None
             return

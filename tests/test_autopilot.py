@@ -5,6 +5,7 @@ itself flies on the EKF (tests/test_simulation.py).
 """
 
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -16,6 +17,7 @@ from sim.autopilot import (
     AutopilotInput,
     closed_loop_poles,
     sat,
+    tuning,
     wrap_pi,
 )
 from sim.dynamics import RigidBody, RigidBodyState
@@ -107,3 +109,72 @@ def test_setpoint_validation():
     assert "pos_ned_m" in Setpoint(pos_ned_m=(0.0, float("nan"), -1.0)).validate()
     assert "yaw_rad" in Setpoint(vel_ned_m_s=(0.0, 0.0, 0.0), yaw_rad=float("inf")).validate()
     assert "no field" in Setpoint().validate()
+
+
+# -- the PX4-like tuning (px4_sih) ------------------------------------------------------------
+
+def test_each_airframe_flies_its_own_tuning_and_px4_sih_is_px4s_cascade():
+    """``px4_sih`` flies PX4's position/velocity/attitude gains (cascade_gains: K2/K1 the
+    position gain, g·K1/K4 the velocity gain, K4/K3 the attitude gain), PX4's
+    integrators, and no drag feed-forward; iris keeps the pole placement; a vehicle's
+    gains are its own copy."""
+    g = 9.80665
+    assert Autopilot(AF).gains == AutopilotGains()
+    px4 = Autopilot(airframe("px4_sih")).gains
+    assert px4 == tuning("px4_sih") and px4 is not tuning("px4_sih")
+    for axis in ("phi", "theta"):
+        k1, k2, k3, k4 = (getattr(px4, f"k_{axis}{n}") for n in (1, 2, 3, 4))
+        assert k2 / k1 == pytest.approx(0.95)          # MPC_XY_P
+        assert g * k1 / k4 == pytest.approx(1.8)       # MPC_XY_VEL_P_ACC
+        assert k4 / k3 == pytest.approx(4.0)           # MC_ROLL_P, MC_PITCH_P
+    assert (px4.drag_ff, px4.k_i, px4.k_zi, px4.k_d) == (0.0, 0.4, 2.0, 0.2)
+    assert (px4.k_z1, px4.k_z2) == (4.0, 4.0)          # MPC_Z_VEL_P_ACC, x MPC_Z_P
+    assert math.degrees(px4.tilt_max_rad) == pytest.approx(45.0)
+    px4.set("k_i", 0.0)
+    assert tuning("px4_sih").k_i == 0.4
+
+
+def _cruise(gains: AutopilotGains, seconds: float, speed: float = 2.0):
+    """px4_sih (drag 1 N per m/s on 1 kg) flying north at ``speed`` along a reference
+    that moves at it (no acceleration feed-forward needed): the position error every
+    simulated second, closed on the true state."""
+    af = airframe("px4_sih")
+    body = RigidBody(af, RigidBodyState(d=-5.0, vn=speed, on_ground=False))
+    ap = Autopilot(af, gains, dt_s=1 / 250)
+    tilt = math.atan(speed * af.drag_n_per_m_s / af.mass_kg / 9.80665)   # steady cruise
+    body.state.theta = -tilt
+    hover = af.weight_n / math.cos(tilt) / 4
+    body.motors.f1 = body.motors.f2 = body.motors.f3 = body.motors.f4 = hover
+    cmd, errors = (hover,) * 4, []
+    for k in range(round(seconds * 500)):
+        s, t = body.state, k / 500
+        if k % 2 == 0:
+            sp = Setpoint(pos_ned_m=(speed * t, 0.0, -5.0), vel_ned_m_s=(speed, 0.0, 0.0),
+                          acc_ned_m_s2=(0.0, 0.0, 0.0), yaw_rad=0.0)
+            out = ap.update(sp, AutopilotInput((s.n, s.e, s.d), (s.vn, s.ve, s.vd), s.psi,
+                                               s.theta, s.phi, s.psi_dot, s.theta_dot,
+                                               s.phi_dot))
+            cmd = mix(af, out.thrust_n, out.tau_psi_nm, out.tau_theta_nm, out.tau_phi_nm)
+        body.step(cmd, 1 / 500)
+        if k % 500 == 0:
+            errors.append(s.n - speed * t)
+    return errors, ap
+
+
+def test_without_the_drag_feed_forward_the_loops_lag_and_the_integrator_catches_up():
+    """The drag px4_sih's autopilot does not feed forward (c/m·v = 2 m/s² at 2 m/s) is
+    held, without the integrator, by a lag of K4·c/(m·g·K2) × speed (Eq. 31 at rest:
+    K2·e = −K4·Δφ, g·Δφ = c/m·v); the velocity integrator then carries it (PX4's) and the
+    lag goes; knowing the drag (drag_ff = 1), the vehicle flies on the reference."""
+    gains = tuning("px4_sih")
+    no_integrator = replace(gains, k_i=0.0, k_zi=0.0)
+    lag, _ = _cruise(no_integrator, 12.0)
+    expected = gains.k_theta4 * 1.0 / (9.80665 * gains.k_theta2) * 2.0
+    assert lag[-1] == pytest.approx(-expected, rel=0.05)        # behind, 1.2 m
+    caught, ap = _cruise(gains, 40.0)
+    assert abs(caught[-1]) < 0.05 * expected
+    assert ap.integral_ned_m_s2[0] == pytest.approx(2.0, rel=0.05)   # the drag, c/m·v
+    ap.reset_integrators()
+    assert ap.integral_ned_m_s2 == (0.0, 0.0, 0.0)
+    known, _ = _cruise(replace(no_integrator, drag_ff=1.0), 12.0)
+    assert max(abs(e) for e in known) < 0.02

@@ -1,0 +1,46 @@
+"""Our vehicle as PX4 SITL's SIH quadrotor (``sim/airframe.py`` px4_sih, its tuning in
+``sim/autopilot.py``): the airframe's drag (SIH_KDV, 1 N per m/s on 1 kg) is left to
+PX4's loops, which do not feed it forward, so the bridge's drag compensation
+(``--drag-ff``, ``bridge/vehicle_response.py``) can be flown in lockstep, over seeds and
+wind, and not only against a wall-clock PX4."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from bridge.flight import FlyConfig
+from planner import load_mission, plan_mission
+from sim.airframe import airframe
+from tools.analysis.summary import analyze
+from tools.lockstep import LockstepVehicle, fly_lockstep
+
+#: fast_2d's first segment (10 m N, 5 m E, turning 90 deg, 5.3 s), the recorded PX4 flight's
+MISSION = Path(__file__).parent / "data" / "px4_sitl" / "mission.toml"
+
+
+def test_the_drag_feed_forward_on_the_px4_like_vehicle(tmp_path):
+    """``--drag-ff off`` and ``auto`` on px4_sih: both find its drag, c/m = 1 /s (the
+    identification measures the airframe, whatever its autopilot feeds forward); without
+    the feed-forward PX4's loops fly far behind the plan, with it three times closer."""
+    traj = plan_mission(load_mission(str(MISSION))).trajectory
+    af = airframe("px4_sih")
+    drag = af.drag_n_per_m_s / af.mass_kg
+    result = {}
+    for mode in ("off", "auto"):
+        log = tmp_path / f"{mode}.mcap"
+        flown = fly_lockstep(traj, log, LockstepVehicle(airframe="px4_sih", seed=3),
+                             FlyConfig(drag_ff=mode), mission_name="px4_short_2d")
+        assert flown.code == 0, flown.message
+        result[mode] = analyze(log).result
+    off, auto = result["off"], result["auto"]
+    assert off["drag_identified_per_s"] == pytest.approx(drag, rel=0.05)
+    assert off["drag_feed_forward_per_s"] == 0.0
+    assert auto["drag_identified_per_s"] == pytest.approx(drag, rel=0.05)
+    assert auto["drag_feed_forward_per_s"] == pytest.approx(drag, rel=0.05)
+    assert auto["vehicle_response"]["identified_plan_s"] < 0.0   # known before the plan
+    # 84 and 27 cm at this commit (PX4 SITL flew this plan 91 cm off, replanned, no
+    # feed-forward: tests/data/px4_sitl)
+    assert off["estimate_tracking_rms_m"] > 0.6
+    assert auto["estimate_tracking_rms_m"] < off["estimate_tracking_rms_m"] / 2.5

@@ -71,11 +71,32 @@ def _spec(tmp_path: Path, text: str = SPEC) -> Path:
 
 def test_the_help_example_is_a_valid_spec():
     spec = parse_spec(tomllib.loads(EXAMPLE), Path("example.toml"))
-    assert spec.size == 100 * 2 * 2 * 2 * 2 * 2
+    assert spec.size == 100 * 2 * 2 * 2 * 2 * 2 * 2 * 2
     cases = spec.cases()
     assert len({c.flight_id for c in cases}) == spec.size
     assert cases[0].seed == 1 and cases[-1].params == (("MT_K_PHI1", 1.5),)
     assert (cases[0].replan_hz, cases[-1].replan_hz) == (0.0, 10.0)
+    assert (cases[0].airframe, cases[0].drag_ff) == ("iris", "off")
+    assert (cases[-1].airframe, cases[-1].drag_ff) == ("px4_sih", "auto")
+
+
+def test_airframes_and_drag_ff_choose_the_vehicle_and_the_compensation(tmp_path):
+    """Each entry as ``mintime fly --drag-ff`` takes it (a number as its text); the
+    defaults (iris, off) leave a campaign's flight ids and fingerprint as they were."""
+    spec = load_spec(_spec(tmp_path, 'mission = "fast_2d"\nseeds = [1, 2]\n'
+                                     'airframes = ["px4_sih", "iris"]\n'
+                                     'drag_ff = ["off", "AUTO", 0.9, 1]'))
+    assert spec.size == 2 * 2 * 4
+    assert spec.airframes == ("px4_sih", "iris") and spec.drag_ff == ("off", "auto", "0.9", "1")
+    cases = spec.cases()
+    assert [(c.airframe, c.drag_ff, c.seed) for c in cases[:3]] == [
+        ("px4_sih", "off", 1), ("px4_sih", "off", 2), ("px4_sih", "auto", 1)]
+    assert cases[-1].as_row()["airframe"] == "iris" and cases[-1].as_row()["drag_ff"] == "1"
+    plain = load_spec(_spec(tmp_path, 'mission = "fast_2d"\nseeds = [1, 2]'))
+    same = load_spec(_spec(tmp_path, 'mission = "fast_2d"\nseeds = [1, 2]\n'
+                                     'airframes = ["iris"]\ndrag_ff = ["off"]'))
+    assert plain.fingerprint() == same.fingerprint() != spec.fingerprint()
+    assert [c.flight_id for c in plain.cases()] == [c.flight_id for c in same.cases()]
 
 
 def test_weather_lists_wind_and_gust_pairs(tmp_path):
@@ -107,6 +128,18 @@ def test_weather_lists_wind_and_gust_pairs(tmp_path):
     ('mission = "fast_2d"\nweather = [{ wind_ned_m_s = [2, 0, 0] }]\ngust_std_m_s = [0.5]',
      "gust_std_m_s: give either weather"),
     ('mission = "fast_2d"\nweather = [{ wind = [2, 0, 0] }]', "weather: each entry"),
+    ('mission = "fast_2d"\nairframes = ["x500"]', "airframes: unknown airframe 'x500' "
+                                                   "(known: iris, px4_sih)"),
+    ('mission = "fast_2d"\nairframes = "iris"', "airframes: must be a list"),
+    ('mission = "fast_2d"\nairframes = []', "airframes: must not be empty"),
+    ('mission = "fast_2d"\nairframes = ["iris", "iris"]',
+     "airframes: the airframe 'iris' is listed twice"),
+    ('mission = "fast_2d"\ndrag_ff = ["on"]', "drag_ff: each entry is off, auto or a drag"),
+    ('mission = "fast_2d"\ndrag_ff = [9]', "drag_ff: each entry is off, auto or a drag in 0..5"),
+    ('mission = "fast_2d"\ndrag_ff = [-0.5]', "drag_ff: each entry"),
+    ('mission = "fast_2d"\ndrag_ff = [true]', "drag_ff: each entry"),
+    ('mission = "fast_2d"\ndrag_ff = "auto"', "drag_ff: must be a list"),
+    ('mission = "fast_2d"\ndrag_ff = ["auto", "Auto"]', "drag_ff: an entry is listed twice"),
     ('mission = "fast_2d"\nseeds = [1', "not valid TOML"),
     ('mission = "no_such_mission"', "mission: "),
     ('mission = "missing.toml"', "mission: "),
@@ -126,6 +159,50 @@ def test_a_bad_spec_exits_2_before_any_flight(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "seeds" in err[0]
     assert not (tmp_path / "out" / "results").exists()
+
+
+def test_a_campaign_flight_flies_its_airframe_and_drag_ff_and_records_them(tmp_path):
+    """One flight as a worker runs it (``fly_case``, in this process): the PX4-like
+    vehicle with the drag feed-forward on; the row says which, and what was identified
+    and flown (its c/m, 1 /s)."""
+    from planner import load_mission, plan_mission
+    from tools.campaign.flight import fly_case
+    from tools.campaign.results import COLUMNS
+
+    spec = load_spec(_spec(tmp_path, 'mission = "hop.toml"\nairframes = ["px4_sih"]\n'
+                                     'drag_ff = ["auto"]'))
+    [case] = spec.cases()
+    traj = plan_mission(load_mission(spec.mission_ref)).trajectory
+    row = fly_case(case, traj, "hop", None, keep_log=True)
+    assert row["status"] == "ok", row["error"]
+    assert (row["airframe"], row["drag_ff"]) == ("px4_sih", "auto")
+    assert row["drag_identified_per_s"] == pytest.approx(1.0, rel=0.05)
+    assert row["drag_feed_forward_per_s"] == pytest.approx(1.0, rel=0.05)
+    assert {"airframe", "drag_ff", "drag_identified_per_s", "drag_feed_forward_per_s"} \
+        <= set(COLUMNS)
+    log = tmp_path / "flight.mcap"
+    log.write_bytes(row["log_bytes"])
+    assert analyze(log).result["vehicle_response"]["mode"] == "auto"
+
+
+def test_the_summary_sets_the_vehicles_side_by_side():
+    from tools.campaign.results import summarise, text_table
+
+    def row(k, drag_ff, rms, reached):
+        return {"flight_id": f"f{k:06d}", "seed": k, "profile": "mocap", "status": "ok",
+                "airframe": "px4_sih", "drag_ff": drag_ff, "tracking_rms_m": rms,
+                "waypoints": 5, "waypoints_reached": reached, "max_miss_m": rms / 2,
+                "drag_identified_per_s": 1.0}
+
+    rows = [row(0, "off", 1.1, 0), row(1, "off", 1.2, 1), row(2, "auto", 0.25, 5)]
+    summary = summarise(rows, 3)
+    off, auto = summary["by_vehicle"]
+    assert (off["drag_ff"], off["flights"], off["all_waypoints_reached"]) == ("off", 2, 0)
+    assert off["tracking_rms_m"] == {"median": pytest.approx(1.15), "max": 1.2}
+    assert (auto["drag_ff"], auto["all_waypoints_reached"]) == ("auto", 1)
+    table = text_table(summary)
+    assert "px4_sih    off" in table and "px4_sih    auto" in table
+    assert "airframe" not in text_table(summarise(rows[:2], 2))   # one vehicle: no table
 
 
 # -- campaigns (processes: Dask workers) -----------------------------------------------------

@@ -18,7 +18,8 @@ from pathlib import Path
 #: the row's figures from ``mintime analyze --json`` (same keys)
 FIGURES = ("planned_time_s", "flown_time_s", "tracking_rms_m", "tracking_max_m",
            "vertical_rms_m", "estimation_rms_m", "setpoint_rate_hz", "replans",
-           "replan_failures", "replan_latency_p95_ms")
+           "replan_failures", "replan_latency_p95_ms", "drag_identified_per_s",
+           "drag_feed_forward_per_s")
 #: limit checks kept as the flown worst over the bound, less one (0.05: 5 % over)
 EXCESS = {"speed_max_m_s": "speed_excess", "accel_max_m_s2": "accel_excess",
           "heading_rate_max_deg_s": "heading_rate_excess"}
@@ -50,9 +51,10 @@ def fly_case(case, trajectory, mission_name: str, time_limit_s: float | None,
         try:
             vehicle = LockstepVehicle(profile=case.profile, seed=case.seed,
                                       params=case.params, wind_ned_m_s=case.wind_ned_m_s,
-                                      gust_std_m_s=case.gust_std_m_s, time_limit_s=limit)
+                                      gust_std_m_s=case.gust_std_m_s, time_limit_s=limit,
+                                      airframe=case.airframe)
             hz = getattr(case, "replan_hz", 0.0) or None
-            config = FlyConfig(replan_hz=hz,
+            config = FlyConfig(replan_hz=hz, drag_ff=case.drag_ff,
                                replan_latency_s=replan_latency_s if hz else None)
             result = fly_lockstep(trajectory, log, vehicle, config, mission_name=mission_name,
                                   extra_metadata={"campaign_flight": case.flight_id},

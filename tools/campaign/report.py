@@ -40,6 +40,10 @@ def repro_command(spec, row: dict) -> str:
         args += ["--replan", f"{row['replan_hz']:g}"]
         if spec.replan_latency_s is not None:
             args += ["--replan-latency", f"{spec.replan_latency_s:g}"]
+    if row.get("airframe", "iris") != "iris":
+        args += ["--airframe", row["airframe"]]
+    if row.get("drag_ff", "off") != "off":
+        args += ["--drag-ff", row["drag_ff"]]
     return shlex.join(args)
 
 
@@ -54,8 +58,10 @@ def _wind_label(row: dict) -> str:
     w = row.get("wind_ned_m_s") or [0, 0, 0]
     g = row.get("gust_std_m_s") or 0.0
     hz = row.get("replan_hz") or 0.0
+    frame, ff = row.get("airframe", "iris"), row.get("drag_ff", "off")
     return f"{math.hypot(*w):g} m/s" + (f" + {g:g} gusts" if g else "") + \
-        (f", replan {hz:g} Hz" if hz else "")
+        (f", replan {hz:g} Hz" if hz else "") + (f", {frame}" if frame != "iris" else "") + \
+        (f", drag-ff {ff}" if ff != "off" else "")
 
 
 def _distributions(rows: list[dict], key: str, unit: str, scale: float) -> str:

@@ -10,6 +10,10 @@ Example (``mintime campaign --help`` prints it)::
     gust_std_m_s = [0.0, 0.5]         # gusts: standard deviation (m/s)
     params = [{}, { MT_K_PHI1 = 1.5 }]      # vehicle parameters, as PARAM_SET sets them
     replan_hz = [0, 10]               # replanning in flight: 0 = none (fly --replan HZ)
+    airframes = ["iris", "px4_sih"]   # the vehicle: sim/airframe.py names, each flown
+                                      # with its own autopilot tuning (px4_sih: PX4 SIH's)
+    drag_ff = ["off", "auto"]         # the bridge's drag feed-forward (fly --drag-ff):
+                                      # off, auto, or a drag in 1/s such as 0.9
     replan_latency_s = 0.02           # optional: charged per replan, for exact reruns
     vehicle_time_limit_s = 900        # optional: a flight still going then has failed
 
@@ -19,8 +23,9 @@ wind and gust pairs to fly (calm, 2 m/s steady, 2 m/s with 0.5 m/s gusts)::
     weather = [{ wind_ned_m_s = [0, 0, 0] }, { wind_ned_m_s = [2, 0, 0] },
                { wind_ned_m_s = [2, 0, 0], gust_std_m_s = 0.5 }]
 
-Every key but ``mission`` is optional (one seed 0, mocap, calm, no overrides). A bad
-file gets one line naming the key (``SpecError``), never a half-run campaign.
+Every key but ``mission`` is optional (one seed 0, mocap, calm, no overrides, iris,
+no drag feed-forward). A bad file gets one line naming the key (``SpecError``), never a
+half-run campaign.
 """
 
 from __future__ import annotations
@@ -36,7 +41,8 @@ from pathlib import Path
 EXAMPLE = __doc__[__doc__.index("    mission ="):__doc__.index("\n\nInstead of")]
 
 KEYS = {"mission", "method", "seeds", "profiles", "wind_ned_m_s", "gust_std_m_s", "weather",
-        "params", "replan_hz", "replan_latency_s", "vehicle_time_limit_s"}
+        "params", "replan_hz", "replan_latency_s", "vehicle_time_limit_s", "airframes",
+        "drag_ff"}
 MAX_REPLAN_HZ = 100.0
 METHODS = ("accurate", "paper")
 MAX_FLIGHTS = 1_000_000
@@ -60,6 +66,10 @@ class FlightCase:
     params: tuple[tuple[str, float], ...]
     #: replans per vehicle second in flight (0: none)
     replan_hz: float = 0.0
+    #: the vehicle's airframe and autopilot tuning (``sim.airframe.AIRFRAMES``)
+    airframe: str = "iris"
+    #: the bridge's drag feed-forward: "off", "auto" or a drag in 1/s ("0.9")
+    drag_ff: str = "off"
 
     def as_row(self) -> dict:
         d = asdict(self)
@@ -83,18 +93,20 @@ class CampaignSpec:
     replan_hz: tuple[float, ...] = (0.0,)
     #: charged per replan instead of the measured solve time (None: measured)
     replan_latency_s: float | None = None
+    airframes: tuple[str, ...] = ("iris",)
+    drag_ff: tuple[str, ...] = ("off",)
 
     def cases(self) -> list[FlightCase]:
         """The Cartesian product, in a fixed order: flight ids are stable across runs."""
-        grid = itertools.product(self.replan_hz, self.profiles, self.weather, self.params,
-                                 self.seeds)
-        return [FlightCase(f"f{k:06d}", seed, prof, wind, gust, params, hz)
-                for k, (hz, prof, (wind, gust), params, seed) in enumerate(grid)]
+        grid = itertools.product(self.airframes, self.drag_ff, self.replan_hz, self.profiles,
+                                 self.weather, self.params, self.seeds)
+        return [FlightCase(f"f{k:06d}", seed, prof, wind, gust, params, hz, frame, ff)
+                for k, (frame, ff, hz, prof, (wind, gust), params, seed) in enumerate(grid)]
 
     @property
     def size(self) -> int:
         return len(self.seeds) * len(self.profiles) * len(self.weather) * len(self.params) \
-            * len(self.replan_hz)
+            * len(self.replan_hz) * len(self.airframes) * len(self.drag_ff)
 
     def fingerprint(self) -> str:
         """What makes two runs the same campaign (resuming one into the other)."""
@@ -104,6 +116,8 @@ class CampaignSpec:
         if self.replan_hz != (0.0,):  # older campaigns (no replanning) resume as before
             doc["replan_hz"] = self.replan_hz
             doc["replan_latency_s"] = self.replan_latency_s
+        if self.airframes != ("iris",) or self.drag_ff != ("off",):   # likewise
+            doc["airframes"], doc["drag_ff"] = self.airframes, self.drag_ff
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -148,10 +162,12 @@ def parse_spec(doc: dict, path: Path) -> CampaignSpec:
     limit = doc.get("vehicle_time_limit_s")
     if limit is not None:
         limit = _number(limit, "vehicle_time_limit_s", 1.0, 1e6, fail)
+    airframes = _airframes(_nonempty_list(doc, "airframes", ["iris"], fail), fail)
+    drag_ff = _drag_ff(_nonempty_list(doc, "drag_ff", ["off"], fail), fail)
     ref = _mission_ref(mission, path)
     _check_mission(ref, fail)
     spec = CampaignSpec(path, mission, ref, method, seeds, profiles, weather, params, limit,
-                        replan, fixed)
+                        replan, fixed, airframes, drag_ff)
     if spec.size > MAX_FLIGHTS:
         fail("seeds", f"the campaign has {spec.size} flights; at most {MAX_FLIGHTS}")
     return spec
@@ -244,12 +260,44 @@ def _profiles(value, fail) -> tuple[str, ...]:
 
     if not isinstance(value, list) or not value:
         fail("profiles", "must be a non-empty list of sensor profiles")
-    for p in value:
-        if p not in PROFILES:
-            fail("profiles", f"unknown sensor profile {p!r} (known: {', '.join(sorted(PROFILES))})")
-    if len(set(value)) != len(value):
-        fail("profiles", "a profile is listed twice")
+    return _known_names(value, "profiles", PROFILES, "sensor profile", fail)
+
+
+def _airframes(value: list, fail) -> tuple[str, ...]:
+    from sim.airframe import AIRFRAMES
+
+    return _known_names(value, "airframes", AIRFRAMES, "airframe", fail)
+
+
+def _known_names(value: list, key: str, known, what: str, fail) -> tuple[str, ...]:
+    """``value``'s names, each one of ``known`` (a ``what``) and none twice."""
+    for name in value:
+        if not isinstance(name, str) or name not in known:
+            fail(key, f"unknown {what} {name!r} (known: {', '.join(sorted(known))})")
+    twice = [name for name in value if value.count(name) > 1]
+    if twice:
+        fail(key, f"the {what} {twice[0]!r} is listed twice")
     return tuple(value)
+
+
+def _drag_ff(value: list, fail) -> tuple[str, ...]:
+    """Each entry as ``mintime fly --drag-ff`` takes it: "off", "auto" or a drag (1/s)."""
+    from bridge.vehicle_response import MAX_DRAG_PER_S, drag_compensation
+
+    out = []
+    for v in value:
+        if isinstance(v, bool) or not isinstance(v, (str, int, float)):
+            fail("drag_ff", f"each entry is off, auto or a drag in 1/s, got {v!r}")
+        text = f"{float(v):g}" if isinstance(v, (int, float)) else v.strip().lower()
+        try:
+            drag_compensation(text)
+        except ValueError:
+            fail("drag_ff", f"each entry is off, auto or a drag in 0..{MAX_DRAG_PER_S:g} /s, "
+                            f"got {v!r}")
+        out.append(text)
+    if len(set(out)) != len(out):
+        fail("drag_ff", "an entry is listed twice")
+    return tuple(out)
 
 
 def _wind(value, fail) -> tuple[float, float, float]:

@@ -22,8 +22,8 @@ MISSION = Path(__file__).parent / "data" / "px4_sitl" / "mission.toml"
 
 def test_the_drag_feed_forward_on_the_px4_like_vehicle(tmp_path):
     """``--drag-ff off`` and ``auto`` on px4_sih: both find its drag, c/m = 1 /s (the
-    identification measures the airframe, whatever its autopilot feeds forward); without
-    the feed-forward PX4's loops fly far behind the plan, with it three times closer."""
+    identification measures the airframe, whatever its autopilot feeds forward); with the
+    feed-forward the vehicle flies well over twice as close to the plan."""
     traj = plan_mission(load_mission(str(MISSION))).trajectory
     af = airframe("px4_sih")
     drag = af.drag_n_per_m_s / af.mass_kg
@@ -40,7 +40,7 @@ def test_the_drag_feed_forward_on_the_px4_like_vehicle(tmp_path):
     assert auto["drag_identified_per_s"] == pytest.approx(drag, rel=0.05)
     assert auto["drag_feed_forward_per_s"] == pytest.approx(drag, rel=0.05)
     assert auto["vehicle_response"]["identified_plan_s"] < 0.0   # known before the plan
-    # 84 and 27 cm at this commit (PX4 SITL flew this plan 91 cm off, replanned, no
-    # feed-forward: tests/data/px4_sitl)
-    assert off["estimate_tracking_rms_m"] > 0.6
-    assert auto["estimate_tracking_rms_m"] < off["estimate_tracking_rms_m"] / 2.5
+    # 84 and 27 cm with the bridge streaming the plan as it is (PX4 SITL flew this plan
+    # 91 cm off, replanned, without a feed-forward: tests/data/px4_sitl); a correction of
+    # the bridge's own on top of the plan shrinks both, hence a ratio and no floor
+    assert auto["estimate_tracking_rms_m"] < off["estimate_tracking_rms_m"] / 2

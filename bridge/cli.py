@@ -75,6 +75,7 @@ def add_monitor_arguments(parser: argparse.ArgumentParser) -> None:
     """The live checks' limits (``bridge.flight_monitor``), shared by fly and demo."""
     from bridge.exit_codes import describe
     from bridge.flight_monitor import MonitorLimits
+    from bridge.tracking_loop import DEFAULT_GAINS
 
     d = MonitorLimits()
     parser.add_argument("--max-tracking-error", type=float, default=d.tracking_abort_m,
@@ -106,20 +107,36 @@ def add_monitor_arguments(parser: argparse.ArgumentParser) -> None:
                              "uncertainty (ODOMETRY's yaw variance, 1 sigma) is at most DEG, "
                              "flying out-and-back manoeuvres until it is (PX4 arms at about "
                              "11 deg and learns its heading only in flight); 0: do not wait")
+    parser.add_argument("--track-gains", default=None, metavar="KP,KV|off",
+                        help="the companion's outer tracking loop (bridge.tracking_loop): "
+                             "adds KP (1/s2) times the estimate's position error and KV "
+                             "(1/s) times its velocity error to the acceleration setpoints "
+                             f"(default {','.join(f'{g:g}' for g in DEFAULT_GAINS)}; off: "
+                             "the autopilot's own loops alone)")
     parser.add_argument("--replan-latency", type=float, default=None, metavar="S",
                         help="lockstep only: charge each replan S vehicle seconds instead of "
                              "its measured solve time, so the flight repeats exactly")
     parser.epilog = f"exit status: {describe()}"
 
 
+def response_options(args: argparse.Namespace) -> dict:
+    """The ``FlyConfig`` fields of how the bridge meets the vehicle's response (the drag
+    feed-forward, the heading to start on, the outer tracking loop), shared by fly and
+    demo; checked by ``monitor_limits``."""
+    return {"drag_ff": args.drag_ff, "max_heading_std_deg": args.max_heading_std,
+            "track_gains": args.track_gains}
+
+
 def monitor_limits(args: argparse.Namespace):
     """``MonitorLimits`` from the command line (ValueError on a bad value)."""
     from bridge.flight_monitor import MonitorLimits
+    from bridge.tracking_loop import tracking_loop
     from bridge.vehicle_response import drag_compensation
 
     d = MonitorLimits()
     timing = args.max_timing_error
     drag_compensation(getattr(args, "drag_ff", None))   # ValueError for a bad one
+    tracking_loop(getattr(args, "track_gains", None))
     heading = getattr(args, "max_heading_std", 3.0)
     if not (math.isfinite(heading) and 0.0 <= heading <= 90.0):
         raise ValueError(f"--max-heading-std must be in 0..90 deg, got {heading:g}")
@@ -277,7 +294,7 @@ def run(args: argparse.Namespace) -> int:
                        on_interrupt=args.on_interrupt, progress=progress,
                        connect_timeout_wall_s=args.connect_timeout, limits=limits,
                        startup_check=not args.no_startup_check, replan_hz=args.replan,
-                       drag_ff=args.drag_ff, max_heading_std_deg=args.max_heading_std)
+                       **response_options(args))
     if args.system_id is not None and not 1 <= args.system_id <= 255:
         print("mintime fly: error: --system-id must be in 1..255", file=sys.stderr)
         return 2

@@ -39,6 +39,7 @@ from bridge.flight_monitor import FlightMonitor, MonitorLimits
 from bridge.px4_modes import HOLD, OFFBOARD, set_mode_params
 from bridge.replanning import REPLAN_SCHEMA, VERSION_SCHEMA, InFlightReplanner
 from bridge.setpoints import setpoint_message
+from bridge.tracking_loop import tracking_loop
 from bridge.vehicle_link import RESULT_NAMES, LinkError, VehicleLink
 from bridge.vehicle_response import MIN_SPEED_M_S, RESPONSE_SCHEMA, drag_compensation
 from planner.replan import ReplanError
@@ -185,6 +186,9 @@ class FlyConfig:
     #: (``Flight.settle_heading``); a vehicle that does not report it is not waited for
     max_heading_std_deg: float = 3.0
     heading_manoeuvres: int = 6
+    #: the companion's outer tracking loop on the plan (``bridge.tracking_loop``):
+    #: "KP,KV" (1/s², 1/s), "off", or None for its default gains
+    track_gains: str | None = None
 
 
 @dataclass
@@ -237,6 +241,7 @@ class Flight:
         self._pause_measure = False   # no live tracking check while paused
         #: how the vehicle answers the stream, and the feed-forward that carries it
         self.response = drag_compensation(self.cfg.drag_ff)
+        self.tracking = tracking_loop(self.cfg.track_gains)
 
     # -- reporting ----------------------------------------------------------------------
 
@@ -686,7 +691,8 @@ class Flight:
                 # differently left a wait of 0 with nothing due, which in lockstep (where
                 # only a wait moves the vehicle's clock) never ended
                 if now >= t0 + k * period:
-                    sample = self._compensated(reference.sample_at(now), now)
+                    sample = self._tracked(self._compensated(reference.sample_at(now), now),
+                                           now, t0, reference)
                     self._send(sample, now)
                     k = max(k + 1, int(t_plan / period) + 1)
                     pos = link.state.pos_ned_m
@@ -828,12 +834,33 @@ class Flight:
             return sample
         return dataclasses.replace(sample, acc_m_s2=np.array(acc))
 
+    def _tracked(self, sample, now: float, t0: float, reference):
+        """``sample`` with the outer tracking loop's correction on its acceleration
+        (``self.tracking``): the plan at the estimate's own stamp against the estimate."""
+        st = self.link.state
+        if not self.tracking.on or st.pos_ned_m is None or st.pos_stamp_s is None:
+            return sample
+        ref = reference.sample_at(min(max(st.pos_stamp_s, t0), reference.end_s))
+        pos, vel = ref.pos_ned_m, ref.vel_m_s
+        dn, de = self.tracking.correction(
+            (float(pos[0]) + self.offset_ne[0], float(pos[1]) + self.offset_ne[1]),
+            (float(vel[0]), float(vel[1])), st.pos_ned_m, st.vel_ned_m_s,
+            now - st.pos_stamp_s)
+        if dn == 0.0 and de == 0.0:
+            return sample
+        acc = np.array(sample.acc_m_s2, float)
+        acc[0] += dn
+        acc[1] += de
+        return dataclasses.replace(sample, acc_m_s2=acc)
+
     def _log_response(self, when: str) -> None:
         link = self.link
         if link.log is not None:
+            doc = {**self.response.summary(self._t0_vehicle, when),
+                   "track_kp_per_s2": self.tracking.kp_per_s2,
+                   "track_kv_per_s": self.tracking.kv_per_s}
             link.log.document("/vehicle/response", "mintime.vehicle_response",
-                              RESPONSE_SCHEMA, self.response.summary(self._t0_vehicle, when),
-                              link.time_ns(), link.publish_ns())
+                              RESPONSE_SCHEMA, doc, link.time_ns(), link.publish_ns())
 
     def _observe(self, msg, _wall=None) -> bool:
         """The drag identification's samples (attitude, velocity); True for a

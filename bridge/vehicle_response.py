@@ -231,6 +231,10 @@ RESPONSE_SCHEMA = {
         "accel_gain": {"type": "number",
                        "description": "the plan acceleration's scale in the setpoints "
                                       "(1 + the autopilot's velocity-loop D gain)"},
+        "track_kp_per_s2": {"type": "number", "description": "the outer tracking loop's "
+                            "position gain (bridge.tracking_loop; 0: off)"},
+        "track_kv_per_s": {"type": "number",
+                           "description": "the outer tracking loop's velocity gain"},
         "identified_plan_s": {"type": ["number", "null"],
                               "description": "plan time the feed-forward took effect"}}}
 

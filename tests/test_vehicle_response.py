@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from bridge.exit_codes import ExitCode
-
 from bridge.vehicle_response import (
     FADE_S,
     MIN_SAMPLES,

@@ -26,7 +26,7 @@ import sys
 import time
 from pathlib import Path
 
-from bridge.cli import add_monitor_arguments, live_checks_line
+from bridge.cli import add_monitor_arguments, live_checks_line, response_options
 from sim.cli import param_arg, triple_arg
 
 #: what ``--speedup auto`` and ``--speedup max`` ask for first
@@ -227,7 +227,7 @@ def _fly(args, traj, name, source, text, speedup: float, limits, progress):
         progress(f"vehicle up ({vehicle.banner}); flying over {vehicle.url}")
         config = FlyConfig(rate_hz=args.rate, progress=progress, limits=limits,
                            startup_check=not args.no_startup_check, replan_hz=args.replan,
-                           drag_ff=args.drag_ff)
+                           **response_options(args))
         return fly_session(traj, vehicle.url, args.out / "flight.mcap", config, name, source,
                            text, extra_metadata={"seed": args.seed, "profile": args.profile,
                                                  "speedup": speedup,
@@ -254,5 +254,5 @@ def _fly_lockstep(args, traj, name, source, text, limits, progress):
              "in this process, on its own clock")
     config = FlyConfig(rate_hz=args.rate, progress=progress, limits=limits,
                        replan_hz=args.replan, replan_latency_s=args.replan_latency,
-                       drag_ff=args.drag_ff)
+                       **response_options(args))
     return fly_lockstep(traj, args.out / "flight.mcap", vehicle, config, name, source, text)

@@ -44,3 +44,35 @@ def test_the_drag_feed_forward_on_the_px4_like_vehicle(tmp_path):
     # 91 cm off, replanned, without a feed-forward: tests/data/px4_sitl); a correction of
     # the bridge's own on top of the plan shrinks both, hence a ratio and no floor
     assert auto["estimate_tracking_rms_m"] < off["estimate_tracking_rms_m"] / 2
+
+
+@pytest.mark.slow
+def test_the_demo_flies_the_px4_like_vehicle_as_a_user_asks_for_it(tmp_path):
+    """``mintime demo --lockstep --airframe px4_sih --drag-ff auto``: the vehicle reports
+    PX4's velocity-loop damping (MPC_XY_VEL_D_ACC 0.2), the bridge scales its
+    acceleration feed-forward by it, identifies the drag, closes its tracking loop, and
+    fast_2d is flown within 20 cm RMS, every waypoint within 0.5 m."""
+    import subprocess
+    import sys
+
+    run = subprocess.run([sys.executable, "-m", "tools.cli", "demo", "--lockstep",
+                          "--mission", "fast_2d", "--airframe", "px4_sih", "--drag-ff",
+                          "auto", "--out", str(tmp_path), "--json"],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "streamed 1.20x" in run.stderr and "MPC_XY_VEL_D_ACC 0.2" in run.stderr
+    result = analyze(tmp_path / "flight.mcap").result
+    assert result["acceleration_feed_forward_gain"] == pytest.approx(1.2)
+    assert result["drag_identified_per_s"] == pytest.approx(1.0, rel=0.05)
+    assert result["vehicle_response"]["track_kp_per_s2"] > 0.0
+    assert result["estimate_tracking_rms_m"] <= 0.20
+    assert all(s["reached"] and s["miss_m"] <= 0.5 for s in result["segments"])
+    params = {d["param_id"]: d["param_value"] for d in _params(tmp_path / "flight.mcap")}
+    assert params["MPC_XY_VEL_D_ACC"] == pytest.approx(0.2)
+
+
+def _params(log):
+    from tests.log_messages import log_messages
+
+    return [d for _, _, d in log_messages(log, ["/mavlink/in/PARAM_VALUE"]).get(
+        "/mavlink/in/PARAM_VALUE", [])]

@@ -61,6 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "vehicle's clock, as fast as the CPU goes and exactly "
                              "repeatable for a --seed (--speedup does not apply)")
     parser.add_argument("--profile", default="mocap", help="sensor profile: mocap or gnss")
+    parser.add_argument("--airframe", default="iris",
+                        help="the vehicle's airframe and tuning (sim.airframe): iris, or "
+                             "px4_sih (PX4 SIH's quadrotor flown with PX4's default tuning)")
     parser.add_argument("--wind", type=triple_arg, metavar="N,E,D",
                         help="steady wind on the vehicle (m/s)")
     parser.add_argument("--gusts", type=float, default=0.0, metavar="STD",
@@ -198,8 +201,10 @@ def _analyse(log_path: Path, plots: Path, progress):
 
 
 def vehicle_arguments(args) -> list[str]:
-    """``mintime sim`` options for the demo's --wind, --gusts and --param."""
-    out = ["--wind", ",".join(f"{c:g}" for c in args.wind)] if args.wind else []
+    """``mintime sim`` options for the demo's --airframe, --wind, --gusts and --param."""
+    out = ["--airframe", args.airframe] if args.airframe != "iris" else []
+    if args.wind:
+        out += ["--wind", ",".join(f"{c:g}" for c in args.wind)]
     if args.gusts:
         out += ["--gusts", f"{args.gusts:g}"]
     for name, value in args.param:
@@ -245,6 +250,7 @@ def _fly_lockstep(args, traj, name, source, text, limits, progress):
 
     try:
         vehicle = LockstepVehicle(profile=args.profile, seed=args.seed, params=args.param,
+                                  airframe=args.airframe,
                                   wind_ned_m_s=args.wind or (0.0, 0.0, 0.0),
                                   gust_std_m_s=args.gusts)
     except (ValueError, KeyError) as exc:

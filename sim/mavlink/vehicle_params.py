@@ -3,7 +3,8 @@
 PX4 names where PX4 has the same parameter (``COM_OF_LOSS_T``, ``MIS_TAKEOFF_ALT``,
 ``MPC_LAND_SPEED``, ...; PX4 units and PX4's types: ``docs/px4-wire.md``), read-only
 identity parameters PX4 clients look at (``MAV_SYS_ID`` N+1 on instance N,
-``SYS_AUTOSTART`` 10015 = Iris SITL), the autopilot's Eq. 27-32 gains and saturation
+``SYS_AUTOSTART`` 10015 = Iris SITL, 10040 = SIH for ``px4_sih``), ``MPC_XY_VEL_D_ACC``
+(the autopilot's ``k_d``), the autopilot's Eq. 27-32 gains and saturation
 bounds as ``MT_<GAIN>`` (``MT_K_PHI1``, ``MT_M_THETA2``; ranges from
 ``sim.autopilot.PARAMS``), and the sensor profile's figures as read-only ``SIM_*``
 values (``SensorProfile.parameters``; they describe the running simulation: change them
@@ -94,14 +95,29 @@ def _tilt_max_deg_spec(gains) -> ParamSpec:
                      "limit as MT_TILT_MAX_RAD)")
 
 
+def _velocity_d_spec(gains) -> ParamSpec:
+    """MPC_XY_VEL_D_ACC: the autopilot's ``k_d`` under PX4's name (one value, two views):
+    what a companion scales the acceleration feed-forward by (bridge.vehicle_response)."""
+    spec = GAIN_PARAMS["k_d"]
+    return ParamSpec("MPC_XY_VEL_D_ACC", MAV_PARAM_TYPE_REAL32, lambda: gains.k_d,
+                     lambda v: gains.set("k_d", v), spec.lo, spec.hi,
+                     "horizontal velocity loop's derivative gain on the measured "
+                     "acceleration (the same gain as MT_K_D)")
+
+
+#: SYS_AUTOSTART as PX4 SITL reports it for each airframe (sim.airframe)
+_AUTOSTART = {"iris": (10015, "PX4 Iris SITL"), "px4_sih": (10040, "PX4 SIH quadrotor X")}
+
+
 def build_param_table(server) -> ParamTable:
     sim = server.sim
     speedup = float(server.config.speedup)
+    autostart, airframe_doc = _AUTOSTART.get(sim.airframe.name, _AUTOSTART["iris"])
     specs = [
         _const("MAV_SYS_ID", server.system_id, MAV_PARAM_TYPE_INT32,
                "MAVLink system id (PX4 SITL: instance + 1)"),
         _const("MAV_TYPE", 2, MAV_PARAM_TYPE_INT32, "MAV_TYPE_QUADROTOR"),
-        _const("SYS_AUTOSTART", 10015, MAV_PARAM_TYPE_INT32, "airframe (PX4 Iris SITL)"),
+        _const("SYS_AUTOSTART", autostart, MAV_PARAM_TYPE_INT32, f"airframe ({airframe_doc})"),
         # The speed-up the vehicle was started with (PX4 SITL's PX4_SIM_SPEED_FACTOR): a
         # companion compares the clock rate it sees with it (bridge.flight_monitor).
         _const("SIM_SPEED_FACTOR", speedup, MAV_PARAM_TYPE_REAL32,
@@ -127,6 +143,7 @@ def build_param_table(server) -> ParamTable:
         specs.append(_int_attr_spec(name, sim.vehicle.params, name, lo, hi, doc))
     gains = sim.autopilot.gains
     specs.append(_tilt_max_deg_spec(gains))
+    specs.append(_velocity_d_spec(gains))
     for attr, spec in GAIN_PARAMS.items():
         specs.append(ParamSpec(f"MT_{attr.upper()}", MAV_PARAM_TYPE_REAL32,
                                lambda a=attr: getattr(gains, a),

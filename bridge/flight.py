@@ -964,7 +964,7 @@ class Flight:
         for k in range(cfg.heading_manoeuvres):
             self._out_and_back(self._manoeuvre_speed(),
                                f"the vehicle's heading is known to +-{math.degrees(std):.1f} "
-                               f"deg (flying the plan at +-{cfg.max_heading_std_deg:g})")
+                               f"deg (the plan waits for +-{cfg.max_heading_std_deg:g})")
             if self.response.mode == "auto" and self.response.update(link.clock.now()):
                 self._say_drag()   # more samples: identified now, before the plan
                 self._log_response("identification manoeuvre")
@@ -978,7 +978,7 @@ class Flight:
                 return
         raise _Degraded(f"the vehicle's heading is still known to only "
                         f"+-{math.degrees(std):.1f} deg after {cfg.heading_manoeuvres} "
-                        f"manoeuvres (the plan is flown at +-{cfg.max_heading_std_deg:g}): "
+                        f"manoeuvres (the plan waits for +-{cfg.max_heading_std_deg:g}): "
                         f"check its compass, or fly with --max-heading-std 0")
 
     def _measure(self, msg, _wall) -> None:

@@ -42,7 +42,7 @@ def test_the_plan_waits_for_the_heading_and_manoeuvres_until_it_settles(tmp_path
         assert result.message == "flight complete", result.message
         flights[name] = (_events(log), analyze(log).result["tracking_rms_m"])
     events, rms = flights["settle"]
-    asked = [e for e in events if "(flying the plan at +-0.5)" in e]
+    asked = [e for e in events if "(the plan waits for +-0.5)" in e]
     settled = [e for e in events if "the vehicle's heading settled" in e]
     assert asked and len(settled) == 1, events
     assert events.index(settled[0]) < next(i for i, e in enumerate(events)
@@ -62,6 +62,7 @@ def test_a_heading_that_never_settles_ends_in_hold_before_the_plan(tmp_path, fas
     assert "heading is still known to only" in result.message
     assert "after 2 manoeuvres" in result.message and "--max-heading-std 0" in result.message
     events = _events(log)
-    assert sum("(flying the plan at +-0.001)" in e for e in events) == 2, events
+    assert sum("(the plan waits for +-0.001): " in e and "out along" in e
+               for e in events) == 2, events
     assert not any("flying the plan:" in e for e in events), events
     assert any("ending the flight in HOLD" in e for e in events), events

@@ -8,10 +8,12 @@ summary, the events and the vehicle's own heartbeats); an MCAP log that reads ba
 with no record stamped 0; heartbeats only from system N+1, and the bridge saying it took
 system N+1; ``mintime analyze X.mcap --json`` giving a flight time (armed) within a few
 seconds of the flown time plus the climb and the landing; PX4's own ULog of the run.
-How closely PX4 tracks the plan (about 1 m RMS, 2 m at worst on fast_2d) is a separate
-issue: the flights run with the live tracking abort at 4 m (``--max-tracking-error 4``),
-since at the default 2 m (held 1 s) one real-time replanned flight of fast_2d was ended
-in HOLD (exit 7: "tracking error past 2 m for 51 % of the last 2 s ... worst 2.13 m").
+How closely PX4 follows the plan depends on how the bridge meets it: fast_2d flies with
+the drag identified (``--drag-ff auto``), the feed-forward scaled by PX4's own damping,
+the heading settled and the outer tracking loop, at the default live abort (2 m), and
+must stay within ``PX4_TRACKING_RMS_M`` of its plan, every waypoint within
+``PX4_WAYPOINT_MISS_M``. The other flights test the protocol, not the tracking: they run
+with the abort at 4 m (``--max-tracking-error 4``) and the drag left to PX4.
 
 PX4 runs at speed factor 5, which keeps the suite short; real time is measured by
 ``python -m tools.px4_starts``, outside the suite. (Flown at real time as soon as PX4
@@ -49,9 +51,13 @@ REPO = Path(__file__).resolve().parents[1]
 WAYPOINTS_PLAN = MISSIONS_DIR / "table_ii_waypoints.plan"
 #: analyze's flight time (armed) against the flown time plus climb and landing (s)
 FLIGHT_TIME_TOLERANCE_S = 3.0
-#: the live tracking abort the flights run with (--max-tracking-error; default 2 m):
-#: module docstring
+#: the live tracking abort the protocol flights run with (--max-tracking-error; default
+#: 2 m): module docstring
 TRACKING_ABORT_M = 4.0
+#: fast_2d with the drag compensated, against PX4's flight-to-flight scatter: measured
+#: 20-31 cm RMS and worst waypoint 0.41 m at 1x and 5x (111 cm without compensation)
+PX4_TRACKING_RMS_M = 0.45
+PX4_WAYPOINT_MISS_M = 0.6
 
 
 @dataclass
@@ -95,13 +101,13 @@ def run_cli(args: list[str], timeout_s: float) -> tuple[int, str, str]:
     return proc.returncode, out, err
 
 
-def fly(px4: Px4Sitl, tmp_path: Path, *args: str, timeout_s: float = 120.0) -> Flight:
+def fly(px4: Px4Sitl, tmp_path: Path, *args: str, timeout_s: float = 120.0,
+        abort: tuple[str, ...] = ("--max-tracking-error", f"{TRACKING_ABORT_M:g}")) -> Flight:
     """``mintime fly ARGS --instance N --log X.mcap --json``, with the live tracking abort
-    at ``TRACKING_ABORT_M`` (module docstring)."""
+    at ``TRACKING_ABORT_M`` unless ``abort`` says otherwise (module docstring)."""
     log = tmp_path / "flight.mcap"
     code, out, err = run_cli(["fly", *args, "--instance", str(px4.instance), "--log", str(log),
-                              "--max-tracking-error", f"{TRACKING_ABORT_M:g}", "--json"],
-                             timeout_s)
+                              *abort, "--json"], timeout_s)
     return Flight(px4, code, out, err, log)
 
 
@@ -201,12 +207,23 @@ def check_flight(flight: Flight, replanned: bool = False) -> tuple[dict, list, d
 # -- flights ---------------------------------------------------------------------------
 
 
-def test_fast_2d_flies_on_px4_at_5x(px4_start, tmp_path):
+def test_fast_2d_flies_on_px4_at_5x_within_its_plan(px4_start, tmp_path):
+    """fast_2d with PX4's drag identified before the plan and fed forward: the drag found
+    is SIH's (1 N per m/s on 1 kg), the feed-forward is scaled by PX4's MPC_XY_VEL_D_ACC,
+    and the estimate follows the plan (it flew 111 cm RMS off without any of it)."""
     px4 = px4_start(speed_factor=5.0)
-    flight = fly(px4, tmp_path, "fast_2d")
-    s, msgs, _ = check_flight(flight)
+    flight = fly(px4, tmp_path, "fast_2d", "--drag-ff", "auto", abort=(), timeout_s=180.0)
+    s, msgs, a = check_flight(flight)
     traj = next(d for topic, _, _, d in msgs if topic == "/plan/trajectory")
     assert abs(traj["duration_s"] - s["planned_time_s"]) < 1e-6
+    assert "streamed 1.20x" in flight.stderr
+    assert a["drag_identified_per_s"] == pytest.approx(1.0, rel=0.2)
+    # fed forward: the manoeuvre's fit; identified: every sample, the plan's too
+    assert a["drag_feed_forward_per_s"] == pytest.approx(a["drag_identified_per_s"], rel=0.15)
+    assert a["acceleration_feed_forward_gain"] == pytest.approx(1.2)
+    assert a["estimate_tracking_rms_m"] <= PX4_TRACKING_RMS_M, a["estimate_tracking_rms_m"]
+    misses = [seg["miss_m"] for seg in a["segments"]]
+    assert all(m is not None and m <= PX4_WAYPOINT_MISS_M for m in misses), misses
 
 
 def test_a_qgc_plan_file_flies_on_px4_at_5x(px4_start, tmp_path):

@@ -63,7 +63,7 @@ REPLAN_OPTIONS = {"ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-5,
                   "ipopt.mu_init": 1e-3, "ipopt.warm_start_init_point": "yes"}
 #: node counts of a partial segment: multiples of this, at least MIN_NODES, at most
 #: MAX_NODES (or the mission's N if fewer): a replan solves in ~15 ms (p95 under 20 ms
-#: on the 2-core machine, ``tools/bench_replan.py``) where 84 nodes took 24 ms
+#: on the 2-core machine, ``benchmarks/bench_replan.py``) where 84 nodes took 24 ms
 NODE_STEP = 8
 MIN_NODES = 8
 MAX_NODES = 64

@@ -150,7 +150,7 @@ class Trajectory:
     def _sample_one(self, t: float) -> TrajectorySample:
         """``sample`` for one time in plain floats: the bridge samples the plan once per
         setpoint, and numpy's per-call overhead dominates arrays of one element
-        (``tools/bench_bridge.py`` prints both costs)."""
+        (``benchmarks/bench_bridge.py`` prints both costs)."""
         pos, vel, acc, yaw, yaw_rate, pitch, pitch_rate, speed, accel, seg = \
             self.sample_floats(t)
         return TrajectorySample(

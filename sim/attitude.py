@@ -38,7 +38,7 @@ def rotation_from_trig(cps: float, sps: float, cth: float, sth: float, cph: floa
 def euler_from_rotation(r: Mat3) -> tuple[float, float, float]:
     """(ψ, θ, φ) of R = Rz(ψ)·Rx(φ)·Ry(θ); φ in [−π/2, π/2]."""
     # Clamped against rounding without min/max (a builtin call costs several times the
-    # comparison, ``tools/bench_sim.py --micro``; the EKF converts its attitude at every
+    # comparison, ``benchmarks/bench_sim.py --micro``; the EKF converts its attitude at every
     # IMU sample).
     s = r[7]
     s = s if s < 1.0 else 1.0

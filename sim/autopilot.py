@@ -359,7 +359,7 @@ class Autopilot:
         # Altitude, Eq. 27-28 (h = −d, so the signs of the down errors flip).
         r_bar = (-g.k_z1 * (-vd) - g.k_z2 * (-epd)) * m + m * (GRAVITY_M_S2 - ad)
         # max(0.2, ·) and the clip to [0, u_max], as comparisons (min/max calls cost several
-        # times as much: ``tools/bench_sim.py --micro``).
+        # times as much: ``benchmarks/bench_sim.py --micro``).
         tilt = math.cos(theta) * math.cos(phi)
         tilt = tilt if tilt > 0.2 else 0.2
         thrust = r_bar / tilt

@@ -173,7 +173,7 @@ class RigidBody:
         a1 = _thrust_accel(k1, psi1, th1, ph1)
         # RK4 per axis as its precomputed linear map (``_rk4_drag_coefficients``), written
         # out for the three axes: a helper call per axis would add its call overhead to
-        # each axis's arithmetic (``tools/bench_sim.py --micro``).
+        # each axis's arithmetic (``benchmarks/bench_sim.py --micro``).
         kd = af.drag_n_per_m_s / m
         cv_u, cv_a0, cv_ah, cv_a1, cp_u, cp_a0, cp_ah = self._rk4_coef
         wind = self.wind

@@ -35,7 +35,7 @@ def mix(af: Airframe, u: float, tau_psi: float, tau_theta: float,
     # Roll/pitch differential first; the yaw term may only use the remaining headroom.
     # base ± a and base ± b span base ± max(|a|, |b|) (exactly: rounding is monotonic).
     # The two-value min/max below are comparisons with the builtins' result (NaN too):
-    # a builtin call costs several times as much (``tools/bench_sim.py --micro``), and
+    # a builtin call costs several times as much (``benchmarks/bench_sim.py --micro``), and
     # this runs at every control tick.
     abs_a, abs_b = abs(a), abs(b)
     spread = abs_b if abs_b > abs_a else abs_a

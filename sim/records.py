@@ -7,7 +7,7 @@ would do, but its generated ``__init__`` has to set each field through
 :func:`record` keeps everything else of the frozen dataclass (``==``, hashing,
 ``repr``, ``dataclasses.replace`` / ``asdict`` / ``fields``, no iteration) and gives it an
 ``__init__`` that fills the instance dict in one ``dict.update``, generated from the
-class's own fields, so no field list is kept by hand. ``tools/bench_sim.py --micro``
+class's own fields, so no field list is kept by hand. ``benchmarks/bench_sim.py --micro``
 prints what the two ``__init__`` cost.
 """
 

@@ -390,7 +390,7 @@ class SensorSuite:
 
     def _imu_sample(self, truth: KinematicTruth) -> ImuSample:
         # 250 Hz: the noise row is unpacked once, and the sample is built positionally
-        # (t, accel, gyro, dt: keywords cost more, ``tools/bench_sim.py --micro``).
+        # (t, accel, gyro, dt: keywords cost more, ``benchmarks/bench_sim.py --micro``).
         nx, ny, nz, ax_, ay_, az_, rgx, rgy, rgz, rax, ray, raz = self._imu_noise.next()
         bg, ba = self._gyro_bias, self._accel_bias
         sg, sa = self._gyro_step, self._accel_step

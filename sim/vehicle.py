@@ -69,7 +69,7 @@ ACCEPTED = CommandResult(Result.ACCEPTED)
 
 # The modes the control tick tests, as module constants: looking an enum member up on its
 # class goes through the enum's metaclass, a module constant is one dictionary lookup, and
-# the tick makes five such tests 250 times a second (``tools/bench_sim.py --micro``).
+# the tick makes five such tests 250 times a second (``benchmarks/bench_sim.py --micro``).
 _OFFBOARD, _TAKEOFF, _LAND = FlightMode.OFFBOARD, FlightMode.TAKEOFF, FlightMode.LAND
 _MISSION, _RTL, _HOLD = FlightMode.MISSION, FlightMode.RTL, FlightMode.HOLD
 _GEOFENCE_PERIOD_S = 1.0 / CHECK_RATE_HZ

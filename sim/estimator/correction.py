@@ -43,7 +43,7 @@ def gate(batch: list[Observation], S: np.ndarray) -> list[InnovationRecord]:
     order). Each record's ``fused`` says whether the observation passed. The two usual
     shapes, a scalar (baro, mag) and a position fix (three components, a hundred a second
     from motion capture), are written out: at that rate :func:`innovation_test`'s
-    comprehensions would be a sizeable part of the update (``tools/bench_sim.py
+    comprehensions would be a sizeable part of the update (``benchmarks/bench_sim.py
     --micro``).
     """
     s = S.tolist()
@@ -87,7 +87,7 @@ def nis(y: list[float], s: list[list[float]]) -> float:
 
     In closed form for one and three components (a position fix without velocity: one
     per motion-capture fix, a hundred a second), where ``np.linalg.solve``'s call
-    overhead would be most of the gate's time (``tools/bench_sim.py --micro``).
+    overhead would be most of the gate's time (``benchmarks/bench_sim.py --micro``).
     """
     m = len(y)
     if m == 1:

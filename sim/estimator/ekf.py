@@ -181,7 +181,7 @@ class Ekf:
         theta_dot_rad_s, phi_dot_rad_s, healthy)``: the same values as ``estimate()``'s
         fields. The simulation loop asks at every control tick, and the state has changed
         since the last tick (an IMU sample) every time: building a 20-field Estimate that
-        nobody else reads would be a large part of the tick (``tools/bench_sim.py
+        nobody else reads would be a large part of the tick (``benchmarks/bench_sim.py
         --micro``).
         """
         if self._update_due:

@@ -80,7 +80,7 @@ def frame_v2(msg, seq: int, system_id: int, component_id: int) -> bytes:
     ``pack`` itself (its ``_pack`` shadowed on the instance) and framed directly: the
     trailing zeros of the payload dropped (MAVLink 2 truncation, at least one byte
     kept), header, CRC-16/MCRF4XX over header, payload and CRC_EXTRA (fastcrc, as
-    pymavlink uses). A fraction of pymavlink's cost per message (``tools/bench_sim.py
+    pymavlink uses). A fraction of pymavlink's cost per message (``benchmarks/bench_sim.py
     --micro`` prints both).
     """
     msg._pack = _capture

@@ -43,7 +43,7 @@ API_BIND, API_REMOTE, GCS_BIND, GCS_REMOTE = 14580, 14540, 18570, 14550
 MAX_BATCH_S = 0.01         # simulated seconds stepped between two input polls (setpoint latency)
 #: Longest wall time a queued message waits for more to share its datagram. A sendto is
 #: a system call, and one that wakes a client blocked in select costs more than one
-#: nobody waits for (the wake-up; ``tools/bench_sim.py --micro`` measures both); the
+#: nobody waits for (the wake-up; ``benchmarks/bench_sim.py --micro`` measures both); the
 #: vehicle at 50x made 60 datagrams a simulated second. The hold is never slept through:
 #: a loop about to sleep past it flushes first, so below ~2x, where one tick takes
 #: longer, everything still leaves in the loop pass that made it.
@@ -51,7 +51,7 @@ OUTPUT_HOLD_WALL_S = 0.001
 #: Shortest sleep of a loop that is ahead of the clock, in wall time. Above 1x a tick
 #: falls due every few hundred µs or less, and a loop that slept until the next one woke
 #: up to 500 times a simulated second, each wake-up costing CPU (a timer, a context
-#: switch, cold caches; ``tools/bench_sim.py --micro`` measures a short sleep's). Never
+#: switch, cold caches; ``benchmarks/bench_sim.py --micro`` measures a short sleep's). Never
 #: longer than one input batch (MAX_BATCH_S of simulated time), so a sleep puts the
 #: simulation at most one batch behind, which it then steps at once; input still wakes
 #: the loop at once.

@@ -2,11 +2,11 @@
 
 Usage (from the repo root)::
 
-    python tools/bench_sim.py                 # both profiles, 5 runs of 60 s simulated
-    python tools/bench_sim.py --runs 9 --seconds 120
-    python tools/bench_sim.py --udp           # also the MAVLink server case (see below)
-    python tools/bench_sim.py --breakdown     # also where the time goes, per component
-    python tools/bench_sim.py --micro         # also the micro-costs the code's comments cite
+    python benchmarks/bench_sim.py                 # both profiles, 5 runs of 60 s simulated
+    python benchmarks/bench_sim.py --runs 9 --seconds 120
+    python benchmarks/bench_sim.py --udp           # also the MAVLink server case (see below)
+    python benchmarks/bench_sim.py --breakdown     # also where the time goes, per component
+    python benchmarks/bench_sim.py --micro         # also the micro-costs the code's comments cite
 
 Headless case: the full loop — physics at 500 Hz (RK4), sensors, EKF, autopilot at
 250 Hz, vehicle modes — hovering in HOLD after take-off, as fast as one core runs it.
@@ -23,7 +23,7 @@ line's ``timer_overhead_us_per_call`` (measured in the same run).
 ``--micro`` adds one line per small design choice whose reason a comment in ``sim/``
 gives (records, written-out hot code, module constants, the gate's branches, MAVLink
 framing, sendto and sleep costs): the microseconds of the choice and of its alternative,
-measured with ``timeit`` in this run (``tools/bench_sim_micro.py``).
+measured with ``timeit`` in this run (``benchmarks/bench_sim_micro.py``).
 """
 
 from __future__ import annotations
@@ -155,12 +155,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.breakdown:
             print(json.dumps(breakdown(profile, args.seconds)), flush=True)
     if args.micro:
-        from tools.bench_sim_micro import micro_cases
+        from benchmarks.bench_sim_micro import micro_cases
 
         for line in micro_cases():
             print(json.dumps(line), flush=True)
     if args.udp:
-        from tools.bench_sim_udp import udp_cases
+        from benchmarks.bench_sim_udp import udp_cases
 
         for line in udp_cases(args.runs):
             print(json.dumps(line), flush=True)

@@ -3,13 +3,13 @@ test suite.
 
 Usage (from the repo root)::
 
-    python tools/bench_lockstep.py                  # mocap, 3 alternated pairs
-    python tools/bench_lockstep.py --runs 5 --profile gnss --mission paper_2d
+    python benchmarks/bench_lockstep.py                  # mocap, 3 alternated pairs
+    python benchmarks/bench_lockstep.py --runs 5 --profile gnss --mission paper_2d
 
 Each run measures, back to back on the same machine, the two figures the lockstep goal
 is stated in (issue #11: lockstep at least 0.7x headless):
 
-- ``headless``: ``tools/bench_sim.py``'s case (the full simulation loop, hovering, as
+- ``headless``: ``benchmarks/bench_sim.py``'s case (the full simulation loop, hovering, as
   fast as one core runs it), simulated seconds per wall second;
 - ``lockstep``: a whole ``mintime demo --lockstep`` flight of ``--mission`` without the
   planning and the analysis (``tools.lockstep``: the vehicle serving MAVLink on an
@@ -48,7 +48,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from planner import load_mission, plan_mission  # noqa: E402
-from tools.bench_sim import headless  # noqa: E402
+from benchmarks.bench_sim import headless  # noqa: E402
 from tools.lockstep import LockstepVehicle, fly_lockstep  # noqa: E402
 
 

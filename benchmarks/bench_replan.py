@@ -8,7 +8,7 @@ sideways, speed ``--speed-excess`` over the plan's). Prints the median and p95 o
 replan's wall time (ms), its iterations, the share that converged, and the offline
 plan's wall time.
 
-    python tools/bench_replan.py [--missions paper_2d fast_2d] [--samples 60]
+    python benchmarks/bench_replan.py [--missions paper_2d fast_2d] [--samples 60]
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ shifted stamps up to 20 minutes and written with pyulog's ULog writer, at two si
 Prints, per file: its size, pyulog's parse time, the analysis time (``analyze``: read,
 series, every figure; no plots) and their ratio; medians of ``--runs``.
 
-    python tools/bench_analyze.py [--runs 3] [--minutes 20]
+    python benchmarks/bench_analyze.py [--runs 3] [--minutes 20]
 """
 
 from __future__ import annotations

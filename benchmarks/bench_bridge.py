@@ -2,8 +2,8 @@
 
 Usage (from the repo root)::
 
-    python tools/bench_bridge.py               # one demo-like flight + micro-benchmarks
-    python tools/bench_bridge.py --runs 5 --speedup 10
+    python benchmarks/bench_bridge.py               # one demo-like flight + micro-benchmarks
+    python benchmarks/bench_bridge.py --runs 5 --speedup 10
 
 Reports, at the default setpoint rate (50 Hz of vehicle time):
 

@@ -2,10 +2,10 @@
 
 Usage (from the repo root; run by hand, outside the test suite)::
 
-    python tools/bench_sim_udp.py                      # search, then 3 confirmation runs
-    python tools/bench_sim_udp.py --runs 5 --max-speedup 100
-    python tools/bench_sim_udp.py --speedups 30,50     # just these trials
-    python tools/bench_sim.py --udp                    # the same, after the headless case
+    python benchmarks/bench_sim_udp.py                      # search, then 3 confirmation runs
+    python benchmarks/bench_sim_udp.py --runs 5 --max-speedup 100
+    python benchmarks/bench_sim_udp.py --speedups 30,50     # just these trials
+    python benchmarks/bench_sim.py --udp                    # the same, after the headless case
 
 What it measures (issue #4): the real vehicle process, started as ``tests/sitl.py``
 starts it (``python -m tools.cli sim --quiet --speedup X --api-port 0 --api-remote-port
@@ -63,7 +63,7 @@ Choices:
   received (``cpu_us_per_message``: all of the vehicle's work, simulation included,
   divided by the messages it sent). ``marginal_cpu_us_per_message`` subtracts the bare
   simulation's cost (``headless_cpu_ms_per_sim_s``, measured in-process once per run as
-  tools/bench_sim.py's headless case does) first: what serving costs per message,
+  benchmarks/bench_sim.py's headless case does) first: what serving costs per message,
   setpoint input and the server loop included. ``cpu_bound_speedup_est`` = 1000 /
   ``cpu_ms_per_sim_s``, the speedup one free core would sustain at that cost; the cost
   per simulated second falls as the speedup rises (more ticks per loop iteration), so
@@ -492,7 +492,7 @@ def _judge(speedup: float, raw: dict, headless_ms: float | None = None) -> dict:
 def headless_cpu_ms_per_sim_s(seconds: float = 20.0, repeats: int = 3) -> float:
     """CPU per simulated second of the bare simulation hovering (no server), in-process.
 
-    The baseline that ``marginal_cpu_us_per_message`` subtracts: as tools/bench_sim.py's
+    The baseline that ``marginal_cpu_us_per_message`` subtracts: as benchmarks/bench_sim.py's
     headless case, the mocap profile hovering in HOLD after take-off.
     """
     from sim.modes import FlightMode
@@ -636,7 +636,7 @@ def iter_udp_cases(runs: int, max_speedup: float = DEFAULT_MAX_SPEEDUP,
 
 
 def udp_cases(runs: int, **kwargs) -> list[dict]:
-    """All the UDP benchmark lines (``tools/bench_sim.py --udp``); ``runs`` confirmations."""
+    """All the UDP benchmark lines (``benchmarks/bench_sim.py --udp``); ``runs`` confirmations."""
     return list(iter_udp_cases(runs, **kwargs))
 
 

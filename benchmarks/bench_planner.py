@@ -2,11 +2,11 @@
 
 Usage (from the repo root, no installation needed)::
 
-    python tools/bench_planner.py              # full: N in {42, 84, 168, 336}, 5 runs
-    python tools/bench_planner.py --quick      # N in {42, 84}, 3 runs
-    python tools/bench_planner.py --runs 9     # more runs per figure
-    python tools/bench_planner.py --json       # one JSON object on stdout (table on stderr)
-    python tools/bench_planner.py --slsqp-fd   # also time SLSQP with finite differences
+    python benchmarks/bench_planner.py              # full: N in {42, 84, 168, 336}, 5 runs
+    python benchmarks/bench_planner.py --quick      # N in {42, 84}, 3 runs
+    python benchmarks/bench_planner.py --runs 9     # more runs per figure
+    python benchmarks/bench_planner.py --json       # one JSON object on stdout (table on stderr)
+    python benchmarks/bench_planner.py --slsqp-fd   # also time SLSQP with finite differences
 
 What it measures:
 

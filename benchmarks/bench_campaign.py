@@ -3,8 +3,8 @@ outside the test suite.
 
 Usage (from the repo root)::
 
-    python tools/bench_campaign.py                   # 8 flights of fast_2d, 2 rounds
-    python tools/bench_campaign.py --flights 16 --rounds 3 --mission paper_2d
+    python benchmarks/bench_campaign.py                   # 8 flights of fast_2d, 2 rounds
+    python benchmarks/bench_campaign.py --flights 16 --rounds 3 --mission paper_2d
 
 Each round runs the same campaign (``--flights`` seeds of ``--mission``, mocap, calm)
 on an embedded cluster of 1 worker and of 2 workers, alternating which goes first, each

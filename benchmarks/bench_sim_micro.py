@@ -1,6 +1,6 @@
 """The CPU costs behind the simulator's small design choices, measured in this run.
 
-Run through ``python tools/bench_sim.py --micro`` (or this file). The code's comments give
+Run through ``python benchmarks/bench_sim.py --micro`` (or this file). The code's comments give
 the reason for each choice and point here for the figures, which depend on the machine
 and the Python version: one JSON line per choice, ``code`` the place that makes it, ``us``
 the microseconds per call (best of the repeats, ``timeit``) of the choice and of its
@@ -40,7 +40,7 @@ def _case(name: str, code: str, namespace: dict, number: int = 20_000, **stmts: 
 
 
 def _airborne():
-    from tools.bench_sim import _airborne as airborne
+    from benchmarks.bench_sim import _airborne as airborne
 
     return airborne("mocap", seed=0)
 

@@ -99,9 +99,9 @@ def add_monitor_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the drag feed-forward on the acceleration setpoints "
                              "(bridge.vehicle_response): auto identifies the vehicle's drag "
                              "in a 4 s manoeuvre before the plan (out along its first "
-                             "heading and back) and adds it (PX4 SITL: fast_2d 111 -> 35 cm "
-                             "RMS); off (default) identifies it from the plan's motion and "
-                             "logs it only; C adds C m/s2 per m/s from the start")
+                             "heading and back) and adds it: fly PX4 with auto (docs/px4.md); off "
+                             "(default) identifies it from the plan's motion and logs it "
+                             "only; C adds C m/s2 per m/s from the start")
     parser.add_argument("--max-heading-std", type=float, default=3.0, metavar="DEG",
                         help="start the plan only once the vehicle's own heading "
                              "uncertainty (ODOMETRY's yaw variance, 1 sigma) is at most DEG, "

@@ -906,11 +906,9 @@ class Flight:
 
     def identify_drag(self) -> None:
         """The identification manoeuvre (``bridge.vehicle_response``, ``_out_and_back``)
-        at up to the plan's speed (1.5 m/s at most). The feed-forward is known before
-        the plan starts: switched on in flight, it found PX4's velocity integrator
-        already carrying the drag, and the two together overshot (fast_2d on PX4 SITL,
-        identified 3 s into the plan: 68 cm RMS, against 34 with the drag known from
-        the start)."""
+        at up to the plan's speed (1.5 m/s at most), so that the feed-forward is known
+        before the plan starts: switched on in flight, it meets an autopilot integrator
+        already carrying the drag, and the two overshoot together."""
         resp = self.response
         peak = self._manoeuvre_speed()
         if resp.mode != "auto" or peak < 2.0 * MIN_SPEED_M_S:
@@ -946,14 +944,15 @@ class Flight:
 
     def settle_heading(self) -> None:
         """Start the plan only on a heading the vehicle itself is sure of
-        (``FlyConfig.max_heading_std_deg``, from ODOMETRY's yaw variance). PX4 says it
-        is ready to arm with its heading known to about 11 degrees (1 sigma), and on
-        the ground it does not learn more (9 degrees after 3 minutes in SITL): its
-        estimator learns the heading from horizontal acceleration against GNSS, in
-        flight. Flown at 11 degrees, PX4 SITL's heading error grew to 25, and every
-        acceleration setpoint was flown rotated by that much. So, in the air, the
-        out-and-back manoeuvre is flown until the heading settles; a heading that does
-        not settle ends the flight in HOLD before the plan (exit 3, degraded)."""
+        (``FlyConfig.max_heading_std_deg``, from ODOMETRY's yaw variance). A vehicle
+        whose estimator learns its heading from horizontal acceleration against GNSS
+        (PX4's) can say it is ready to arm long before it knows its heading, and learns
+        no more of it on the ground; flown then, every acceleration setpoint is flown
+        rotated by the heading's error (``docs/px4.md``). So, in the air, the
+        out-and-back manoeuvre is flown until the heading settles, up to
+        ``heading_manoeuvres`` times; a heading that does not settle ends the flight in
+        HOLD before the plan (exit 3, degraded). A vehicle that does not report the
+        figure is not held back."""
         link, cfg = self.link, self.cfg
         limit = math.radians(cfg.max_heading_std_deg)
         std = link.state.heading_std_rad

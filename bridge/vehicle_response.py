@@ -4,9 +4,7 @@ feedback, identified in flight from the telemetry, and the feed-forward that car
 The plan's acceleration feed-forward is the point-mass model's (Eq. 8): it knows nothing
 of the airframe's drag. An autopilot that does not add the drag itself (PX4: its
 position controller takes the acceleration setpoint as it is) must build it from its
-velocity error and integrator, which lags: PX4 SITL's SIH airframe (linear drag, 1 N per
-m/s on 1 kg) followed fast_2d 1.1 m RMS off, 0.3-0.4 s late; the same plan with 1 m/s²
-per m/s added to the acceleration setpoint flew 0.34 m RMS (issue 25's measurements).
+velocity error and integrator, which lags (``docs/px4.md`` has what it cost on PX4 SITL).
 
 Identification (horizontal, NED). The thrust's specific force is along the body's −z
 axis: from the attitude (ATTITUDE_QUATERNION) and the vertical balance, its horizontal
@@ -20,9 +18,8 @@ a relative standard error below ``MAX_REL_ERROR``.
 
 When: in a manoeuvre before the plan (``bridge.flight.Flight.identify_drag``: out along
 the plan's first heading and back, 4 s at up to 1.5 m/s), so that the feed-forward is
-known when the plan starts. Switched on in flight instead, 3 s into fast_2d on PX4 SITL,
-it met PX4's velocity integrator already carrying the drag, and the two overshot: 68 cm
-RMS, against 35 cm with the manoeuvre (and 111 cm without a feed-forward).
+known when the plan starts: switched on in flight instead, it meets the autopilot's
+integrator already carrying the drag, and the two overshoot together.
 
 Compensation: the streamed acceleration setpoint gets ``k·v_plan`` added (horizontal),
 ``k`` the identified ``c``, fading in over ``FADE_S`` once identified, so that the
@@ -33,9 +30,7 @@ The plan's own acceleration is scaled by the autopilot's damping of it: a veloci
 with a derivative term on the measured acceleration (PX4's position controller adds
 ``−D·v̇`` to the acceleration setpoint, ``D`` = MPC_XY_VEL_D_ACC, 0.2 by default) flies
 a feed-forward ``a`` as ``a/(1 + D)``, and builds the rest from a velocity error: the
-setpoints carry ``(1 + D)·a``. A vehicle that does not report such a gain gets 1. On PX4
-SITL (fast_2d, drag 1 /s, heading settled) the scale took the estimate from 47 and 63 cm
-RMS of the plan to 37 and 33 cm.
+setpoints carry ``(1 + D)·a``. A vehicle that does not report such a gain gets 1.
 """
 
 from __future__ import annotations

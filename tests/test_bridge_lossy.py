@@ -131,10 +131,13 @@ def test_lossy_link(tmp_path):
     land_rx = next(rx for rx, _, d in log["/bridge/events"] if d["message"] == "LAND: accepted")
     armed = [rx for rx, d in heartbeats
              if rx > land_rx and d["base_mode"] & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED]
-    if armed:   # all of the 5-6 after LAND lost (0.2^5) says nothing either way
-        armed_for_s = vehicle_time(armed[-1]) - vehicle_time(land_rx)
-        print(f"landing: still armed {armed_for_s:.2f} s after LAND (last armed heartbeat)")
-        assert armed_for_s < 7.5
+    disarmed = [rx for rx, d in heartbeats
+                if rx > land_rx and not d["base_mode"] & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED]
+    assert disarmed, "no heartbeat after LAND says disarmed"
+    # (every armed one after LAND lost, 0.2^5, leaves nothing later than LAND itself)
+    armed_for_s = max((vehicle_time(rx) - vehicle_time(land_rx) for rx in armed), default=0.0)
+    print(f"landing: still armed {armed_for_s:.2f} s after LAND (last armed heartbeat)")
+    assert armed_for_s < 7.5
     # mintime analyze sees the relay's loss in the vehicle's sequence numbers.
     assert lossy["link_loss_fraction"] == pytest.approx(share, abs=0.03)
     assert clean["link_loss_fraction"] < 0.01

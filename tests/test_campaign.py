@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import json
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -257,12 +258,15 @@ def test_a_campaign_records_every_flight_and_goes_on_past_failures(embedded):
 def test_a_finished_campaign_run_again_flies_nothing(embedded):
     spec, out, summary, _ = embedded
     before = _rows(out)
-    t0 = time.monotonic()
-    proc = _campaign(spec, out)
+    # No cluster is asked for: pointed at a scheduler that is not there (a TCP port just
+    # closed), a campaign that had to fly would fail to connect; this one succeeds.
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        nobody = probe.getsockname()[1]
+    proc = _campaign(spec, out, "--scheduler", f"tcp://127.0.0.1:{nobody}")
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "resuming: 4 of 4 flights already done" in proc.stderr
     assert _rows(out) == before and json.loads(proc.stdout) == summary
-    assert time.monotonic() - t0 < 60   # no cluster was started (a generous bound)
 
 
 @pytest.mark.slow

@@ -211,12 +211,17 @@ def instance_url(instance: int) -> str:
 
 
 def parse_key(text: str | None) -> bytes | None:
+    """``--signing-key``: 64 hex digits (the secret), or a passphrase hashed with SHA-256
+    as MAVProxy's ``signing setup`` and ``mintime sim`` hash it; None when not given (or
+    given empty). ValueError for a key of whitespace only, as the vehicle says of it."""
     if not text:
         return None
     import hashlib
     import re
 
     text = text.strip()
+    if not text:
+        raise ValueError("--signing-key: the signing key is empty")
     if re.fullmatch(r"[0-9a-fA-F]{64}", text):
         return bytes.fromhex(text)
     return hashlib.sha256(text.encode("utf-8")).digest()
@@ -273,6 +278,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         url = instance_url(args.instance) if args.instance is not None else args.url
+        key = parse_key(args.signing_key)
     except ValueError as exc:
         print(f"mintime fly: error: {exc}", file=sys.stderr)
         return 2
@@ -298,8 +304,8 @@ def run(args: argparse.Namespace) -> int:
     if args.system_id is not None and not 1 <= args.system_id <= 255:
         print("mintime fly: error: --system-id must be in 1..255", file=sys.stderr)
         return 2
-    result = fly_session(traj, url, args.log, config, name, source, text,
-                         parse_key(args.signing_key), prepare=prepare,
+    result = fly_session(traj, url, args.log, config, name, source, text, key,
+                         prepare=prepare,
                          target_system=args.system_id)
     if result.code not in (0, 130):
         print(f"mintime fly: error: {result.message}", file=sys.stderr)

@@ -125,6 +125,14 @@ def test_figures_match_an_independent_computation(demo_flight, demo_figures):
     assert r["violations"] == [c for c in r["constraints"] if c["violated"]]
     for c in r["constraints"]:
         assert c["worst"] is not None and 0.0 <= c["at_s"] <= r["planned_time_s"]
+        # the plan itself, measured the same way at the same times, keeps its bounds: what
+        # the flight adds past them is its tracking, and the text says so, not VIOLATED
+        assert not c["plan_violated"] and c["plan_worst"] <= c["bound"] * 1.01, c
+    text = _analyze_cli(str(demo_flight.log)).stdout
+    assert "VIOLATED" not in text and "THE PLAN IS PAST ITS BOUND" not in text
+    for c in r["violations"]:
+        assert f"{100 * c['excess'] / c['bound']:.1f} % past" in text
+        assert "the vehicle's tracking, the plan is within" in text
     kinds = {e["kind"] for e in r["timeline"]}
     assert {"mode", "command", "info"} <= kinds
     assert any("OFFBOARD, armed" in e["text"] for e in r["timeline"])

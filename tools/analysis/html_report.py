@@ -80,15 +80,19 @@ def _log_section(a: Analysis, label: str, figures: list[Path]) -> str:
                                   s["flown_s"] - s["planned_s"]),
                               fmt(s["miss_m"], scale=100.0)] for s in r["segments"]]))
     if r["constraints"]:
-        parts.append("<h3>Constraints: flown against the mission's limits</h3>")
+        parts.append("<h3>Limits: the flight and the plan against the mission's bounds"
+                     "</h3>")
         parts.append(html_table(
-            ["quantity", "bound", "flown worst", "excess", "at plan time (s)", "segment",
-             "time over (s)", "violated"],
+            ["quantity", "bound", "plan's worst", "flown worst", "excess (flown)",
+             "at plan time (s)", "segment", "time over (s)", "verdict"],
             [[c["quantity"], fmt(c["bound"], c["unit"], digits=4),
+              fmt(c["plan_worst"], c["unit"], digits=4),
               fmt(c["worst"], c["unit"], digits=4), fmt(c["excess"], c["unit"], digits=4),
               fmt(c["at_s"], digits=1), fmt(c["segment"], digits=0),
-              fmt(c["time_over_s"], digits=1), fmt(c["violated"])]
-             for c in r["constraints"]], [c["violated"] for c in r["constraints"]]))
+              fmt(c["time_over_s"], digits=1),
+              "the plan is past its bound" if c["plan_violated"] else
+              "flown past: the vehicle's tracking" if c["violated"] else "ok"]
+             for c in r["constraints"]], [c["plan_violated"] for c in r["constraints"]]))
     est = r["estimation"]
     if est:
         parts.append("<h3>Estimation: EKF against truth</h3>")

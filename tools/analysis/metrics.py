@@ -287,17 +287,13 @@ def _slope(t: np.ndarray, x: np.ndarray, window_s: float) -> tuple[np.ndarray, n
     return grid[k:-k], d
 
 
-def constraints(fd: FlightData, window_s: float = 1.0, tolerance: float = 0.01) -> list[dict]:
-    """Each limit of the mission: the flown worst value, the excess and where."""
-    lim = fd.limits
-    track = fd.truth if fd.truth is not None else fd.estimate
-    s = in_plan(fd, track)
-    if not lim or s is None or len(s) < 3:
-        return []
-    t, v = s.t_s, s["vel"]
+def _quantities(fd: FlightData, t: np.ndarray, v: np.ndarray, yaw: np.ndarray | None,
+                moving_speed: float, window_s: float) -> dict:
+    """The limited quantities of a motion (vehicle NED velocity ``v`` [N, 3] at vehicle
+    times ``t``; heading ``yaw`` [N] rad, or None for the course): key -> (times,
+    values)."""
     speed = np.linalg.norm(v, axis=1)
     h = np.hypot(v[:, 0], v[:, 1])
-    moving_speed = MOVING_SHARE * lim.get("speed_max_m_s", 0.0)
     gamma = np.degrees(np.arctan2(-v[:, 2], h))
     values: dict[str, tuple[np.ndarray, np.ndarray]] = {
         "speed_max_m_s": (t, speed),
@@ -309,12 +305,31 @@ def constraints(fd: FlightData, window_s: float = 1.0, tolerance: float = 0.01) 
         tg, rate = _slope(t, unwrap(np.radians(gamma)), window_s)
         values["pitch_rate_max_deg_s"] = _moving(tg, np.degrees(np.abs(rate)), t, speed,
                                                  moving_speed, window_s)
-    if "att" in s.values:
-        tg, rate = _slope(t, unwrap(s["att"][:, 2]), window_s)
-    else:  # the estimate has no yaw here: the course instead
-        tg, rate = _slope(t, unwrap(np.arctan2(v[:, 1], v[:, 0])), window_s)
+    heading = unwrap(yaw) if yaw is not None else unwrap(np.arctan2(v[:, 1], v[:, 0]))
+    tg, rate = _slope(t, heading, window_s)
     values["heading_rate_max_deg_s"] = _moving(tg, np.degrees(np.abs(rate)), t, speed,
                                                moving_speed, window_s)
+    return values
+
+
+def constraints(fd: FlightData, window_s: float = 1.0, tolerance: float = 0.01) -> list[dict]:
+    """Each limit of the mission: the flown worst value, the excess and where; and the
+    plan's own worst of the same quantity, measured the same way on the reference at the
+    same times (``plan_worst``, ``plan_violated``). A plan within its bound flown past
+    it is the autopilot's tracking, not the planner's: the text says which."""
+    lim = fd.limits
+    track = fd.truth if fd.truth is not None else fd.estimate
+    s = in_plan(fd, track)
+    if not lim or s is None or len(s) < 3:
+        return []
+    t, v = s.t_s, s["vel"]
+    moving_speed = MOVING_SHARE * lim.get("speed_max_m_s", 0.0)
+    values = _quantities(fd, t, v, s["att"][:, 2] if "att" in s.values else None,
+                         moving_speed, window_s)
+    ref, _ = fd.reference(t)
+    ref_v = np.asarray(ref.vel_m_s, float) * np.array([1.0, 1.0, -1.0])   # z up -> NED
+    planned = _quantities(fd, t, ref_v, np.asarray(ref.yaw_rad, float), moving_speed,
+                          window_s)
     out = []
     for key, what, _, unit in CHECKS:
         if key not in lim or key not in values:
@@ -323,7 +338,13 @@ def constraints(fd: FlightData, window_s: float = 1.0, tolerance: float = 0.01) 
         limit = lim[key]
         entry = {"limit": key, "quantity": what, "unit": unit, "bound": limit,
                  "worst": None, "at_s": None, "segment": None, "excess": None,
-                 "time_over_s": 0.0, "violated": False, "checked_samples": int(len(x))}
+                 "time_over_s": 0.0, "violated": False, "checked_samples": int(len(x)),
+                 "plan_worst": None, "plan_violated": False}
+        px = planned[key][1]
+        if len(px) and np.any(np.isfinite(px)):
+            plan_worst = float(np.nanmax(px))
+            entry.update(plan_worst=plan_worst,
+                         plan_violated=bool(plan_worst > limit * (1 + tolerance)))
         worst, at_v = _max_at(x, tt) if len(x) else (math.nan, math.nan)
         if math.isfinite(worst) and math.isfinite(at_v):
             at = at_v - fd.execution.t0_vehicle_s

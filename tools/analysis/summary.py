@@ -357,13 +357,11 @@ def text_summary(r: dict) -> str:
         lines.append("  vehicle reported items reached: "
                      + ", ".join(str(x["seq"]) for x in mis["items_reached"]))
     if r["constraints"]:
-        lines.append("  constraints (flown worst / bound):")
+        lines.append("  limits (flown worst / the plan's worst / the bound):")
         for c in r["constraints"]:
-            flag = "VIOLATED" if c["violated"] else "ok"
-            where = (f" at t {c['at_s']:.1f} s (segment {c['segment']})"
-                     if c["at_s"] is not None else "")
             lines.append(f"    {c['quantity']:26s} {fmt(c['worst'], c['unit'], digits=4)} / "
-                         f"{fmt(c['bound'], c['unit'], digits=4)} {flag}{where}")
+                         f"{fmt(c['plan_worst'], c['unit'], digits=4)} / "
+                         f"{fmt(c['bound'], c['unit'], digits=4)}  {_limit_verdict(c)}")
     shown = [e for e in r["timeline"] if e["kind"] in ("mode", "warning", "error", "fatal")]
     if shown:
         lines.append("  timeline (modes, warnings; plan time):")
@@ -410,3 +408,16 @@ def _setpoint_lines(sp: dict) -> list[str]:
             f"{a} RMS {fmt(att[a]['rms_deg'], 'deg')} (max {fmt(att[a]['max_deg'], 'deg')})"
             for a in ("roll", "pitch", "yaw")))
     return lines
+
+
+def _limit_verdict(c: dict) -> str:
+    """One constraint line's verdict: the plan past its bound is the planner's fault; the
+    flight past it with the plan within is the vehicle's tracking, by how much."""
+    if c.get("plan_violated"):
+        return "THE PLAN IS PAST ITS BOUND"
+    if not c["violated"]:
+        return "ok"
+    where = (f" at t {c['at_s']:.1f} s (segment {c['segment']})"
+             if c["at_s"] is not None else "")
+    return (f"flown {100 * c['excess'] / c['bound']:.1f} % past{where}: the vehicle's "
+            f"tracking, the plan is within")

@@ -915,32 +915,31 @@ class Flight:
             return   # given, or turned off (identified from the plan's motion, logged only)
         self.phase = "identifying the vehicle's drag"
         self._out_and_back(peak, "identifying the vehicle's drag")
-        identified = resp.update(self.link.clock.now())
-        fit = resp.fit
-        if identified:
-            self._say_drag()
-            self._check_identified()
-        else:
+        if not self._take_drag_fit():
+            fit = resp.fit
             self.event(f"the vehicle's drag could not be identified ({fit.samples} samples"
                        + (f", {fit.c_per_s:.3f} +- {fit.stderr_per_s:.3f} /s" if
                           fit.c_per_s is not None and fit.stderr_per_s is not None else "")
                        + "): flying without a drag feed-forward", "warning")
-        self._log_response("identification manoeuvre")
+            self._log_response("identification manoeuvre")
         self.climb_to_start()   # the feed-forward fades in meanwhile (FADE_S)
 
-    def _check_identified(self) -> None:
-        """The plan against the vehicle's limits with the drag identified in the air:
-        one it cannot fly ends the flight in HOLD, before the plan."""
-        refusal, _, _ = self._infeasible(self.response.gain_per_s)
-        if refusal:
-            raise _Degraded(f"{refusal}: not flying it")
-
-    def _say_drag(self) -> None:
+    def _take_drag_fit(self) -> bool:
+        """Refit the drag on the manoeuvres' samples. Identified just now (once): say it,
+        log it, and check the plan against the vehicle's limits with it, so that one it
+        cannot fly ends the flight in HOLD before the plan; True then."""
         resp = self.response
+        if not resp.update(self.link.clock.now()):
+            return False
         fit = resp.fit
         self.event(f"the vehicle's drag: {fit.c_per_s:.3f} /s (+- {fit.stderr_per_s:.3f}, "
                    f"{fit.samples} samples): the plan's acceleration setpoints carry "
                    f"{resp.gain_per_s:.3f} m/s2 per m/s")
+        self._log_response("identification manoeuvre")
+        refusal, _, _ = self._infeasible(resp.gain_per_s)
+        if refusal:
+            raise _Degraded(f"{refusal}: not flying it")
+        return True
 
     def settle_heading(self) -> None:
         """Start the plan only on a heading the vehicle itself is sure of
@@ -964,10 +963,8 @@ class Flight:
             self._out_and_back(self._manoeuvre_speed(),
                                f"the vehicle's heading is known to +-{math.degrees(std):.1f} "
                                f"deg (the plan waits for +-{cfg.max_heading_std_deg:g})")
-            if self.response.mode == "auto" and self.response.update(link.clock.now()):
-                self._say_drag()   # more samples: identified now, before the plan
-                self._log_response("identification manoeuvre")
-                self._check_identified()
+            if self.response.mode == "auto":
+                self._take_drag_fit()   # more samples: identified now, before the plan
             self.climb_to_start()
             std = link.state.heading_std_rad
             if std <= limit:

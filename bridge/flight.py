@@ -36,11 +36,12 @@ from pymavlink.dialects.v20 import common as m
 
 from bridge.exit_codes import ExitCode
 from bridge.flight_monitor import FlightMonitor, MonitorLimits
+from bridge.link_errors import LinkError
 from bridge.px4_modes import HOLD, OFFBOARD, set_mode_params
 from bridge.replanning import REPLAN_SCHEMA, VERSION_SCHEMA, InFlightReplanner
 from bridge.setpoints import setpoint_message
 from bridge.tracking_loop import tracking_loop
-from bridge.vehicle_link import RESULT_NAMES, LinkError, VehicleLink
+from bridge.vehicle_link import RESULT_NAMES, VehicleLink
 from bridge.vehicle_response import MIN_SPEED_M_S, RESPONSE_SCHEMA, drag_compensation
 from planner.replan import ReplanError
 from planner.splice import SplicedReference

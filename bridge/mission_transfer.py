@@ -18,7 +18,8 @@ import math
 
 from pymavlink.dialects.v20 import common as m
 
-from bridge.vehicle_link import AUTOPILOT_COMPONENT, LinkError, VehicleLink
+from bridge.link_errors import LinkError
+from bridge.vehicle_link import AUTOPILOT_COMPONENT, VehicleLink
 from planner.mission_items import MissionItem
 
 RETRY_S = 0.5

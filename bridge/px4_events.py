@@ -22,6 +22,8 @@ import struct
 import time
 from collections import deque
 
+from bridge.link_errors import LinkError
+
 #: COMP_METADATA_TYPE_EVENTS in the general metadata file's ``metadataTypes``
 _EVENTS_TYPE = 4
 _MSG_ID_COMPONENT_METADATA = 397
@@ -124,8 +126,6 @@ def fetch_definitions(link, timeout_s: float = 3.0) -> tuple[dict | None, str]:
     """The vehicle's event definitions (a libevents JSON document), and a line saying
     where they came from or why there are none."""
     from pymavlink.dialects.v20 import common as m
-
-    from bridge.vehicle_link import LinkError
 
     link.state.component_metadata = None
     try:

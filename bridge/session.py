@@ -21,9 +21,10 @@ import numpy as np
 from bridge.exit_codes import ExitCode
 from bridge.flight import Flight, FlightError, FlightStats, FlyConfig
 from bridge.flight_log import FlightLog
+from bridge.link_errors import LinkError
 from bridge.schemas import foxglove_time, pose
 from bridge.transport import Transport
-from bridge.vehicle_link import LinkError, VehicleLink
+from bridge.vehicle_link import VehicleLink
 
 _TRAJ_SCHEMA = {"title": "mintime.trajectory", "type": "object",
                 "description": "planner.Trajectory.to_dict(): segments of node states "

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as m
 
 from bridge.flight_log import FlightLog
+from bridge.link_errors import LinkError
 from bridge.px4_events import EventDecoder, fetch_definitions
 from bridge.px4_modes import mode_name
 from bridge.stamps import clock_stamp_s, sample_stamp_s
@@ -39,10 +40,6 @@ RESULT_NAMES = {m.MAV_RESULT_ACCEPTED: "ACCEPTED",
                 m.MAV_RESULT_TEMPORARILY_REJECTED: "TEMPORARILY_REJECTED",
                 m.MAV_RESULT_DENIED: "DENIED", m.MAV_RESULT_UNSUPPORTED: "UNSUPPORTED",
                 m.MAV_RESULT_FAILED: "FAILED", m.MAV_RESULT_IN_PROGRESS: "IN_PROGRESS"}
-
-
-class LinkError(Exception):
-    """The link cannot do what was asked (no vehicle, a command timed out, ...)."""
 
 
 @dataclass

@@ -24,8 +24,9 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as m
 
 from bridge.exit_codes import ExitCode
+from bridge.link_errors import LinkError
 from bridge.mission_transfer import FENCE, MISSION, MissionTransferError, download
-from bridge.vehicle_link import LinkError, VehicleLink
+from bridge.vehicle_link import VehicleLink
 from planner import PlannerError, plan_mission
 from planner.fence import Fence, FenceCircle, FencePolygon, check_plan
 from planner.limits import Limits

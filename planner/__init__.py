@@ -17,7 +17,8 @@ east, angles in radians inside the code and degrees in mission files.
 
 from planner.errors import InfeasibleMissionError, MissionError, PlannerError
 from planner.limits import Limits
-from planner.mission import Configuration, Mission, load_mission, parse_mission
+from planner.mission import load_mission, parse_mission
+from planner.mission_types import Configuration, Mission
 from planner.trajectory import Trajectory, TrajectorySample
 
 #: what needs CasADi, imported when first used: reading missions and sampling stored

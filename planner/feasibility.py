@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 
 from planner.errors import InfeasibleMissionError
-from planner.mission import Mission
+from planner.mission_types import Mission
 
 _TOL = 1e-12
 

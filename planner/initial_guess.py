@@ -1,8 +1,8 @@
 """Heading-aware initial guesses for a minimum-time segment.
 
 Fixed end headings with a low minimum speed admit "slow down and pirouette" local
-minima that IPOPT reports as converged (from a straight-line guess, segment q3 → q4 of
-Table II converges to ~121 s where ~62.5 s exists). A guess that already leaves and
+minima that IPOPT reports as converged (Table II's q3 → q4, from a straight-line
+guess, is one). A guess that already leaves and
 arrives along the configured headings starts IPOPT in the right basin.
 
 The guess is a cubic Hermite curve whose end tangents point along the configured

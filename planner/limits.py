@@ -71,6 +71,6 @@ TABLE_I = Limits()
 SMALL_QUADROTOR = Limits(pitch_max_rad=math.radians(15.0), speed_min_m_s=0.001,
                          speed_max_m_s=3.0, pitch_rate_max_rad_s=math.radians(30.0),
                          heading_rate_max_rad_s=math.radians(60.0), accel_max_m_s2=2.0)
-"""A small real quadrotor (``planner/missions/fast_2d.toml``'s limits, issue 16): what a
+"""A small real quadrotor (``planner/missions/fast_2d.toml``'s limits): what a
 waypoint mission from a ground station is planned with unless told otherwise (Table I's
 0.2 m/s would turn a pilot's mission into a crawl)."""

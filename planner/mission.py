@@ -1,6 +1,11 @@
 """Mission files: a list of configurations (Eq. 3) plus limits, in the paper's units.
 
-A mission is TOML::
+``load_mission`` reads any mission file and tells its format by its content: a
+QGroundControl ``.plan`` or ``QGC WPL 110`` file goes to ``planner.qgc_files``,
+anything else is the TOML below (``parse_mission``). Both give a
+:class:`planner.mission_types.Mission`.
+
+A TOML mission::
 
     [mission]
     name = "paper_2d"
@@ -30,111 +35,20 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from planner.errors import MissionError
-from planner.limits import TABLE_I, Limits
-from planner.model import PointMassModel
-
-DEFAULT_ALTITUDE_M = 2.5
-DEFAULT_MAX_INTERVAL_S = 5.0
-
-
-@dataclass(frozen=True)
-class Configuration:
-    """A configuration q_i (Eq. 3) in the planner frame, SI units.
-
-    Attributes:
-        name: label used in messages ("q1").
-        x_m, y_m, z_m: position, x north, y east, z up (m).
-        pitch_rad: flight-path angle θ (= pitch, Eq. 5).
-        heading_rad: ψ from north toward east (Eq. 6), not wrapped.
-        speed_m_s: V.
-    """
-
-    name: str
-    x_m: float
-    y_m: float
-    z_m: float
-    pitch_rad: float
-    heading_rad: float
-    speed_m_s: float
-
-    @property
-    def position_m(self) -> np.ndarray:
-        """[x, y, z] in the planner frame (m)."""
-        return np.array([self.x_m, self.y_m, self.z_m])
-
-    def state(self, model: PointMassModel) -> np.ndarray:
-        """This configuration as a state vector of ``model`` (Eq. 13, or its 2D form)."""
-        if model.dim == 2:
-            return np.array([self.x_m, self.y_m, self.heading_rad, self.speed_m_s])
-        return np.array([self.x_m, self.y_m, self.z_m, self.pitch_rad, self.heading_rad,
-                         self.speed_m_s])
-
-    def to_file_units(self, dim: int) -> dict[str, Any]:
-        out: dict[str, Any] = {"name": self.name, "x_m": self.x_m, "y_m": self.y_m}
-        if dim == 3:
-            out["z_m"] = self.z_m
-            out["pitch_deg"] = math.degrees(self.pitch_rad)
-        out["heading_deg"] = math.degrees(self.heading_rad)
-        out["speed_m_s"] = self.speed_m_s
-        return out
-
-
-@dataclass(frozen=True)
-class Mission:
-    """A parsed, validated mission (not yet checked against its limits: see feasibility)."""
-
-    name: str
-    dim: int
-    configurations: tuple[Configuration, ...]
-    limits: Limits = TABLE_I
-    nodes_per_segment: int = 84
-    altitude_m: float = DEFAULT_ALTITUDE_M
-    max_interval_s: float = DEFAULT_MAX_INTERVAL_S
-    description: str = ""
-    source: str = field(default="", compare=False)
-    source_text: str = field(default="", compare=False, repr=False)
-    #: the interior headings and speeds are guesses, not requirements (a waypoint
-    #: mission: ``planner.waypoint_mission``): ``plan_mission`` then plans jointly
-    free_interior: bool = False
-    #: per-segment caps on V_max (a DO_CHANGE_SPEED), or () for the limits' everywhere
-    segment_speed_max_m_s: tuple[float, ...] = ()
-    #: what the reader left out, one line each (items of a ground-station file the
-    #: planner cannot use)
-    notes: tuple[str, ...] = field(default=(), compare=False)
-
-    @property
-    def model(self) -> PointMassModel:
-        return PointMassModel(self.dim)
-
-    @property
-    def segments(self) -> list[tuple[Configuration, Configuration]]:
-        c = self.configurations
-        return list(zip(c[:-1], c[1:], strict=True))
-
-    def with_nodes(self, n: int) -> Mission:
-        return replace(self, nodes_per_segment=n)
-
-    def segment_limits(self, i: int) -> Limits:
-        """The limits of segment ``i`` (0-based): the mission's, with its speed cap."""
-        caps = self.segment_speed_max_m_s
-        if not caps or caps[i] >= self.limits.speed_max_m_s:
-            return self.limits
-        return replace(self.limits, speed_max_m_s=caps[i])
-
-    def configuration_speed_max_m_s(self, k: int) -> float:
-        """The highest speed configuration ``k`` may have: the lower cap of the segments
-        it joins."""
-        n_seg = len(self.configurations) - 1
-        near = [i for i in (k - 1, k) if 0 <= i < n_seg]
-        return min(self.segment_limits(i).speed_max_m_s for i in near)
-
+from planner.limits import SMALL_QUADROTOR, TABLE_I, Limits
+from planner.mission_types import (
+    DEFAULT_ALTITUDE_M,
+    DEFAULT_MAX_INTERVAL_S,
+    Configuration,
+    Mission,
+)
+from planner.missions import shipped
+from planner.qgc_files import is_waypoint_file, parse_waypoint_file
 
 _MISSION_KEYS = {"name", "description", "model", "altitude_m", "nodes_per_segment",
                  "max_interval_s"}
@@ -264,8 +178,6 @@ def load_mission(path: str | Path, limits: Limits | None = None) -> Mission:
     """
     p = Path(path)
     if not p.exists() and not p.suffix:
-        from planner.missions import shipped
-
         try:
             p = shipped(str(path))
         except FileNotFoundError as exc:
@@ -274,11 +186,7 @@ def load_mission(path: str | Path, limits: Limits | None = None) -> Mission:
         data = p.read_bytes()
     except OSError as exc:
         raise MissionError(f"{p}: cannot read mission file: {exc.strerror or exc}") from None
-    from planner.qgc_files import is_waypoint_file, parse_waypoint_file
-
     if is_waypoint_file(p, data[:4096]):
-        from planner.limits import SMALL_QUADROTOR
-
         wm = parse_waypoint_file(data, str(p)).mission()
         mission = wm.to_mission(limits or SMALL_QUADROTOR)
         return replace(mission, notes=wm.skipped, source_text=data.decode("utf-8",

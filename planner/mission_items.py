@@ -2,7 +2,7 @@
 them) → a :class:`planner.waypoint_mission.WaypointMission` and its :class:`Fence`.
 
 One conversion for every source: the vehicle's mission downloaded over MAVLink
-(``bridge.mission_download``), a QGroundControl ``.plan`` and a ``QGC WPL 110`` file
+(``bridge.mission_transfer``), a QGroundControl ``.plan`` and a ``QGC WPL 110`` file
 (``planner.qgc_files``) all become :class:`MissionItem` lists first, then go through
 ``waypoint_mission``: positions from (lat, lon, alt) around home by the companion's
 one projection (``planner.geodetic``), altitudes by the item's frame.

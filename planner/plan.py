@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from planner.feasibility import check_feasible
-from planner.mission import Mission
+from planner.mission_types import Mission
 from planner.segment import SegmentResult, solve_segment
 from planner.speed_profile import chord_lower_bound_s
 from planner.trajectory import Trajectory, TrajectorySegment

@@ -1,4 +1,4 @@
-"""Replanning the rest of a mission in flight, from the vehicle's state (issue #14).
+"""Replanning the rest of a mission in flight, from the vehicle's state.
 
 ``Replanner.replan(plan, t_eff, pos_ned, vel_ned)`` plans the rest of ``plan`` as if it
 started at plan time ``t_eff`` from the given state (the caller's estimate, extrapolated
@@ -19,9 +19,8 @@ with a fixed heading and speed (every one of the paper's missions, the last of a
 waypoint mission), a vehicle pushed aside can only reach it exactly by a loop, and the
 plan being flown arrives close to it without one; at a waypoint whose heading is free,
 consecutive replans choose the turn afresh each time, and splicing turn after turn in
-makes the acceleration setpoint jitter (seen as ±6 m/s² swings on the 10-waypoint
-survey). A replan that would lengthen the rest of the mission by more than
-``DETOUR_SHARE`` is refused for the first reason.
+makes the acceleration setpoint jitter. A replan that would lengthen the rest of the
+mission by more than ``DETOUR_SHARE`` is refused for the first reason.
 
 The partial segment gets nodes in proportion to the time it has left (a multiple of
 ``NODE_STEP``, at least ``MIN_NODES``, at most ``MAX_NODES`` or the mission's N): a
@@ -50,7 +49,7 @@ from functools import lru_cache
 import numpy as np
 
 from planner.limits import Limits
-from planner.mission import DEFAULT_MAX_INTERVAL_S, Configuration, Mission
+from planner.mission_types import DEFAULT_MAX_INTERVAL_S, Configuration, Mission
 from planner.model import PointMassModel
 from planner.plan import free_interior_indices
 from planner.trajectory import Trajectory, TrajectorySegment
@@ -62,8 +61,8 @@ REPLAN_OPTIONS = {"ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-5,
                   "ipopt.acceptable_iter": 3, "ipopt.max_iter": 200,
                   "ipopt.mu_init": 1e-3, "ipopt.warm_start_init_point": "yes"}
 #: node counts of a partial segment: multiples of this, at least MIN_NODES, at most
-#: MAX_NODES (or the mission's N if fewer): a replan solves in ~15 ms (p95 under 20 ms
-#: on the 2-core machine, ``benchmarks/bench_replan.py``) where 84 nodes took 24 ms
+#: MAX_NODES (or the mission's N if fewer): fewer nodes than a full segment's keep a
+#: replan's solve short of its period (``benchmarks/bench_replan.py`` prints the times)
 NODE_STEP = 8
 MIN_NODES = 8
 MAX_NODES = 64
@@ -170,10 +169,8 @@ class Replanner:
         The direction is the reference's, not the vehicle's course: ψ is the yaw the
         vehicle is commanded to (the autopilot turns the body with it), and its rate
         bound is a bound on what is commanded. Under gusts the course swings by
-        degrees about the heading; restarting ψ on it made every replan turn the
-        heading setpoint back, and the heading-rate setpoints of replanned flights rose
-        past ψ̇_max (71 against 60 deg/s on fast_2d in 0.5 m/s gusts; 60.0 with the
-        plan's heading, and the flown heading rate within a point of the open loop's). Where the
+        degrees about the heading; restarting ψ on it would turn the heading setpoint
+        back at every replan and push the heading-rate setpoints past ψ̇_max. Where the
         vehicle is and how fast it goes are what replanning takes up; the direction it
         is pushed is left to the autopilot's feedback."""
         n, e, d = (float(v) for v in pos_ned)

@@ -5,16 +5,16 @@ cached transcription from each, keeps the fastest solution IPOPT accepts, replay
 through the exact dynamics (``planner.verify``) and returns a :class:`SegmentResult`.
 
 Why the guesses matter: fixed end headings with a low minimum speed admit "slow down
-and pirouette" local minima that IPOPT reports as converged (from a straight-line
-guess, Table II's q3 → q4 converges to ~121 s where ~62.5 s exists).
+and pirouette" local minima that IPOPT reports as converged (Table II's q3 → q4, from
+a straight-line guess, is one).
 
 Multi-start policy: the guesses are the Dubins paths between the two poses (radius
 V_max / ψ̇_max, shortest first, each flown with the fastest speed law along it), then
 Hermite curves as a fallback. The shortest is solved first; a further Dubins start is
 tried only while its own flyable time is below ``TRAP_RATIO`` × the best time found
-(a start much slower than the incumbent has not been seen to lead anywhere better), or
-while nothing has converged. Hermite starts are used only when no Dubins start
-converged. On Table II this is one start per segment.
+(each start costs a solve, and one that much slower than the best found is unlikely
+to lead to a better one), or while nothing has converged. Hermite starts are used only
+when no Dubins start converged.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import numpy as np
 from planner.dubins import dubins_candidates
 from planner.initial_guess import dubins_guess, hermite_guess
 from planner.limits import Limits
-from planner.mission import Configuration
+from planner.mission_types import Configuration
 from planner.model import PointMassModel
 from planner.speed_profile import chord_lower_bound_s
 from planner.transcription import Guess, RawSolution, transcription

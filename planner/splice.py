@@ -1,4 +1,4 @@
-"""A reference made of plan versions, each spliced in at its own time (issue #14).
+"""A reference made of plan versions, each spliced in at its own time.
 
 The first version is the offline plan; every replan (``planner.replan``) adds one whose
 t = 0 is the vehicle-clock time it takes effect. ``sample_at(t)`` is the newest version

@@ -4,9 +4,9 @@ Every segment's piecewise-constant controls are replayed from the start configur
 through the continuous dynamics (exactly, ``planner.flow``). Reported per segment:
 
 - ``replay_error_m``: distance between where the replay ends and the end
-  configuration's position (Euler single shooting: 3-43 mm on Table II).
+  configuration's position.
 - ``max_node_deviation_m``: largest distance between the transcription's own node
-  states and the replay (Euler: 7-8 cm mid-segment).
+  states and the replay (for ``paper``, the error of Euler's recursion, Eq. 22).
 - ``max_bound_violation``: the worst excess over any bound (V, θ at every node, which
   covers the intervals since both are affine there; every control; the interval cap),
   in SI units (m/s, rad, rad/s, m/s², s), with the name of the bound.

@@ -4,7 +4,7 @@ A pilot's mission fixes positions only: QGroundControl, a ``QGC WPL 110`` file o
 vehicle's own mission list give waypoints, a takeoff altitude, speed changes and how it
 ends (land, return to launch, or nothing: hold). :class:`WaypointMission` holds that in
 the local NED frame around home; ``to_mission`` turns it into a
-:class:`planner.mission.Mission` the planner solves:
+:class:`planner.mission_types.Mission` the planner solves:
 
 - q0 is where the flight starts (the vehicle's position, or home), at the takeoff
   altitude (a TAKEOFF item) or the first waypoint's, at rest (V = 0.01 m/s), heading
@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from planner.errors import MissionError
 from planner.fence import Fence
 from planner.limits import Limits
-from planner.mission import (
+from planner.mission_types import (
     DEFAULT_ALTITUDE_M,
     DEFAULT_MAX_INTERVAL_S,
     Configuration,
@@ -40,7 +40,7 @@ from planner.mission import (
 #: item at the start position, a duplicated waypoint): no zero-length segment is planned
 SAME_POINT_M = 0.5
 #: nodes per segment for waypoint missions: RK4 multiple shooting is accurate at this
-#: many, and a 10-waypoint survey's joint problem stays a few seconds to solve
+#: many, and fewer nodes keep a many-waypoint joint problem quick to solve
 NODES_PER_SEGMENT = 40
 REST_SPEED_M_S = 0.01
 

@@ -10,7 +10,7 @@ Each round runs the same campaign (``--flights`` seeds of ``--mission``, mocap, 
 on an embedded cluster of 1 worker and of 2 workers, alternating which goes first, each
 in a fresh folder. A run's rate is its flights over its wall time from the first
 submission to the last result (``run_campaign`` less the planning and the cluster's
-start-up, which are printed apart). The goal (issue #11): 2 workers give at least 1.7x
+start-up, which are printed apart). The goal: 2 workers give at least 1.7x
 the flights per hour of 1 on 2 cores. Prints one JSON line per run and a summary of the
 medians and their ratio.
 """

@@ -7,7 +7,7 @@ Usage (from the repo root)::
     python benchmarks/bench_lockstep.py --runs 5 --profile gnss --mission paper_2d
 
 Each run measures, back to back on the same machine, the two figures the lockstep goal
-is stated in (issue #11: lockstep at least 0.7x headless):
+is stated in (lockstep at least 0.7x headless):
 
 - ``headless``: ``benchmarks/bench_sim.py``'s case (the full simulation loop, hovering, as
   fast as one core runs it), simulated seconds per wall second;
@@ -47,8 +47,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from planner import load_mission, plan_mission  # noqa: E402
 from benchmarks.bench_sim import headless  # noqa: E402
+from planner import load_mission, plan_mission  # noqa: E402
 from tools.lockstep import LockstepVehicle, fly_lockstep  # noqa: E402
 
 
@@ -95,7 +95,7 @@ def cost_split(stats: pstats.Stats, vehicle_s: float) -> dict:
 def _frames(datagrams: list[bytes]) -> list[bytearray]:
     """The MAVLink frames of the vehicle's datagrams, as pymavlink's parser splits them
     (each message's own bytes, ``get_msgbuf``)."""
-    from bridge.mavlink_dialect import plan_ids_dialect
+    from planner.mavlink_dialect import plan_ids_dialect
 
     parser = plan_ids_dialect().MAVLink(None)
     return [bytearray(msg.get_msgbuf()) for data in datagrams
@@ -106,8 +106,8 @@ def floor(datagrams: list[bytes], vehicle_s: float) -> dict:
     """The libraries' own cost (ms per simulated second) of the flight's messages."""
     from mcap.writer import CompressionType, Writer
 
-    from bridge.mavlink_dialect import plan_ids_dialect
     from bridge.schemas import mavlink_json
+    from planner.mavlink_dialect import plan_ids_dialect
     from sim.mavlink.link import frame_v2
 
     frames = _frames(datagrams)

@@ -38,18 +38,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sim.modes import FlightMode  # noqa: E402
-from sim.simulation import SimConfig, Simulation  # noqa: E402
-
-
-def _airborne(profile: str, seed: int) -> Simulation:
-    sim = Simulation(SimConfig(sensor_profile=profile, seed=seed))
-    if not sim.run_until(lambda s: s.estimate().healthy, 30.0):
-        raise RuntimeError("EKF did not converge")
-    sim.vehicle.arm()
-    sim.vehicle.takeoff(2.5)
-    sim.run_until(lambda s: s.vehicle.status.mode is FlightMode.HOLD, 20.0)
-    return sim
+from benchmarks.hover import airborne  # noqa: E402
 
 
 class _Timers:
@@ -83,7 +72,7 @@ class _Timers:
 def headless(profile: str, seconds: float, runs: int) -> dict:
     rtf, ekf_share = [], []
     for run in range(runs):
-        sim = _airborne(profile, seed=run)
+        sim = airborne(profile, seed=run)
         t0 = time.perf_counter()
         sim.run_for(seconds)
         wall = time.perf_counter() - t0
@@ -104,7 +93,7 @@ def headless(profile: str, seconds: float, runs: int) -> dict:
 
 def breakdown(profile: str, seconds: float) -> dict:
     """Exclusive time per component, in ms per simulated second (one instrumented run)."""
-    sim = _airborne(profile, seed=0)
+    sim = airborne(profile, seed=0)
     timers = _Timers()
     for obj, name, label in ((sim.body, "step", "physics"), (sim.body, "truth", "truth"),
                              (sim.sensors, "step", "sensors"),

@@ -23,6 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
+from benchmarks.hover import airborne  # noqa: E402
+
 REPEATS = 7
 
 
@@ -39,18 +41,12 @@ def _case(name: str, code: str, namespace: dict, number: int = 20_000, **stmts: 
             "us": {k: round(v / number * 1e6, 3) for k, v in best.items()}}
 
 
-def _airborne():
-    from benchmarks.bench_sim import _airborne as airborne
-
-    return airborne("mocap", seed=0)
-
-
 def records() -> list[dict]:
     """``@record``'s one-update ``__init__`` against a frozen dataclass's generated one."""
     from sim.estimator import Estimate
     from sim.sensors import ImuSample
 
-    sim = _airborne()
+    sim = airborne()
     est = sim.estimate()
     imu = sim.latest_imu
     out = []
@@ -101,7 +97,7 @@ def estimator() -> list[dict]:
     from sim.estimator import correction
     from sim.estimator.output import InnovationRecord
 
-    sim = _airborne()
+    sim = airborne()
     ekf = sim.ekf
     batch, S = _usual_batch(sim)
     ns = {"ekf": ekf, "sim": sim, "t": sim.t_s, "correction": correction, "batch": batch,

@@ -7,7 +7,7 @@ Usage (from the repo root; run by hand, outside the test suite)::
     python benchmarks/bench_sim_udp.py --speedups 30,50     # just these trials
     python benchmarks/bench_sim.py --udp                    # the same, after the headless case
 
-What it measures (issue #4): the real vehicle process, started as ``tests/sitl.py``
+What it measures: the real vehicle process, started as ``tests/sitl.py``
 starts it (``python -m tools.cli sim --quiet --speedup X --api-port 0 --api-remote-port
 P --no-gcs`` from the repo root, P the client's own loopback port, never a PX4 default
 port), serving one streaming client on its API link with every telemetry stream at its
@@ -101,6 +101,7 @@ sys.path.insert(0, str(ROOT))
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as m  # noqa: E402
 
+from benchmarks.hover import TAKEOFF_ALT_M, airborne  # noqa: E402
 from bridge.px4_modes import HOLD, OFFBOARD  # noqa: E402
 from bridge.sitl_process import SitlProcess, start_sitl  # noqa: E402
 from sim.mavlink.telemetry import STREAMS  # noqa: E402
@@ -117,7 +118,6 @@ DEFAULT_SETPOINT_HZ = 20.0     # per simulated second
 SETUP_TIMEOUT_S = 60.0         # wall seconds for start-up, arming, take-off, OFFBOARD
 DEFAULT_LADDER = (5, 10, 20, 30, 40, 50, 60, 75, 100, 125, 150, 200, 300)
 DEFAULT_MAX_SPEEDUP = 300.0
-TAKEOFF_ALT_M = 2.5
 RCVBUF_BYTES = 4 << 20
 
 POSITION_ONLY_MASK = 2552      # position + yaw, as MAVSDK's set_position_ned
@@ -495,15 +495,7 @@ def headless_cpu_ms_per_sim_s(seconds: float = 20.0, repeats: int = 3) -> float:
     The baseline that ``marginal_cpu_us_per_message`` subtracts: as benchmarks/bench_sim.py's
     headless case, the mocap profile hovering in HOLD after take-off.
     """
-    from sim.modes import FlightMode
-    from sim.simulation import SimConfig, Simulation
-
-    sim = Simulation(SimConfig(sensor_profile="mocap", seed=0))
-    if not sim.run_until(lambda s: s.estimate().healthy, 30.0):
-        raise RuntimeError("EKF did not converge")
-    sim.vehicle.arm()
-    sim.vehicle.takeoff(TAKEOFF_ALT_M)
-    sim.run_until(lambda s: s.vehicle.status.mode is FlightMode.HOLD, 20.0)
+    sim = airborne("mocap", seed=0)
     costs = []
     for _ in range(repeats):
         t0 = time.process_time()

@@ -227,10 +227,10 @@ class RigidBody:
         if not lifting:
             # Resting on the ground: no sliding, no spinning, and brought level by the
             # landing gear within a few LEVEL_TIME_CONSTANT_S, at rates the gyroscope sees.
-            # (Snapped level in one step, the attitude jumped where no sensor could see it:
-            # an estimate that had followed the gyro into a tilt kept it, read gravity as
-            # acceleration and diverged, when a 3D plan starting on the ground hovered at
-            # the weight and touched down tick after tick: issue #15, Table III at 20x.)
+            # (Levelled in one step, the attitude would jump where no sensor sees it: an
+            # estimate that had followed the gyro into a tilt would keep it, read gravity
+            # as acceleration and diverge, as a vehicle hovering at its weight touches
+            # down tick after tick.)
             s.on_ground = True
             s.vn = s.ve = s.vd = 0.0
             s.an = s.ae = s.ad = 0.0

@@ -1,4 +1,4 @@
-"""`mintime analyze` on real logs (issue #6): the demo's log, truncated copies of it,
+"""`mintime analyze` on real logs: the demo's log, truncated copies of it,
 copies without the truth or the reference, files that are not logs; plots, CSV and the
 HTML report read back (the report rendered by headless Chromium)."""
 
@@ -77,7 +77,7 @@ def demo_figures(demo_flight):
 @pytest.mark.slow
 def test_analyze_and_help_never_load_the_solver(lockstep_log):
     """`mintime analyze` reads missions and trajectories but solves nothing: CasADi (and
-    its 1-2 s of import) stays out, as it does for `mintime --help`."""
+    its slow import) stays out, as it does for `mintime --help`."""
     code = ("import sys\nfrom tools.cli import main\n"
             f"assert main(['analyze', {str(lockstep_log)!r}, '--json']) == 0\n"
             "from tools.cli import build_parser\nbuild_parser('')\n"
@@ -233,7 +233,7 @@ def test_without_truth_or_reference_it_says_what_it_cannot_compute(lockstep_log,
                                       if k != "plan"}
     assert r["recovered_fraction"] == 1.0
     assert r["estimation_rms_m"] == pytest.approx(analyze(lockstep_log).result[
-        "estimation_rms_m"], rel=0.15)  # over the whole log now, not the plan window
+        "estimation_rms_m"], rel=0.15)  # over the whole log, not the plan window
     assert r["setpoint_rate_hz"] is not None
 
 

@@ -41,9 +41,9 @@ def _first_datagram(port: int, timeout_s: float = 60.0) -> None:
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
-    """(tlog, mcap) of fast_2d flown at 2x through MAVProxy. (At 4x the bridge's start-up
-    check refused the flight in three of five runs with other test files: telemetry relayed by
-    MAVProxy 0.19-0.21 s of vehicle time late, "about 3x would hold here".)"""
+    """(tlog, mcap) of fast_2d flown at 2x through MAVProxy. (Not faster: MAVProxy's relay
+    delays the telemetry by a share of a wall second, more vehicle time the higher the
+    speed-up, and the bridge's start-up check refuses a link that late.)"""
     pytest.importorskip("MAVProxy")
     out = tmp_path_factory.mktemp("tlog")
     tlog, mcap = out / "flight.tlog", out / "flight.mcap"

@@ -136,9 +136,9 @@ def test_truth_sample_is_consistent():
 
 
 def test_a_tilted_touchdown_is_levelled_at_rates_the_gyro_sees():
-    """Issue #15: snapped level in one step, the attitude jumped where no sensor could see
-    it, and an estimate that had followed the gyro into the tilt diverged. The rates the
-    truth reports must account for the whole levelling."""
+    """A body resting on the ground is levelled over time, never in one step: the rates
+    the truth reports account for the whole levelling, so an estimate following the
+    gyro levels with it (a jump no sensor sees would leave it tilted)."""
     body = RigidBody(AF, RigidBodyState(theta=0.06, phi=-0.04))
     h, theta, phi = 1.0 / 500, 0.0, 0.0
     seen_theta, seen_phi = 0.06, -0.04

@@ -1,6 +1,6 @@
-"""The planner against the reference figures of Table II / III (issue #2).
+"""The planner against the reference figures of Table II / III.
 
-Reference figures were measured independently: Table II with Euler single shooting,
+Reference figures, computed independently of this planner: Table II with Euler single shooting,
 N = 84: 68.2500, 76.2496, 76.2496, 62.4814, 68.1178 s (351.348 s); RK4 multiple
 shooting, N = 84: 351.324 s. Table III with waypoint speeds 0.2 m/s: Euler N = 70
 1042.7 s, RK4 N = 70 1043.9 s.

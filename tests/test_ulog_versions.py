@@ -2,7 +2,7 @@
 (``px4_ulog_shapes``: one flight, each release's topics and field names, written with
 pyulog's writer): every release's log is analysed to the figures pyulog and numpy give
 (``ulog_figures``), and what a release does not log is named in ``missing`` with the
-figures it drops, the rest computed as before.
+figures it drops, the rest computed as for a complete log.
 """
 
 from __future__ import annotations

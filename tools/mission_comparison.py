@@ -1,5 +1,5 @@
-"""The figure that says why (issue #12): one uploaded mission flown twice in lockstep,
-by the vehicle's own Mission mode and by ``mintime fly --vehicle-mission``.
+"""Minimum time against Mission mode: one uploaded mission flown twice in lockstep, by
+the vehicle's own Mission mode and by ``mintime fly --vehicle-mission``.
 
 Usage (from the repo root; run by hand, outside the test suite)::
 

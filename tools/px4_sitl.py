@@ -1,7 +1,9 @@
 """Start and stop the real PX4 SITL firmware (PX4's SIH quadrotor, headless).
 
-The firmware is not ours: ``../shared/px4-sitl`` (or ``$MINTIME_PX4_SITL``) holds PX4
-built for Linux with its ``run-sih.sh``. This module starts it as that script does
+The firmware is PX4's, built for Linux with its ``run-sih.sh``, and is not part of this
+repository: it is looked for in ``$MINTIME_PX4_SITL``, else in ``../shared/px4-sitl``
+relative to the repository root (the one place outside the repository the project
+reads). This module starts it as that script does
 (``PX4_SYS_AUTOSTART=10040``, the SIH simulator, a fresh working directory per start,
 parameters through ``PX4_PARAM_<NAME>``), but as a child process this module owns: its
 own process group, stopped by its own id, every wait bounded.
@@ -36,7 +38,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-#: where the firmware is looked for, after ``$MINTIME_PX4_SITL``: beside the checkout
+#: where the firmware is looked for, after ``$MINTIME_PX4_SITL``: ``../shared/px4-sitl``
+#: relative to the repository root, outside the repository
 DEFAULT_LOCATIONS = (Path(__file__).resolve().parents[1].parent / "shared" / "px4-sitl",)
 #: the UDP ports (local) PX4 SITL instance N binds, as bases to add N to, and what each is
 _BOUND_PORTS = {14580: "onboard link", 18570: "GCS link", 14280: "payload link",

@@ -1,9 +1,11 @@
 """The time series of one flight, taken out of its log (``log_reader``) as numpy arrays.
 
-Frames and clocks (``DESIGN.md``): positions are local NED (m) around the vehicle's home;
-every time here is the *vehicle's* clock in seconds (``publish_time`` of the log, the
-messages' own ``time_boot_ms`` / ``time_usec``), and ``plan_t`` maps it to time along the
-plan (s since the plan's t = 0, ``/plan/execution``).
+Frames and clocks: positions and velocities are local NED (north, east, down; m, m/s)
+around the vehicle's home, angles radians. Every time here is the *vehicle's* clock in
+seconds since its boot: the log's ``publish_time``, which the bridge takes from the
+messages' own ``time_boot_ms`` / ``time_usec`` (``bridge.stamps``), never the wall
+clock (kept only as when a setpoint was sent, ``wall_s``). ``plan_t`` maps vehicle time
+to time along the plan (s since the plan's t = 0, ``/plan/execution``).
 
 Where each series comes from:
 

@@ -44,7 +44,7 @@ def recorded(tmp_path_factory):
     """(tlog, mcap) of fast_2d flown at 2x through MAVProxy. (Not faster: MAVProxy's relay
     delays the telemetry by a share of a wall second, more vehicle time the higher the
     speed-up, and the bridge's start-up check refuses a link that late.)"""
-    pytest.importorskip("MAVProxy")
+    import MAVProxy  # noqa: F401 - a test dependency: missing, the test fails, not skips
     out = tmp_path_factory.mktemp("tlog")
     tlog, mcap = out / "flight.tlog", out / "flight.mcap"
     vehicle = start_vehicle(speedup=2.0, gcs=False)

@@ -1,21 +1,17 @@
 """Trajectory samples → SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED).
 
 Position, velocity, acceleration feed-forward, yaw and yaw rate are all used, so the
-type_mask ignores nothing (0); the yaw goes out wrapped to (−π, π] as PX4 expects (the
-plan's heading is unwrapped: Table III turns through 1080°).
+type_mask ignores nothing (0); the yaw goes out wrapped to [−π, π) (``planner.angles``;
+the plan's heading is unwrapped: Table III turns through 1080°).
 """
 
 from __future__ import annotations
 
-import math
-
 from pymavlink.dialects.v20 import common as m
 
+from planner.angles import wrap_pi
+
 TYPE_MASK_FULL = 0          # x y z vx vy vz afx afy afz yaw yaw_rate all used
-
-
-def wrap_pi(angle: float) -> float:
-    return math.atan2(math.sin(angle), math.cos(angle))
 
 
 def setpoint_message(sample, time_boot_ms: int, offset_ne=(0.0, 0.0), target_system: int = 1,

@@ -31,7 +31,7 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink picks its wire proto
 
 from pymavlink import mavutil  # noqa: E402
 
-from bridge.mavlink_dialect import plan_ids_dialect  # noqa: E402
+from planner.mavlink_dialect import plan_ids_dialect  # noqa: E402
 
 
 class Transport(Protocol):
@@ -74,8 +74,9 @@ class PymavlinkTransport:
         self.conn = mavutil.mavlink_connection(url, source_system=system_id,
                                                source_component=component_id,
                                                dialect="common", autoreconnect=False)
-        # Parse with the plan-id dialect (``bridge.mavlink_dialect``: common plus the
-        # mission protocol's extension fields), so MISSION_CURRENT carries mission_id.
+        # Parse with the one dialect (``planner.mavlink_dialect``: common plus the
+        # mission protocol's extension fields and PX4's events), so MISSION_CURRENT
+        # carries mission_id and EVENT is decoded.
         self.conn.mav = plan_ids_dialect().MAVLink(self.conn, srcSystem=system_id,
                                                    srcComponent=component_id)
         self.conn.mav.robust_parsing = True

@@ -49,6 +49,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, fields, replace
 
+from planner.angles import wrap_pi
 from sim.airframe import Airframe
 from sim.records import record
 from sim.setpoint import Setpoint
@@ -58,11 +59,6 @@ from sim.truth import GRAVITY_M_S2
 def sat(value: float, bound: float) -> float:
     """σ of Definition 1: |σ| ≤ M."""
     return bound if value > bound else -bound if value < -bound else value
-
-
-def wrap_pi(angle: float) -> float:
-    """Angle wrapped to [−π, π)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _lateral_gains(poles: tuple[float, float, float, float]) -> tuple[float, ...]:

@@ -72,13 +72,16 @@ def _status_line(server) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sim.mavlink.geo import Home
+    from planner.geodetic import Home
     from sim.mavlink.server import ServerConfig, VehicleServer
     from sim.mavlink.signing import parse_signing_key
     from sim.simulation import SimConfig, Simulation
 
     try:
-        key = parse_signing_key(args.signing_key) if args.signing_key else None
+        try:
+            key = parse_signing_key(args.signing_key) if args.signing_key else None
+        except ValueError as exc:
+            raise ValueError(f"--signing-key: {exc}") from None
         sim = Simulation(SimConfig(airframe=args.airframe, sensor_profile=args.profile,
                                    seed=args.seed, wind_ned_m_s=args.wind or (0.0, 0.0, 0.0),
                                    gust_std_m_s=args.gusts))

@@ -2,7 +2,7 @@
 
 The MAVLink mission protocol (``sim/mavlink/mission_protocol.py``) receives items in
 global frames; once an upload is complete it converts them here, around the vehicle's
-home (``sim/mavlink/geo.Home``), and hands the result to the vehicle
+home (``planner.geodetic.Home``), and hands the result to the vehicle
 (``Vehicle.load_mission`` / ``Vehicle.load_fence``). The vehicle's navigator
 (``sim/navigator.py``) and geofence (``sim/geofence.py``) only ever see these types:
 NED metres, radians, m/s, seconds.

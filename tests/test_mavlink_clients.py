@@ -200,7 +200,7 @@ async def _mavsdk_mission(port: int, waypoints) -> dict:
 def test_mavsdk_mission_plugin_flies_a_mission_to_the_end():
     """Issue #12: MAVSDK's mission plugin uploads, downloads, starts a mission on the
     ground and follows its progress until the vehicle has landed at its last waypoint."""
-    from sim.mavlink.geo import Home
+    from planner.geodetic import Home
 
     home = Home()
     ne = [(15.0, 0.0), (15.0, 15.0), (0.0, 15.0)]

@@ -22,9 +22,9 @@ import pytest
 from pymavlink.dialects.v20 import common as m
 from sitl import start_vehicle, stop_client
 
+from planner.geodetic import Home
+from planner.mavlink_dialect import PATCH_XML, patched_common_xml, plan_ids_dialect
 from sim.mavlink import mission_protocol as mp
-from sim.mavlink.dialect import PATCH_XML, patched_common_xml, plan_ids_dialect
-from sim.mavlink.geo import Home
 from sim.mavlink.memory_link import MemoryLink
 from sim.mavlink.server import MAX_BATCH_S, ServerConfig, VehicleServer
 from sim.mission_items import FenceAreas, MissionState, NavKind
@@ -623,10 +623,15 @@ def test_set_current_and_items_reached(bench):
 
 # -- the dialect ------------------------------------------------------------------------
 
-def test_the_dialect_is_pymavlinks_common_plus_the_plan_ids():
+def test_the_dialect_is_pymavlinks_common_plus_the_plan_ids_and_the_events():
     # Every message the base dialect defines, by id (not by attribute name: other
-    # modules, pymavlink's own mavwp among them, add aliases to ``common`` at import).
-    assert set(D.mavlink_map) == set(m.mavlink_map)
+    # modules, pymavlink's own mavwp among them, add aliases to ``common`` at import),
+    # and the events and component-metadata messages PX4 sends, added.
+    assert set(D.mavlink_map) - set(m.mavlink_map) == {397, 410, 411, 412, 413}
+    assert set(m.mavlink_map) <= set(D.mavlink_map)
+    assert [D.mavlink_map[i].msgname for i in (397, 410, 411, 412, 413)] == [
+        "COMPONENT_METADATA", "EVENT", "CURRENT_EVENT_SEQUENCE", "REQUEST_EVENT",
+        "RESPONSE_EVENT_ERROR"]
     for mid, base in m.mavlink_map.items():
         gen, name = D.mavlink_map[mid], base.__name__
         assert gen.crc_extra == base.crc_extra and gen.id == base.id, name
@@ -646,7 +651,7 @@ def test_the_dialect_is_pymavlinks_common_plus_the_plan_ids():
 
 
 def test_the_patch_refuses_a_message_that_would_change_the_wire(tmp_path):
-    from sim.mavlink.dialect import DialectError, base_xml_dir
+    from planner.mavlink_dialect import DialectError, base_xml_dir
     bad = PATCH_XML.read_text().replace('<field type="uint16_t" name="seq">',
                                         '<field type="uint32_t" name="seq">')
     path = tmp_path / "bad.xml"
@@ -655,12 +660,22 @@ def test_the_patch_refuses_a_message_that_would_change_the_wire(tmp_path):
         patched_common_xml(base_xml_dir(), path)
 
 
+def test_the_patch_refuses_an_added_message_with_the_id_of_one_in_common(tmp_path):
+    from planner.mavlink_dialect import DialectError, base_xml_dir
+    bad = PATCH_XML.read_text().replace('<message id="410" name="EVENT">',
+                                        '<message id="0" name="EVENT">')
+    path = tmp_path / "bad.xml"
+    path.write_text(bad)
+    with pytest.raises(DialectError, match="EVENT has the id 0"):
+        patched_common_xml(base_xml_dir(), path)
+
+
 @pytest.mark.slow
 def test_processes_generating_the_dialect_at_once_share_one_file(tmp_path):
     """Two fresh processes, one empty cache: both import a complete dialect (the atomic
     rename), and one file is left."""
     env = dict(os.environ, MINTIME_CACHE_DIR=str(tmp_path))
-    code = ("from sim.mavlink.dialect import plan_ids_dialect as d; "
+    code = ("from planner.mavlink_dialect import plan_ids_dialect as d; "
             "print(d().MAVLink_mission_current_message.fieldnames[-1])")
     procs = [subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE,
                               text=True, cwd=Path(__file__).parents[1]) for _ in range(2)]

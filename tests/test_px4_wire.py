@@ -24,8 +24,8 @@ import pytest
 from pymavlink.dialects.v20 import common as m
 
 from bridge.flight import sitl_speed_factor
+from planner.mavlink_dialect import plan_ids_dialect
 from sim.mavlink import telemetry
-from sim.mavlink.dialect import plan_ids_dialect
 from sim.mavlink.memory_link import MemoryLink
 from sim.mavlink.parameters import wire_to_int
 from sim.mavlink.server import COMPONENT_ID, ServerConfig, VehicleServer

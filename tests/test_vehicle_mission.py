@@ -75,8 +75,8 @@ def test_the_log_records_the_mission_as_read(table_ii_flight):
 def test_a_plan_leaving_the_fence_is_refused_before_arming(tmp_path):
     wf = read_waypoint_file(TABLE_II)
     # an exclusion zone over the third leg
+    from planner.geodetic import Home
     from planner.mission_items import MissionItem
-    from sim.mavlink.geo import Home
 
     lat, lon, _ = Home().to_global(5.0, 20.0, 0.0)
     bad = type(wf)(**{**wf.__dict__, "fence_items": wf.fence_items + (
@@ -132,18 +132,31 @@ def test_vehicle_mission_downloads_what_a_ground_station_uploaded_and_flies_it(t
     assert np.asarray(got) == pytest.approx(np.asarray(own), abs=0.02)
 
 
-def test_both_sides_patch_the_same_wire_definition():
-    """The vehicle and the companion generate the plan-id dialect each from its own copy
-    of plan_ids.xml (they share no code); the copies must define the same wire."""
-    from pathlib import Path
+def test_the_patched_messages_keep_the_wire_of_pymavlinks_common():
+    """The vehicle builds, and the companion parses, the three messages with the plan ids
+    from the one dialect: each keeps its base message's id, CRC_EXTRA and fields in
+    order, the ids after them, so a frame of either is read by a plain ``common`` parser
+    and a plain frame by the dialect."""
+    from pymavlink.dialects.v20 import common
 
-    import bridge.mavlink_dialect as b
-    import sim.mavlink.dialect as s
+    from planner.mavlink_dialect import plan_ids_dialect
 
-    assert Path(b.PATCH_XML).read_bytes() == Path(s.PATCH_XML).read_bytes()
-    current = b.plan_ids_dialect().MAVLink_mission_current_message
-    assert current.fieldnames[-3:] == ["mission_id", "fence_id", "rally_points_id"]
-    assert current.crc_extra == s.plan_ids_dialect().MAVLink_mission_current_message.crc_extra
+    d = plan_ids_dialect()
+    for name, ids in [("mission_current", ["mission_id", "fence_id", "rally_points_id"]),
+                      ("mission_count", ["opaque_id"]), ("mission_ack", ["opaque_id"])]:
+        new, base = (getattr(mod, f"MAVLink_{name}_message") for mod in (d, common))
+        assert (new.id, new.crc_extra) == (base.id, base.crc_extra), name
+        assert new.fieldnames[:len(base.fieldnames)] == base.fieldnames, name
+        assert new.fieldnames[len(base.fieldnames):][-len(ids):] == ids, name
+    # a frame of the vehicle's, read by a plain parser; a plain one, by the dialect
+    frame = d.MAVLink_mission_current_message(3, 5, 2, 1, 7, 8, 9).pack(
+        d.MAVLink(None, srcSystem=1, srcComponent=1))
+    (plain,) = common.MAVLink(None).parse_buffer(frame)
+    assert (plain.get_type(), plain.seq, plain.total) == ("MISSION_CURRENT", 3, 5)
+    old = common.MAVLink_mission_current_message(4, 6, 2, 1).pack(
+        common.MAVLink(None, srcSystem=1, srcComponent=1))
+    (ours,) = d.MAVLink(None).parse_buffer(old)
+    assert (ours.seq, ours.mission_id, ours.fence_id, ours.rally_points_id) == (4, 0, 0, 0)
 
 
 def test_mission_mode_is_timed_from_the_vehicles_own_reports(tmp_path):

@@ -2,8 +2,8 @@
 their items turned into configurations around home, DO_CHANGE_SPEED caps, the fence
 check of a whole plan, and every malformed file refused with one line naming the place.
 
-Positions are checked against the simulator's own projection (``sim.mavlink.geo.Home``,
-the vehicle's side), not against the planner's.
+Positions are checked with ``planner.geodetic.Home``, the projection the vehicle maps
+with (itself checked against great-circle formulas in ``tests/test_geo.py``).
 """
 
 from __future__ import annotations
@@ -18,11 +18,11 @@ import pytest
 
 from planner import MissionError, load_mission, plan_mission
 from planner.fence import Fence, FenceCircle, FencePolygon, check_plan
+from planner.geodetic import Home
 from planner.limits import SMALL_QUADROTOR
 from planner.mission_items import MissionItem, waypoint_mission
 from planner.missions import MISSIONS_DIR
 from planner.qgc_files import parse_qgc_plan, parse_wpl, read_waypoint_file
-from sim.mavlink.geo import Home
 
 HOME = Home()
 SURVEY = MISSIONS_DIR / "survey_10wp.plan"

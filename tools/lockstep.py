@@ -28,8 +28,8 @@ from collections.abc import Iterable
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from bridge.mavlink_dialect import plan_ids_dialect
-from sim.mavlink.geo import Home
+from planner.geodetic import Home
+from planner.mavlink_dialect import plan_ids_dialect
 from sim.mavlink.memory_link import MemoryLink
 from sim.mavlink.server import COMPONENT_ID, MAX_BATCH_S, SYSTEM_ID, ServerConfig, VehicleServer
 from sim.simulation import SimConfig, Simulation

@@ -50,7 +50,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as m
 
-from sim.mavlink.dialect import plan_ids_dialect
+from planner.mavlink_dialect import plan_ids_dialect
 from tools.px4_sitl import Px4SitlError, find_px4_sitl, start_px4
 
 PX4_COMMIT = "02e73e3b6f4826a376d0805ee12e30b7538ada99"
@@ -181,6 +181,8 @@ class Companion:
             buf = msg.get_msgbuf()
             if src == (0, 0) and len(buf) > 6 and buf[0] == 0xFD:
                 src = (buf[5], buf[6])
+        elif msg.get_msgId() not in m.mavlink_map:   # EVENT ...: named as if unknown
+            msg.px4_name = UNKNOWN_NAMES.get(msg.get_msgId(), msg.get_type())
         elif msg.get_type() == "COMMAND_LONG":
             self.commands_to_us[f"{msg.command} -> {msg.target_system}/"
                                 f"{msg.target_component}"] += 1
@@ -339,8 +341,8 @@ def classify_stamp(samples: list[tuple[float, float, float]]) -> dict:
 
 def _kind(msg) -> str:
     kind = msg.get_type()
-    if kind.startswith("UNKNOWN_"):
-        return getattr(msg, "px4_name", kind)
+    if hasattr(msg, "px4_name"):
+        return msg.px4_name
     if kind == "TIMESYNC":
         return "TIMESYNC (request)" if msg.tc1 == 0 else "TIMESYNC (answer)"
     return kind

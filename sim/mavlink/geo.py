@@ -1,57 +1,6 @@
-"""Local NED (m) to and from latitude, longitude and altitude, as PX4 maps them.
+"""The vehicle's home and map projection: ``planner.geodetic``'s ``Home``, under its
+``sim.mavlink`` name."""
 
-Around a home point (PX4 SITL's default: 47.397742 N, 8.545594 E, 488 m AMSL), PX4's
-``MapProjection`` (``lib/geo``): the azimuthal equidistant projection on a sphere of
-radius ``EARTH_RADIUS_M`` (PX4's ``CONSTANTS_RADIUS_OF_EARTH``), which keeps each point's
-distance and bearing from home exactly. With c the central angle from home and
-k = c / sin c:
+from planner.geodetic import EARTH_RADIUS_M, Home
 
-    north = k · (cos φ0 sin φ − sin φ0 cos φ cos Δλ) · R,   east = k · cos φ sin Δλ · R
-
-and back, with c = √(n² + e²) / R:
-
-    φ = asin(cos c sin φ0 + n sin c cos φ0 / (R c)),
-    λ = λ0 + atan2(e sin c, R c cos φ0 cos c − n sin φ0 sin c).
-"""
-
-from __future__ import annotations
-
-import math
-from dataclasses import dataclass
-
-EARTH_RADIUS_M = 6_371_000.0
-
-
-@dataclass(frozen=True)
-class Home:
-    """Home: origin of the local frame. Degrees and metres AMSL."""
-
-    lat_deg: float = 47.397742
-    lon_deg: float = 8.545594
-    alt_m: float = 488.0
-
-    def to_global(self, n: float, e: float, d: float) -> tuple[float, float, float]:
-        """(lat_deg, lon_deg, alt_m AMSL) of a local NED point."""
-        lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
-        x, y = n / EARTH_RADIUS_M, e / EARTH_RADIUS_M
-        c = math.hypot(x, y)
-        if c < 1e-15:
-            return self.lat_deg, self.lon_deg, self.alt_m - d
-        sin_c, cos_c = math.sin(c), math.cos(c)
-        sin_lat0, cos_lat0 = math.sin(lat0), math.cos(lat0)
-        lat = math.asin(cos_c * sin_lat0 + x * sin_c * cos_lat0 / c)
-        lon = lon0 + math.atan2(y * sin_c, c * cos_lat0 * cos_c - x * sin_lat0 * sin_c)
-        return math.degrees(lat), math.degrees(lon), self.alt_m - d
-
-    def to_local(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
-        """Local NED (m) of a global point; the inverse of ``to_global``."""
-        lat, lat0 = math.radians(lat_deg), math.radians(self.lat_deg)
-        d_lon = math.radians(lon_deg - self.lon_deg)
-        sin_lat, cos_lat, sin_lat0, cos_lat0 = (math.sin(lat), math.cos(lat), math.sin(lat0),
-                                                math.cos(lat0))
-        cos_d_lon = math.cos(d_lon)
-        c = math.acos(max(-1.0, min(1.0, sin_lat0 * sin_lat + cos_lat0 * cos_lat * cos_d_lon)))
-        k = c / math.sin(c) if c > 1e-15 else 1.0
-        n = k * (cos_lat0 * sin_lat - sin_lat0 * cos_lat * cos_d_lon) * EARTH_RADIUS_M
-        e = k * cos_lat * math.sin(d_lon) * EARTH_RADIUS_M
-        return n, e, self.alt_m - alt_m
+__all__ = ["EARTH_RADIUS_M", "Home"]

@@ -43,7 +43,7 @@ from collections.abc import Sequence
 
 from pymavlink.dialects.v20 import common as m
 
-from sim.mavlink.geo import Home
+from planner.geodetic import Home
 from sim.mission_items import FenceAreas, FenceCircle, FencePolygon, NavItem, NavKind
 from sim.records import record
 

@@ -44,7 +44,7 @@ MISSION_CLEAR_ALL clears one type (MAV_MISSION_TYPE_ALL, 255: all three);
 MISSION_SET_CURRENT goes to ``Vehicle.set_mission_current`` and is answered by a
 MISSION_CURRENT on every link (a STATUSTEXT if refused). MISSION_CURRENT (``seq``,
 ``total``, ``mission_state`` and MAVLink 2's ``mission_id``, ``fence_id``,
-``rally_points_id``, built with the generated dialect of ``sim/mavlink/dialect.py``) is a
+``rally_points_id``, built with the generated dialect of ``planner/mavlink_dialect.py``) is a
 1 Hz telemetry stream on every link (``telemetry.STREAMS``); MISSION_ITEM_REACHED goes to
 every link once for each seq the navigator appends to ``Vehicle.reached``.
 """
@@ -55,8 +55,8 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as m
 
+from planner.mavlink_dialect import plan_ids_dialect
 from sim.mavlink import mission_convert as conv
-from sim.mavlink.dialect import plan_ids_dialect
 from sim.mavlink.link import MavlinkLink
 from sim.mavlink.mission_convert import FENCE, MISSION, RALLY, ItemError, WireItem
 from sim.mission_items import FenceAreas, NavItem

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from sim.mavlink.geo import Home
+from planner.geodetic import Home
 from sim.setpoint import Setpoint
 
 X, Y, Z, VX, VY, VZ, AX, AY, AZ, FORCE, YAW, YAW_RATE = (1 << i for i in range(12))

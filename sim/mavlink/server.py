@@ -25,9 +25,9 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as m
 
+from planner.geodetic import Home
 from sim.mavlink import telemetry
 from sim.mavlink.commands import Command, handle_command
-from sim.mavlink.geo import Home
 from sim.mavlink.link import DROP_KINDS, DropCounters, MavlinkLink, UdpLink
 from sim.mavlink.mission_protocol import MESSAGE_IDS as MISSION_MESSAGE_IDS
 from sim.mavlink.mission_protocol import MissionProtocol

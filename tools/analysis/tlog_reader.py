@@ -4,7 +4,8 @@ log reader, into the channels of our MCAP logs, so the rest of the analysis read
 A tlog is records of an 8-byte big-endian timestamp (µs, the recorder's wall clock)
 followed by one MAVLink frame. pymavlink's ``mavlogfile`` reads it (``robust_parsing``:
 a damaged frame comes back as ``BAD_DATA`` and parsing resyncs on the next one), with
-the plan-id dialect the bridge parses with (``bridge.mavlink_dialect``).
+the dialect the bridge parses with (``planner.mavlink_dialect``: pymavlink's common with
+the plan ids and PX4's events).
 
 Channels, as the bridge writes them (``bridge.flight_log``):
 
@@ -31,9 +32,9 @@ from pathlib import Path
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as m
 
-from bridge.mavlink_dialect import plan_ids_dialect
 from bridge.schemas import mavlink_json
 from bridge.stamps import clock_stamp_s, sample_stamp_s
+from planner.mavlink_dialect import plan_ids_dialect
 from tools.analysis.log_format import LogFileError
 from tools.analysis.log_reader import RecoveredLog, Topic
 
@@ -46,7 +47,7 @@ def read_tlog(path: str | Path) -> RecoveredLog:
         conn = mavutil.mavlogfile(str(path), robust_parsing=True)
     except OSError as exc:
         raise LogFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    # Parse with the bridge's dialect; no switching of pymavlink's global dialect on the
+    # Parse with the one dialect; no switching of pymavlink's global dialect on the
     # first byte (the v2 module reads MAVLink 1 frames too).
     conn.mav = plan_ids_dialect().MAVLink(conn)
     conn.mav.robust_parsing = True

@@ -1,31 +1,31 @@
-"""The MAVLink dialect with the mission protocol's plan ids, made by pymavlink's own mavgen
-(the companion's copy: the vehicle has the same in ``sim/mavlink/dialect.py``; the two
-share no code, as the rest of ``sim`` and ``bridge``, and meet on the wire, where a test
-checks that both patch files are the same).
+"""The one MAVLink dialect of the vehicle (``sim``) and the companion (``bridge``):
+pymavlink's ``common`` with the messages of ``mavlink_dialect.xml``, made by pymavlink's
+own mavgen and imported as a module (``plan_ids_dialect``).
 
-pymavlink 2.4.50's generated ``common`` predates MAVLink 2's plan-id extension fields:
-``MISSION_CURRENT.mission_id / fence_id / rally_points_id`` and ``opaque_id`` in
-``MISSION_COUNT`` and ``MISSION_ACK`` (https://mavlink.io/en/services/mission.html,
-"Detecting Mission/Plan Changes"). Rather than packing those bytes by hand, this module
-gives mavgen what it needs to generate them: pymavlink's own ``common.xml`` (the one its
-shipped ``common.py`` was generated from) with the messages of ``plan_ids.xml`` put in
-place of those of the same name, and imports the result.
+pymavlink 2.4.50's generated ``common`` predates MAVLink 2's plan-id extension fields
+(``MISSION_CURRENT.mission_id / fence_id / rally_points_id`` and ``opaque_id`` in
+``MISSION_COUNT`` and ``MISSION_ACK``, https://mavlink.io/en/services/mission.html,
+"Detecting Mission/Plan Changes") and has no events or component-metadata messages
+(``EVENT``, ``COMPONENT_METADATA``, ..., https://mavlink.io/en/services/events.html).
+Rather than packing those bytes by hand, this module gives mavgen pymavlink's own
+``common.xml`` (the one its shipped ``common.py`` was generated from) with each message
+of ``mavlink_dialect.xml`` put in place of its namesake, or added when it has none.
 
 The dialect is a superset of pymavlink's ``common``: every other message, enum and
-constant is generated from the same XML, and the three messages keep their base fields,
-order and CRC_EXTRA (``patched_common_xml`` refuses anything else), so their frames
-interoperate with any parser; an older one just ignores the extension bytes. The rest of
-``bridge`` keeps using ``pymavlink.dialects.v20.common`` for what it builds; its transports parse
-with this one, so that MISSION_CURRENT arrives with its ids.
+constant is generated from the same XML, and the three patched messages keep their base
+fields, order and CRC_EXTRA (``patched_common_xml`` refuses anything else), so their
+frames interoperate with any parser; an older one just ignores the extension bytes.
+Code that builds other messages keeps using ``pymavlink.dialects.v20.common``; the
+messages with the ids are built, and the companion's links parsed, with this one.
 
-Generated once per set of inputs (the XML files, ``plan_ids.xml``, pymavlink's version and
-``GENERATOR_VERSION``), into a per-user cache directory keyed by a hash of those inputs:
-``$MINTIME_CACHE_DIR``, else ``$XDG_CACHE_HOME/mintime/mavlink``, else
-``~/.cache/mintime/mavlink`` (the system temporary directory if none is writable). The
-module and its byte code (a hash-checked ``.pyc``, so that it is valid whoever wrote it)
-are written to a temporary directory beside it and renamed into place, so processes that
-generate it at the same time (Dask workers) never see half a file. Generating takes
-~0.5 s; importing a cached one ~0.1 s.
+Generated once per set of inputs (pymavlink's XML files, ``mavlink_dialect.xml``,
+pymavlink's version and ``GENERATOR_VERSION``), into a per-user cache directory keyed by
+a hash of those inputs: ``$MINTIME_CACHE_DIR``, else ``$XDG_CACHE_HOME/mintime/mavlink``,
+else ``~/.cache/mintime/mavlink`` (the system temporary directory if none is writable):
+mavgen runs once, later processes only import. The module and its byte code (a
+hash-checked ``.pyc``, so that it is valid whoever wrote it) are written to a temporary
+directory beside it and renamed into place, so processes that generate it at the same
+time (Dask workers) never see half a file.
 """
 
 from __future__ import annotations
@@ -46,18 +46,16 @@ from types import ModuleType
 
 import pymavlink
 
-#: what ``plan_ids_dialect`` patches pymavlink's common.xml with
-PATCH_XML = Path(__file__).with_name("plan_ids.xml")
-#: what it adds to it: the events and component-metadata messages (the companion's side
-#: only: it reads PX4's EVENTs, ``bridge.px4_events``; the vehicle sends none)
-ADDED_XML = Path(__file__).with_name("px4_events.xml")
+#: what ``plan_ids_dialect`` patches pymavlink's common.xml with: messages that replace
+#: their namesakes (extension fields added) and messages added to it
+PATCH_XML = Path(__file__).with_name("mavlink_dialect.xml")
 #: part of the cache key: bump it when the way the dialect is made changes
-GENERATOR_VERSION = 2
+GENERATOR_VERSION = 3
 DIALECT_NAME = "mintime_common"
 
 
 class DialectError(RuntimeError):
-    """The plan-id dialect could not be made (a bad patch, mavgen failed, no cache)."""
+    """The dialect could not be made (a bad patch, mavgen failed, no writable cache)."""
 
 
 def base_xml_dir() -> Path:
@@ -70,51 +68,66 @@ def _fields(message: ET.Element) -> list[tuple[str, str | None, str | None]]:
             if el.tag in ("field", "extensions")]
 
 
-def patched_common_xml(base_dir: Path, patch_xml: Path, added_xml: Path | None = None) -> bytes:
-    """``base_dir/common.xml`` with each message of ``patch_xml`` in place of its namesake,
-    the messages of ``added_xml`` added, and its ``<include>`` made absolute (so that
-    mavgen finds ``standard.xml`` from anywhere). DialectError if a patched message does
-    not extend its base message with extension fields only (the condition for an
-    unchanged CRC_EXTRA and wire layout), or an added one has the name or id of one there."""
+def _included_ids(root: ET.Element, where: Path, seen: set[Path]) -> set[str]:
+    """The message ids of the files ``root`` (a file in ``where``) includes, and of theirs."""
+    ids: set[str] = set()
+    for inc in root.iter("include"):
+        path = (where / (inc.text or "").strip()).resolve()
+        if path in seen:
+            continue
+        seen.add(path)
+        included = ET.parse(path).getroot()
+        ids |= {msg.get("id") for msg in included.iter("message")}
+        ids |= _included_ids(included, path.parent, seen)
+    return ids
+
+
+def patched_common_xml(base_dir: Path, patch_xml: Path) -> bytes:
+    """``base_dir/common.xml`` with each message of ``patch_xml`` in place of its namesake
+    (or added, when common.xml has none of that name), and its ``<include>`` made absolute
+    (so that mavgen finds ``standard.xml`` from anywhere). DialectError if a replacement
+    does not extend its base message with extension fields only (the condition for an
+    unchanged CRC_EXTRA and wire layout), or an addition has the id of a message there or
+    in what it includes."""
     try:
         tree = ET.parse(base_dir / "common.xml")
         patch = ET.parse(patch_xml).getroot()
-        extra = ET.parse(added_xml).getroot() if added_xml is not None else None
+        root = tree.getroot()
+        ids = _included_ids(root, base_dir, set())
+        for inc in root.iter("include"):
+            inc.text = str((base_dir / (inc.text or "").strip()).resolve())
     except (OSError, ET.ParseError) as exc:
         raise DialectError(f"cannot read the dialect's XML: {exc}") from exc
-    root = tree.getroot()
-    for inc in root.iter("include"):
-        inc.text = str((base_dir / (inc.text or "").strip()).resolve())
     messages = root.find("messages")
     by_name = {msg.get("name"): (i, msg) for i, msg in enumerate(messages)}
+    ids |= {msg.get("id") for msg in messages}
+    extensions = ("extensions", None, None)
     for new in patch.iter("message"):
         name = new.get("name")
         if name not in by_name:
-            raise DialectError(f"{patch_xml.name}: {name} is not a message of common.xml")
+            if new.get("id") in ids:
+                raise DialectError(f"{patch_xml.name}: {name} has the id {new.get('id')} "
+                                   "of a message of common.xml or its includes")
+            messages.append(new)
+            ids.add(new.get("id"))
+            continue
         i, old = by_name[name]
         old_f, new_f = _fields(old), _fields(new)
         added = new_f[len(old_f):]
-        extensions = ("extensions", None, None)
         if new.get("id") != old.get("id") or new_f[:len(old_f)] != old_f or (
                 added and extensions not in old_f and added[0] != extensions):
             raise DialectError(f"{patch_xml.name}: {name} must keep the base message's id and "
                                "fields and add extension fields only")
         messages[i] = new
-    ids = {msg.get("id") for msg in messages}
-    for new in [] if extra is None else extra.iter("message"):
-        if new.get("name") in by_name or new.get("id") in ids:
-            raise DialectError(f"{added_xml.name}: {new.get('name')} (id {new.get('id')}) "
-                               "is in common.xml already")
-        messages.append(new)
     return ET.tostring(root, encoding="utf-8", xml_declaration=True)
 
 
-def _cache_key(base_dir: Path, *patches: Path) -> str:
+def _cache_key(base_dir: Path, patch_xml: Path) -> str:
     """A hash of every input, read as bytes: what a process that finds the dialect in
     the cache pays (not parsing common.xml, which only generating needs)."""
     h = hashlib.sha256()
     h.update(f"{GENERATOR_VERSION} {getattr(pymavlink, '__version__', '?')}\n".encode())
-    for path in (base_dir / "common.xml", *patches,
+    for path in (base_dir / "common.xml", patch_xml,
                  base_dir / "standard.xml", base_dir / "minimal.xml"):  # and its includes
         if path.exists():
             h.update(path.read_bytes())
@@ -163,7 +176,7 @@ def _generate(xml: bytes, out_dir: Path, final_py: Path) -> None:
 def generated_dialect_path() -> Path:
     """The generated dialect's ``.py`` in the cache, generated first if it is not there."""
     base_dir = base_xml_dir()
-    name = f"{DIALECT_NAME}_{_cache_key(base_dir, PATCH_XML, ADDED_XML)}.py"
+    name = f"{DIALECT_NAME}_{_cache_key(base_dir, PATCH_XML)}.py"
     xml = None
     errors = []
     for cache in cache_dirs():
@@ -178,7 +191,7 @@ def generated_dialect_path() -> Path:
             continue
         try:
             if xml is None:
-                xml = patched_common_xml(base_dir, PATCH_XML, ADDED_XML)
+                xml = patched_common_xml(base_dir, PATCH_XML)
             _generate(xml, tmp, final_py)
         except OSError as exc:
             errors.append(f"{cache}: {exc}")
@@ -194,8 +207,10 @@ def generated_dialect_path() -> Path:
 def plan_ids_dialect() -> ModuleType:
     """pymavlink's ``common`` with the plan-id extension fields (``MISSION_CURRENT``
     ``mission_id``/``fence_id``/``rally_points_id``, ``MISSION_COUNT``/``MISSION_ACK``
-    ``opaque_id``): a generated pymavlink dialect module, imported once per process.
-    DialectError if it cannot be made."""
+    ``opaque_id``) and the events and component-metadata messages (``EVENT``,
+    ``CURRENT_EVENT_SEQUENCE``, ``REQUEST_EVENT``, ``RESPONSE_EVENT_ERROR``,
+    ``COMPONENT_METADATA``): a generated pymavlink dialect module, imported once per
+    process. DialectError if it cannot be made."""
     path = generated_dialect_path()
     module_name = f"_{path.stem}"
     if module_name in sys.modules:

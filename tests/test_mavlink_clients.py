@@ -18,8 +18,6 @@ from sitl import read_until, start_vehicle, stop_client
 
 pytestmark = pytest.mark.alone  # flies a vehicle against the wall clock (tests/lanes.py)
 
-mavsdk = pytest.importorskip("mavsdk")
-
 
 async def _within(awaitable, timeout_s: float, what: str):
     try:
@@ -122,7 +120,7 @@ def _read_until(proc, needle: str, timeout_s: float, buf: list[str]) -> bool:
 
 @pytest.mark.slow
 def test_mavproxy_lists_parameters_and_arms():
-    pytest.importorskip("MAVProxy")
+    import MAVProxy  # noqa: F401 - a test dependency: missing, the test fails, not skips
     v = start_vehicle(speedup=2.0)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(

@@ -119,12 +119,14 @@ def add_monitor_arguments(parser: argparse.ArgumentParser) -> None:
     parser.epilog = f"exit status: {describe()}"
 
 
-def response_options(args: argparse.Namespace) -> dict:
-    """The ``FlyConfig`` fields of how the bridge meets the vehicle's response (the drag
+def response_options(args: argparse.Namespace):
+    """``FlyConfig.response``: how the bridge meets the vehicle's response (the drag
     feed-forward, the heading to start on, the outer tracking loop), shared by fly and
     demo; checked by ``monitor_limits``."""
-    return {"drag_ff": args.drag_ff, "max_heading_std_deg": args.max_heading_std,
-            "track_gains": args.track_gains}
+    from bridge.fly_config import ResponseConfig
+
+    return ResponseConfig(drag_ff=args.drag_ff, max_heading_std_deg=args.max_heading_std,
+                          track_gains=args.track_gains)
 
 
 def monitor_limits(args: argparse.Namespace):
@@ -256,7 +258,7 @@ def live_checks_line(live: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bridge.flight import FlyConfig
+    from bridge.fly_config import FlyConfig, ReplanConfig
     from bridge.session import fly_session
     from planner import PlannerError
 
@@ -299,8 +301,9 @@ def run(args: argparse.Namespace) -> int:
     config = FlyConfig(rate_hz=args.rate, relative=args.relative, land=not args.no_land,
                        on_interrupt=args.on_interrupt, progress=progress,
                        connect_timeout_wall_s=args.connect_timeout, limits=limits,
-                       startup_check=not args.no_startup_check, replan_hz=args.replan,
-                       **response_options(args))
+                       startup_check=not args.no_startup_check,
+                       replan=ReplanConfig(rate_hz=args.replan),
+                       response=response_options(args))
     if args.system_id is not None and not 1 <= args.system_id <= 255:
         print("mintime fly: error: --system-id must be in 1..255", file=sys.stderr)
         return 2

@@ -26,16 +26,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from pymavlink.dialects.v20 import common as m
 
 from bridge.exit_codes import ExitCode
-from bridge.flight_monitor import FlightMonitor, MonitorLimits
+from bridge.flight_monitor import FlightMonitor
+from bridge.fly_config import FlyConfig
 from bridge.link_errors import LinkError
 from bridge.px4_modes import HOLD, OFFBOARD, set_mode_params
 from bridge.replanning import REPLAN_SCHEMA, VERSION_SCHEMA, InFlightReplanner
@@ -129,70 +129,6 @@ def at_rest(sample):
 
 
 @dataclass
-class FlyConfig:
-    """How to fly. Times are vehicle seconds unless they say wall."""
-
-    rate_hz: float = 50.0
-    pre_stream_s: float = 1.0
-    start_tolerance_m: float = 0.25
-    settle_s: float = 2.0
-    climb_timeout_s: float = 120.0
-    hold_s: float = 2.0
-    land: bool = True
-    land_timeout_s: float = 120.0
-    heartbeat_timeout_wall_s: float = 3.0
-    connect_timeout_wall_s: float = 20.0
-    ready_timeout_wall_s: float = 60.0
-    max_start_offset_m: float = 1.0
-    #: wall seconds the pre-arm stream lasts at least: the start-up check's window
-    startup_window_wall_s: float = 1.0
-    #: refuse to fly when the start-up window shows this machine cannot hold the pace
-    startup_check: bool = True
-    #: the share of one core the bridge may be busy at the start-up check (above it the
-    #: check refuses), and of its loop the vehicle at the speed-up the check names
-    startup_load_max: float = 0.75
-    limits: MonitorLimits = field(default_factory=MonitorLimits)
-    relative: bool = False
-    #: end with RTL instead of LAND (a vehicle mission that ends in NAV_RETURN_TO_LAUNCH)
-    return_to_launch: bool = False
-    #: the vehicle's MISSION_CURRENT.mission_id the plan was made from: a change while
-    #: flying (another client uploaded a mission) ends the flight in HOLD
-    mission_id: int | None = None
-    on_interrupt: str = "hold"
-    #: replan the rest of the mission in flight this often (vehicle Hz; None: never),
-    #: dropping a replan later than ``replan_deadline_periods`` periods
-    replan_hz: float | None = None
-    replan_deadline_periods: float = 2.0
-    #: in lockstep: the vehicle time each replan is charged instead of its measured wall
-    #: time, for exactly repeatable flights (None: the measured time)
-    replan_latency_s: float | None = None
-    #: with replanning, a pause (HOLD while the plan is flown) may last this long (vehicle
-    #: s) before the flight is ended as having left OFFBOARD
-    pause_timeout_s: float = 600.0
-    #: with replanning and a vehicle mission: makes the plan again on the vehicle's new
-    #: mission, from where it is (``bridge.session``; a ``PreparedPlan``, or
-    #: ``MissionRefused``); a mission changed in flight is then flown, not an exit 8
-    reprepare: Callable[[], object] | None = None
-    progress: Callable[[str], None] | None = None
-    #: set (by a SIGINT handler) to stop the flight at the next loop turn, cleanly
-    interrupt: threading.Event | None = None
-    #: the drag feed-forward (``bridge.vehicle_response``): "auto" identifies the
-    #: vehicle's drag in a manoeuvre before the plan and adds it to the acceleration
-    #: setpoints, "off" (for now the default) identifies it from the plan's motion and
-    #: logs it only, a number (1/s) adds that drag from the start
-    drag_ff: str = "off"
-    #: start the plan only once the vehicle's own heading uncertainty (ODOMETRY's yaw
-    #: variance) is at most this (degrees, 1 sigma; 0: do not wait), flying the
-    #: out-and-back manoeuvre up to ``heading_manoeuvres`` times for it
-    #: (``Flight.settle_heading``); a vehicle that does not report it is not waited for
-    max_heading_std_deg: float = 3.0
-    heading_manoeuvres: int = 6
-    #: the companion's outer tracking loop on the plan (``bridge.tracking_loop``):
-    #: "KP,KV" (1/s², 1/s), "off", or None for its default gains
-    track_gains: str | None = None
-
-
-@dataclass
 class FlightStats:
     """What the bridge itself counts of a flight (s). The flight's figures (tracking,
     estimation, limits, link) are not computed here: the log carries everything they
@@ -241,8 +177,8 @@ class Flight:
         self.replanner: InFlightReplanner | None = None
         self._pause_measure = False   # no live tracking check while paused
         #: how the vehicle answers the stream, and the feed-forward that carries it
-        self.response = drag_compensation(self.cfg.drag_ff)
-        self.tracking = tracking_loop(self.cfg.track_gains)
+        self.response = drag_compensation(self.cfg.response.drag_ff)
+        self.tracking = tracking_loop(self.cfg.response.track_gains)
 
     # -- reporting ----------------------------------------------------------------------
 
@@ -433,7 +369,7 @@ class Flight:
                 f"{pos[1]:.2f} m ({math.hypot(*off):.2f} m away, more than "
                 f"{cfg.max_start_offset_m:g} m); move it or fly with --relative",
                 ExitCode.REFUSED)
-        if cfg.replan_hz:
+        if cfg.replan.rate_hz:
             self._setup_replanning()
 
     def _setup_replanning(self) -> None:
@@ -442,9 +378,9 @@ class Flight:
         link, cfg = self.link, self.cfg
         try:
             self.replanner = InFlightReplanner(
-                self.traj, cfg.replan_hz, synchronous=not link.transport.paced,
-                deadline_periods=cfg.replan_deadline_periods, offset_ne=self.offset_ne,
-                record=self._record, fixed_latency_s=cfg.replan_latency_s,
+                self.traj, cfg.replan.rate_hz, synchronous=not link.transport.paced,
+                deadline_periods=cfg.replan.deadline_periods, offset_ne=self.offset_ne,
+                record=self._record, fixed_latency_s=cfg.replan.latency_s,
                 say=lambda text, level: self.event(text, level))
         except (ReplanError, ValueError) as exc:
             raise FlightError(f"--replan: {exc}", ExitCode.REFUSED) from None
@@ -754,7 +690,7 @@ class Flight:
                 self._check_offboard()   # raises: another mode took the vehicle
             return mode == OFFBOARD
 
-        self._stream_hold(hold_pose, back, cfg.pause_timeout_s,
+        self._stream_hold(hold_pose, back, cfg.replan.pause_timeout_s,
                           "the vehicle to be switched back to OFFBOARD", watch_offboard=False)
         self.phase = "replanning after the pause"
         pose = hold_pose()
@@ -789,7 +725,7 @@ class Flight:
                           math.hypot(*st.vel_ned_m_s) < 0.25, 30.0 / max(link.clock.rate,
                                                                           1e-3) + 5.0,
                           "the vehicle to stop in HOLD")
-            prepared = cfg.reprepare()
+            prepared = cfg.replan.reprepare()
         except MissionRefused as exc:
             raise FlightError(f"{reason}; the new mission cannot be flown from here: {exc};"
                               " the vehicle holds", ExitCode.MISSION_CHANGED) from None
@@ -954,16 +890,16 @@ class Flight:
         HOLD before the plan (exit 3, degraded). A vehicle that does not report the
         figure is not held back."""
         link, cfg = self.link, self.cfg
-        limit = math.radians(cfg.max_heading_std_deg)
+        limit = math.radians(cfg.response.max_heading_std_deg)
         std = link.state.heading_std_rad
         if limit <= 0.0 or std is None or std <= limit:
             return
         self.phase = "settling the vehicle's heading"
         t0 = link.clock.now()
-        for k in range(cfg.heading_manoeuvres):
+        for k in range(cfg.response.heading_manoeuvres):
             self._out_and_back(self._manoeuvre_speed(),
                                f"the vehicle's heading is known to +-{math.degrees(std):.1f} "
-                               f"deg (the plan waits for +-{cfg.max_heading_std_deg:g})")
+                               f"deg (the plan waits for +-{cfg.response.max_heading_std_deg:g})")
             if self.response.mode == "auto":
                 self._take_drag_fit()   # more samples: identified now, before the plan
             self.climb_to_start()
@@ -974,8 +910,8 @@ class Flight:
                            f"({link.clock.now() - t0:.1f} s)")
                 return
         raise _Degraded(f"the vehicle's heading is still known to only "
-                        f"+-{math.degrees(std):.1f} deg after {cfg.heading_manoeuvres} "
-                        f"manoeuvres (the plan waits for +-{cfg.max_heading_std_deg:g}): "
+                        f"+-{math.degrees(std):.1f} deg after {cfg.response.heading_manoeuvres} "
+                        f"manoeuvres (the plan waits for +-{cfg.response.max_heading_std_deg:g}): "
                         f"check its compass, or fly with --max-heading-std 0")
 
     def _measure(self, msg, _wall) -> None:
@@ -1063,7 +999,7 @@ class Flight:
                     self.fly_plan()
                     break
                 except _MissionChanged as exc:
-                    if self.replanner is None or self.cfg.reprepare is None:
+                    if self.replanner is None or self.cfg.replan.reprepare is None:
                         raise
                     self._switch_mission(str(exc))   # HOLD, plan the new one, OFFBOARD
             self.hold_and_land()

@@ -19,8 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from bridge.exit_codes import ExitCode
-from bridge.flight import Flight, FlightError, FlightStats, FlyConfig
+from bridge.flight import Flight, FlightError, FlightStats
 from bridge.flight_log import FlightLog
+from bridge.fly_config import FlyConfig
 from bridge.link_errors import LinkError
 from bridge.schemas import foxglove_time, pose
 from bridge.transport import Transport
@@ -195,8 +196,8 @@ def fly_session(trajectory, url: str, log_path: str | Path, config: FlyConfig,
                 return prepared
             trajectory = prepared.trajectory
             stats.planned_s = trajectory.duration_s
-            if config.replan_hz:
-                config.reprepare = lambda: _reprepare(link, log, config, prepare)
+            if config.replan.rate_hz:
+                config.replan.reprepare = lambda: _reprepare(link, log, config, prepare)
         flight = Flight(link, trajectory, config)
         stats = flight.stats
 

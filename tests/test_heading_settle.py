@@ -12,7 +12,7 @@ from __future__ import annotations
 import pytest
 
 from bridge.exit_codes import ExitCode
-from bridge.flight import FlyConfig
+from bridge.fly_config import FlyConfig, ResponseConfig
 from planner import load_mission, plan_mission
 from tools.analysis.summary import analyze
 from tools.lockstep import LockstepVehicle, fly_lockstep
@@ -34,7 +34,7 @@ def test_the_plan_waits_for_the_heading_and_manoeuvres_until_it_settles(tmp_path
     has it, and the plan is then flown as well as without them; by default (3 degrees)
     our vehicle is not held back at all."""
     flights = {}
-    for name, config in (("settle", FlyConfig(max_heading_std_deg=0.5)),
+    for name, config in (("settle", FlyConfig(response=ResponseConfig(max_heading_std_deg=0.5))),
                          ("default", FlyConfig())):
         log = tmp_path / f"{name}.mcap"
         result = fly_lockstep(fast_2d, log, LockstepVehicle(profile="gnss", seed=3), config,
@@ -56,7 +56,8 @@ def test_the_plan_waits_for_the_heading_and_manoeuvres_until_it_settles(tmp_path
 def test_a_heading_that_never_settles_ends_in_hold_before_the_plan(tmp_path, fast_2d):
     log = tmp_path / "unsettled.mcap"
     result = fly_lockstep(fast_2d, log, LockstepVehicle(profile="gnss", seed=3),
-                          FlyConfig(max_heading_std_deg=0.001, heading_manoeuvres=2),
+                          FlyConfig(response=ResponseConfig(max_heading_std_deg=0.001,
+                                                            heading_manoeuvres=2)),
                           mission_name="fast_2d")
     assert result.code == ExitCode.DEGRADED, result.message
     assert "heading is still known to only" in result.message

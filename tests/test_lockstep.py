@@ -15,7 +15,7 @@ import pytest
 from mcap.reader import make_reader
 
 from bridge.exit_codes import ExitCode
-from bridge.flight import FlyConfig
+from bridge.fly_config import FlyConfig
 from bridge.session import fly_session
 from tools.analysis.summary import analyze
 from tools.lockstep import EPOCH_US, LockstepTransport, LockstepVehicle, fly_lockstep

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from bridge.flight import FlyConfig
+from bridge.fly_config import FlyConfig, ResponseConfig
 from planner import load_mission, plan_mission
 from sim.airframe import airframe
 from tools.analysis.summary import analyze
@@ -31,7 +31,8 @@ def test_the_drag_feed_forward_on_the_px4_like_vehicle(tmp_path):
     for mode in ("off", "auto"):
         log = tmp_path / f"{mode}.mcap"
         flown = fly_lockstep(traj, log, LockstepVehicle(airframe="px4_sih", seed=3),
-                             FlyConfig(drag_ff=mode), mission_name="px4_short_2d")
+                             FlyConfig(response=ResponseConfig(drag_ff=mode)),
+                             mission_name="px4_short_2d")
         assert flown.code == 0, flown.message
         result[mode] = analyze(log).result
     off, auto = result["off"], result["auto"]

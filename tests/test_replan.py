@@ -269,7 +269,7 @@ def test_a_gusty_flight_replanned_at_10_hz_and_paused_by_the_pilot(fast, tmp_pat
     into the plan and back to OFFBOARD 6 s later (as a ground station does): the flight
     goes on from where the vehicle stopped, replanned, and reaches every configuration
     without landing in between; the setpoint stream is continuous across every splice."""
-    from bridge.flight import FlyConfig
+    from bridge.fly_config import FlyConfig, ReplanConfig
     from sim.modes import FlightMode
     from tools.analysis.log_reader import read_log
     from tools.analysis.summary import analyze
@@ -298,7 +298,7 @@ def test_a_gusty_flight_replanned_at_10_hz_and_paused_by_the_pilot(fast, tmp_pat
     mission, traj = fast
     log = tmp_path / "flight.mcap"
     vehicle = PilotPauses(seed=3, gust_std_m_s=0.5)
-    result = fly_lockstep(traj, log, vehicle, FlyConfig(replan_hz=10.0),
+    result = fly_lockstep(traj, log, vehicle, FlyConfig(replan=ReplanConfig(rate_hz=10.0)),
                           mission_name="fast_2d")
     assert vehicle.paused_at is not None and vehicle.resumed_at is not None
     assert result.message.startswith("flight complete"), result.message
@@ -466,7 +466,7 @@ def test_a_mission_changed_in_flight_is_flown_from_where_the_vehicle_is(tmp_path
     """--vehicle-mission --replan: the ground station uploads another mission 10 s into
     the flight; the bridge holds, downloads and plans the new one from there, and flies
     it to its end without landing in between."""
-    from bridge.flight import FlyConfig
+    from bridge.fly_config import FlyConfig, ReplanConfig
     from bridge.vehicle_mission import prepare_vehicle_plan
     from planner.limits import SMALL_QUADROTOR
     from planner.missions import MISSIONS_DIR
@@ -481,7 +481,7 @@ def test_a_mission_changed_in_flight_is_flown_from_where_the_vehicle_is(tmp_path
     vehicle.gcs.wait_heartbeat(10.0)
     upload_file(vehicle.gcs, first, fence=False)
     log = tmp_path / "flight.mcap"
-    result = fly_lockstep(None, log, vehicle, FlyConfig(replan_hz=5.0),
+    result = fly_lockstep(None, log, vehicle, FlyConfig(replan=ReplanConfig(rate_hz=5.0)),
                           prepare=lambda link: prepare_vehicle_plan(link, SMALL_QUADROTOR))
     assert vehicle.changed_at is not None
     assert result.message.startswith("flight complete"), result.message
@@ -507,7 +507,7 @@ def test_a_mission_changed_in_flight_is_flown_from_where_the_vehicle_is(tmp_path
 @pytest.mark.slow
 def test_a_new_mission_that_cannot_be_flown_leaves_the_vehicle_holding(tmp_path):
     from bridge.exit_codes import ExitCode
-    from bridge.flight import FlyConfig
+    from bridge.fly_config import FlyConfig, ReplanConfig
     from bridge.vehicle_mission import prepare_vehicle_plan
     from planner.limits import SMALL_QUADROTOR
     from planner.missions import MISSIONS_DIR
@@ -522,7 +522,7 @@ def test_a_new_mission_that_cannot_be_flown_leaves_the_vehicle_holding(tmp_path)
     vehicle.gcs.wait_heartbeat(10.0)
     upload_file(vehicle.gcs, first, fence=False)
     log = tmp_path / "flight.mcap"
-    result = fly_lockstep(None, log, vehicle, FlyConfig(replan_hz=5.0),
+    result = fly_lockstep(None, log, vehicle, FlyConfig(replan=ReplanConfig(rate_hz=5.0)),
                           prepare=lambda link: prepare_vehicle_plan(link, SMALL_QUADROTOR))
     assert result.code == ExitCode.MISSION_CHANGED, result.message
     assert "cannot be flown from here" in result.message and "holds" in result.message
@@ -558,7 +558,7 @@ def test_a_replanned_lockstep_flight_repeats_exactly_with_a_fixed_latency(fast, 
     """With each replan charged a fixed latency (--replan-latency), nothing in the flight
     depends on this machine's speed: two runs give the same analysis to the last digit
     (a campaign's replanned flights can then be flown again exactly)."""
-    from bridge.flight import FlyConfig
+    from bridge.fly_config import FlyConfig, ReplanConfig
     from tools.analysis.summary import analyze
     from tools.lockstep import LockstepVehicle, fly_lockstep
 
@@ -567,7 +567,7 @@ def test_a_replanned_lockstep_flight_repeats_exactly_with_a_fixed_latency(fast, 
     for k in range(2):
         log = tmp_path / f"run{k}.mcap"
         result = fly_lockstep(traj, log, LockstepVehicle(seed=5, gust_std_m_s=0.5),
-                              FlyConfig(replan_hz=2.0, replan_latency_s=0.02),
+                              FlyConfig(replan=ReplanConfig(rate_hz=2.0, latency_s=0.02)),
                               mission_name="fast_2d")
         assert result.message.startswith("flight complete"), result.message
         r = analyze(log).result
@@ -585,7 +585,7 @@ def test_a_replanned_flight_on_gnss_takes_its_dead_band_from_the_vehicle(fast, t
     dead band is three of the sigmas the vehicle's ESTIMATOR_STATUS reports (a GNSS
     position is good to decimetres, and a plan that took that noise up would chase it),
     and the flight still reaches every configuration, replanned."""
-    from bridge.flight import FlyConfig
+    from bridge.fly_config import FlyConfig, ReplanConfig
     from tools.analysis.log_reader import read_log
     from tools.analysis.summary import analyze
     from tools.lockstep import LockstepVehicle, fly_lockstep
@@ -593,7 +593,7 @@ def test_a_replanned_flight_on_gnss_takes_its_dead_band_from_the_vehicle(fast, t
     _, traj = fast
     log = tmp_path / "gnss.mcap"
     result = fly_lockstep(traj, log, LockstepVehicle(profile="gnss", seed=2, gust_std_m_s=0.5),
-                          FlyConfig(replan_hz=10.0, replan_latency_s=0.02),
+                          FlyConfig(replan=ReplanConfig(rate_hz=10.0, latency_s=0.02)),
                           mission_name="fast_2d")
     assert result.message.startswith("flight complete"), result.message
     r = analyze(log).result

@@ -46,7 +46,7 @@ def test_bad_track_gains_are_refused(bad):
 def test_the_loop_tightens_a_lockstep_flight_and_is_logged(tmp_path):
     """fast_2d in lockstep on our vehicle, with the loop (the default) and without it:
     the truth closer to the plan with it, and the gains flown in /vehicle/response."""
-    from bridge.flight import FlyConfig
+    from bridge.fly_config import FlyConfig, ResponseConfig
     from planner import load_mission, plan_mission
     from tools.analysis.summary import analyze
     from tools.lockstep import LockstepVehicle, fly_lockstep
@@ -56,7 +56,8 @@ def test_the_loop_tightens_a_lockstep_flight_and_is_logged(tmp_path):
     for name, gains in (("on", None), ("off", "off")):
         log = tmp_path / f"{name}.mcap"
         result = fly_lockstep(traj, log, LockstepVehicle(seed=2),
-                              FlyConfig(track_gains=gains), mission_name="fast_2d")
+                              FlyConfig(response=ResponseConfig(track_gains=gains)),
+                              mission_name="fast_2d")
         assert result.message == "flight complete", result.message
         out[name] = analyze(log).result
     on, off = out["on"], out["off"]

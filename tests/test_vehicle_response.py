@@ -116,7 +116,7 @@ def test_a_lockstep_flight_identifies_the_drag_before_the_plan_and_flies_it(tmp_
     airframe's drag (its c/m), the plan is flown with it, the log says what was found,
     ``mintime analyze`` shows it, and the tracking stays that of our vehicle (<= 10 cm
     RMS on fast_2d). The default identifies from the plan's motion and adds nothing."""
-    from bridge.flight import FlyConfig
+    from bridge.fly_config import FlyConfig, ResponseConfig
     from planner import load_mission, plan_mission
     from sim.airframe import airframe
     from tools.analysis.summary import analyze
@@ -128,7 +128,8 @@ def test_a_lockstep_flight_identifies_the_drag_before_the_plan_and_flies_it(tmp_
     results = {}
     for mode in ("auto", "off"):
         log = tmp_path / f"{mode}.mcap"
-        result = fly_lockstep(traj, log, LockstepVehicle(), FlyConfig(drag_ff=mode),
+        result = fly_lockstep(traj, log, LockstepVehicle(),
+                              FlyConfig(response=ResponseConfig(drag_ff=mode)),
                               mission_name="fast_2d")
         assert result.message == "flight complete", result.message
         results[mode] = analyze(log).result
@@ -175,13 +176,13 @@ def test_a_plan_the_vehicle_cannot_fly_against_its_drag_is_refused_before_arming
     """The tilt a plan needs is that of its acceleration and of the drag at its speed:
     fast_2d (3 m/s) needs 20.6 deg on its own; with a drag of 3 /s given, 9 m/s2 more
     at cruise, far past our vehicle's tilt limit: refused before arming, saying why."""
-    from bridge.flight import FlyConfig
+    from bridge.fly_config import FlyConfig, ResponseConfig
     from planner import load_mission, plan_mission
     from tools.lockstep import LockstepVehicle, fly_lockstep
 
     traj = plan_mission(load_mission("fast_2d")).trajectory
     result = fly_lockstep(traj, tmp_path / "refused.mcap", LockstepVehicle(),
-                          FlyConfig(drag_ff="3"), mission_name="fast_2d")
+                          FlyConfig(response=ResponseConfig(drag_ff="3")), mission_name="fast_2d")
     assert result.code == ExitCode.REFUSED, result.message
     assert "with its drag of 3.00 /s" in result.message and "deg of tilt" in result.message
     assert result.phase == "pre-flight checks"

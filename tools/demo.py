@@ -215,7 +215,7 @@ def vehicle_arguments(args) -> list[str]:
 def _fly(args, traj, name, source, text, speedup: float, limits, progress):
     """One vehicle, one flight at ``speedup``: the SessionResult, or None when the
     vehicle did not start."""
-    from bridge.flight import FlyConfig
+    from bridge.fly_config import FlyConfig, ReplanConfig
     from bridge.session import fly_session
     from bridge.sitl_process import offboard_loss_timeout_s, start_sitl
 
@@ -231,8 +231,9 @@ def _fly(args, traj, name, source, text, speedup: float, limits, progress):
     try:
         progress(f"vehicle up ({vehicle.banner}); flying over {vehicle.url}")
         config = FlyConfig(rate_hz=args.rate, progress=progress, limits=limits,
-                           startup_check=not args.no_startup_check, replan_hz=args.replan,
-                           **response_options(args))
+                           startup_check=not args.no_startup_check,
+                           replan=ReplanConfig(rate_hz=args.replan),
+                           response=response_options(args))
         return fly_session(traj, vehicle.url, args.out / "flight.mcap", config, name, source,
                            text, extra_metadata={"seed": args.seed, "profile": args.profile,
                                                  "speedup": speedup,
@@ -245,7 +246,7 @@ def _fly(args, traj, name, source, text, speedup: float, limits, progress):
 def _fly_lockstep(args, traj, name, source, text, limits, progress):
     """The flight in lockstep (``tools.lockstep``): the SessionResult, or None when the
     vehicle could not be built (the reason is printed)."""
-    from bridge.flight import FlyConfig
+    from bridge.fly_config import FlyConfig, ReplanConfig
     from tools.lockstep import LockstepVehicle, fly_lockstep
 
     try:
@@ -259,6 +260,6 @@ def _fly_lockstep(args, traj, name, source, text, limits, progress):
     progress(f"flying in lockstep (profile {args.profile}, seed {args.seed}): the vehicle "
              "in this process, on its own clock")
     config = FlyConfig(rate_hz=args.rate, progress=progress, limits=limits,
-                       replan_hz=args.replan, replan_latency_s=args.replan_latency,
-                       **response_options(args))
+                       replan=ReplanConfig(rate_hz=args.replan, latency_s=args.replan_latency),
+                       response=response_options(args))
     return fly_lockstep(traj, args.out / "flight.mcap", vehicle, config, name, source, text)

@@ -34,7 +34,7 @@ def default_time_limit_s(planned_s: float) -> float:
 def fly_case(case, trajectory, mission_name: str, time_limit_s: float | None,
              keep_log: bool, replan_latency_s: float | None = None) -> dict:
     """The row of one flight (``FlightCase``), with ``log_bytes`` when kept."""
-    from bridge.flight import FlyConfig
+    from bridge.fly_config import FlyConfig, ReplanConfig, ResponseConfig
     from tools.analysis.summary import analyze
     from tools.lockstep import LockstepVehicle, VehicleTimeLimit, fly_lockstep
 
@@ -54,8 +54,9 @@ def fly_case(case, trajectory, mission_name: str, time_limit_s: float | None,
                                       gust_std_m_s=case.gust_std_m_s, time_limit_s=limit,
                                       airframe=case.airframe)
             hz = getattr(case, "replan_hz", 0.0) or None
-            config = FlyConfig(replan_hz=hz, drag_ff=case.drag_ff,
-                               replan_latency_s=replan_latency_s if hz else None)
+            config = FlyConfig(
+                replan=ReplanConfig(rate_hz=hz, latency_s=replan_latency_s if hz else None),
+                response=ResponseConfig(drag_ff=case.drag_ff))
             result = fly_lockstep(trajectory, log, vehicle, config, mission_name=mission_name,
                                   extra_metadata={"campaign_flight": case.flight_id},
                                   argv=["mintime", "campaign"])

@@ -27,21 +27,22 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from pymavlink.dialects.v20 import common as m
 
 from bridge.exit_codes import ExitCode
+from bridge.flight_errors import FlightDegraded, FlightError, MissionChanged
 from bridge.flight_monitor import FlightMonitor
 from bridge.fly_config import FlyConfig
 from bridge.link_errors import LinkError
+from bridge.offboard_entry import enter_offboard, pre_stream
 from bridge.px4_modes import HOLD, OFFBOARD, set_mode_params
 from bridge.replanning import REPLAN_SCHEMA, VERSION_SCHEMA, InFlightReplanner
-from bridge.setpoints import setpoint_message
+from bridge.setpoint_stream import SetpointStream, at_rest
 from bridge.tracking_loop import tracking_loop
-from bridge.vehicle_link import RESULT_NAMES, VehicleLink
+from bridge.vehicle_link import VehicleLink
 from bridge.vehicle_response import MIN_SPEED_M_S, RESPONSE_SCHEMA, drag_compensation
 from planner.replan import ReplanError
 from planner.splice import SplicedReference
@@ -61,32 +62,6 @@ EXECUTION_SCHEMA = {
 
 #: a plan may use at most this share of a vehicle limit (tilt, thrust) it is checked on
 LIMIT_MARGIN = 0.8
-#: vehicle seconds for the heartbeat (1 Hz) to show OFFBOARD once the mode was accepted:
-#: five heartbeats, all lost on a 20 % lossy link once in 3,000 flights (three, as it
-#: was, once in 125: seen in CI)
-MODE_CONFIRM_S = 5.0
-
-
-class FlightError(Exception):
-    """The flight could not go on; ``code`` is the process exit status to use."""
-
-    def __init__(self, message: str, code: int = ExitCode.FAILED) -> None:
-        super().__init__(message)
-        self.code = ExitCode(code)
-
-
-class _Degraded(Exception):
-    """The monitor's verdict inside the flight loop: end in HOLD (``Flight.run``)."""
-
-    code = ExitCode.DEGRADED
-
-
-class _MissionChanged(_Degraded):
-    """The vehicle's stored mission is no longer the one planned for: end in HOLD."""
-
-    code = ExitCode.MISSION_CHANGED
-
-
 #: the drag identification manoeuvre (``Flight.identify_drag``): its duration (vehicle s)
 #: and its top speed (m/s, or the plan's, if lower)
 MANOEUVRE_S = 4.0
@@ -118,14 +93,6 @@ def plan_samples(trajectory):
     its top speed are read from."""
     t = np.linspace(0.0, trajectory.duration_s, max(2, int(trajectory.duration_s * 10)))
     return trajectory.sample(t)
-
-
-def at_rest(sample):
-    """``sample``'s pose at rest: its position and yaw, zero velocity, acceleration and
-    yaw rate (what holding a pose streams)."""
-    zero = np.zeros(3)
-    return dataclasses.replace(sample, vel_m_s=zero, acc_m_s2=zero, yaw_rate_rad_s=0.0,
-                               pitch_rate_rad_s=0.0, speed_m_s=0.0, accel_m_s2=0.0)
 
 
 @dataclass
@@ -165,12 +132,11 @@ class Flight:
         #: what the start-up check measured (bridge load, vehicle load and clock rate)
         self.startup: dict = {}
         self._next_watch = -math.inf
-        self.offset_ne = (0.0, 0.0)
-        self.phase = "connecting"
+        #: every setpoint out, the flight's phase and the plan's offset (``offset_ne``)
+        self.stream = SetpointStream(link, self.cfg.rate_hz, self.monitor, self._watch_link,
+                                     self.event)
         self._t0_vehicle: float | None = None
         self._last_progress = 0.0
-        self._holding = None          # the setpoint streamed while a command is waited on
-        self._keepalive_next = -math.inf
         #: the reference streamed while the plan is flown: the plan, and every replan
         #: spliced into it (``planner.splice``); set when the plan starts
         self.reference: SplicedReference | None = None
@@ -179,6 +145,24 @@ class Flight:
         #: how the vehicle answers the stream, and the feed-forward that carries it
         self.response = drag_compensation(self.cfg.response.drag_ff)
         self.tracking = tracking_loop(self.cfg.response.track_gains)
+
+    @property
+    def phase(self) -> str:
+        """What the flight is doing ("pre-stream", "the plan", ...), for its messages."""
+        return self.stream.phase
+
+    @phase.setter
+    def phase(self, text: str) -> None:
+        self.stream.phase = text
+
+    @property
+    def offset_ne(self) -> tuple[float, float]:
+        """Plan position + offset = vehicle local NED (m)."""
+        return self.stream.offset_ne
+
+    @offset_ne.setter
+    def offset_ne(self, offset: tuple[float, float]) -> None:
+        self.stream.offset_ne = offset
 
     # -- reporting ----------------------------------------------------------------------
 
@@ -222,6 +206,15 @@ class Flight:
                               f"{self.link.heartbeat_age_s():.1f} s (during {self.phase})",
                               ExitCode.VEHICLE_LOST)
 
+    def _watch_link(self, offboard: bool) -> None:
+        """Every turn of a stream: what ends the flight (``_check_link``), the vehicle
+        out of OFFBOARD (``offboard``: ``SetpointStream.check_offboard``), the monitor's
+        verdict (``_watch``)."""
+        self._check_link()
+        if offboard:
+            self.stream.check_offboard()
+        self._watch()
+
     def _watch(self) -> None:
         """The monitor's timing sample and verdict, every 20 ms of the link's clock (wall
         time; vehicle time in lockstep) at most."""
@@ -242,22 +235,13 @@ class Flight:
                 self.event(pace, "warning")
         reason = mon.abort_reason(t)
         if reason:
-            raise _Degraded(reason)
+            raise FlightDegraded(reason)
         expected, now_id = self.cfg.mission_id, link.state.mission_id
         if expected is not None and now_id is not None and now_id != expected \
                 and self.phase not in ("hold", "landing", "hold (flight degraded)"):
-            raise _MissionChanged(f"the mission on the vehicle changed (mission_id "
+            raise MissionChanged(f"the mission on the vehicle changed (mission_id "
                                   f"{expected} -> {now_id}) during {self.phase}: the plan "
                                   "was made for the old one")
-
-    def _check_offboard(self) -> None:
-        st = self.link.state
-        if st.custom_mode != OFFBOARD:
-            texts = "; ".join(t for _, _, t in list(st.statustexts)[-3:])
-            raise FlightError(f"the vehicle left OFFBOARD (now {st.mode_name}) during "
-                              f"{self.phase}; setpoint stream stopped"
-                              + (f" (vehicle says: {texts})" if texts else ""),
-                              ExitCode.LEFT_OFFBOARD)
 
     def _vehicle_state(self) -> str:
         """What the vehicle last said of itself, for an error message."""
@@ -271,66 +255,11 @@ class Flight:
         return (f"vehicle: {st.mode_name}, {'armed' if st.armed else 'disarmed'}, {landed}"
                 f"{alt}" + (f"; it says: {texts}" if texts else ""))
 
-    def _keepalive(self) -> None:
-        """Between the reads of a command's wait: the stream of ``self._holding`` goes on."""
-        sample = self._holding
-        if sample is None or not self.link.clock.valid:
-            return
-        now = self.link.clock.now()
-        if now >= self._keepalive_next:
-            self._send(sample, now)
-            self._keepalive_next = now + 1.0 / self.cfg.rate_hz
-
-    def _command(self, what: str, command: int, *params: float, done=None) -> None:
-        """``command``, its ACK awaited with the stream kept alive; FlightError when it is
-        refused or never acknowledged. ``done()``: its effect in the vehicle's heartbeat,
-        which stands for a lost ACK (``VehicleLink.command``)."""
-        try:
-            result, reason = self.link.command(command, *params,
-                                               while_waiting=self._keepalive, done=done)
-        except LinkError as exc:
-            raise FlightError(f"{what}: {exc}", ExitCode.COMMAND_TIMEOUT) from None
-        if result != m.MAV_RESULT_ACCEPTED:
-            raise FlightError(f"{what} refused by the vehicle: {RESULT_NAMES.get(result, result)}"
-                              + (f" ({reason})" if reason else ""), ExitCode.REFUSED)
-        self.event(f"{what}: accepted" + (f" ({reason})" if reason else ""))
-
     # -- the sequence -------------------------------------------------------------------
 
     def _start_sample(self):
         """The start pose at rest: what the vehicle holds before the plan starts."""
         return at_rest(self.traj.sample(0.0))
-
-    def _send(self, sample, t_vehicle: float) -> None:
-        self.link.send(setpoint_message(sample, int(t_vehicle * 1000), self.offset_ne,
-                                        self.link.target))
-        self.stats.setpoints += 1
-        self.monitor.setpoint_sent(t_vehicle, 1.0 / self.cfg.rate_hz)
-
-    def _stream_hold(self, sample, until: Callable[[], bool], timeout_s: float,
-                     what: str, watch_offboard: bool = True, min_wall_s: float = 0.0) -> None:
-        """Stream ``sample`` at the rate until ``until()`` (vehicle-time timeout, and not
-        before ``min_wall_s`` of the link's clock); ``sample`` may be a function giving
-        the pose to send each time (one that moves)."""
-        link, period = self.link, 1.0 / self.cfg.rate_hz
-        t_end = link.clock.now() + timeout_s
-        wall_end = link.monotonic() + min_wall_s
-        next_t = link.clock.now()
-        while not until():
-            now = link.clock.now()
-            if now > t_end and link.monotonic() > wall_end:
-                raise FlightError(f"timed out after {timeout_s:g} s (vehicle time) "
-                                  f"waiting for {what}", ExitCode.WAIT_TIMEOUT)
-            if now >= next_t:
-                self._send(sample() if callable(sample) else sample, now)
-                next_t += period
-                if next_t < now:
-                    next_t = now + period
-            self._check_link()
-            if watch_offboard:
-                self._check_offboard()
-            self._watch()
-            link.poll(max(0.0, min(0.02, link.clock.wall_delay(next_t - link.clock.now()))))
 
     def preflight(self) -> None:
         link, cfg = self.link, self.cfg
@@ -478,21 +407,15 @@ class Flight:
         link, cfg = self.link, self.cfg
         start = self._start_sample()
         self.phase = "pre-stream"
-        t_stream, wall0, cpu0 = link.clock.now(), time.monotonic(), time.process_time()
+        wall0, cpu0 = time.monotonic(), time.process_time()
         # In lockstep the vehicle moves only while the bridge waits: there is no pace to
         # measure, and the pre-arm stream lasts its vehicle time alone.
         paced = link.transport.paced
-        window_wall_s = cfg.startup_window_wall_s if paced else 0.0
         aborted = None
         try:
-            # the wall window's share of the timeout counts in wall time: at 10x a clock
-            # rate not fitted yet (1.0) left 0.7 s of wall for a 1 s window
-            self._stream_hold(start, lambda: link.clock.now() - t_stream >= cfg.pre_stream_s
-                              and time.monotonic() - wall0 >= window_wall_s,
-                              cfg.pre_stream_s + 5.0, "the pre-arm setpoint stream",
-                              watch_offboard=False,
-                              min_wall_s=window_wall_s + 5.0 if paced else 0.0)
-        except _Degraded as exc:  # nothing is armed yet: this is the start-up check's
+            pre_stream(self.stream, start, cfg.pre_stream_s, "the pre-arm setpoint stream",
+                       cfg.startup_window_wall_s if paced else None)
+        except FlightDegraded as exc:  # nothing is armed yet: this is the start-up check's
             aborted = str(exc)
         if paced:
             self.startup_check((time.process_time() - cpu0) / (time.monotonic() - wall0),
@@ -501,16 +424,7 @@ class Flight:
             raise FlightError(aborted, ExitCode.DEGRADED)
         else:
             self.startup = {"lockstep": True}
-        self._holding = start  # PX4 needs a fresh setpoint when OFFBOARD is asked for
-        self._command("arm", m.MAV_CMD_COMPONENT_ARM_DISARM, 1,
-                      done=lambda: link.state.armed)
-        self._send(start, link.clock.now())
-        self._command("OFFBOARD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("OFFBOARD"),
-                      done=lambda: link.state.custom_mode == OFFBOARD)
-        self.phase = "switching to OFFBOARD"
-        self._stream_hold(start, lambda: link.state.custom_mode == OFFBOARD,
-                          MODE_CONFIRM_S,
-                          "the heartbeat to show OFFBOARD", watch_offboard=False)
+        enter_offboard(self.stream, start, arm=True)
 
     def startup_check(self, bridge_load: float, aborted: str | None = None) -> None:
         """Refuse to arm when the pre-arm stream shows this machine cannot hold the pace.
@@ -596,7 +510,7 @@ class Flight:
                 settled_since[0] = now
             return now - settled_since[0] >= cfg.settle_s
 
-        self._stream_hold(start, settled, cfg.climb_timeout_s, "the start pose")
+        self.stream.hold(start, settled, cfg.climb_timeout_s, "the start pose")
         self.event(f"at the start pose (N {target[0]:.2f} E {target[1]:.2f} "
                    f"alt {-target[2]:.2f} m)")
 
@@ -630,7 +544,7 @@ class Flight:
                 if now >= t0 + k * period:
                     sample = self._tracked(self._compensated(reference.sample_at(now), now),
                                            now, t0, reference)
-                    self._send(sample, now)
+                    self.stream.send(sample, now)
                     k = max(k + 1, int(t_plan / period) + 1)
                     pos = link.state.pos_ned_m
                     if pos is not None:
@@ -642,7 +556,7 @@ class Flight:
                 if rp is not None and link.state.custom_mode == HOLD:
                     self._pause(reference, rp)   # the pilot paused; resumes replanned
                     continue
-                self._check_offboard()
+                self.stream.check_offboard()
                 self._watch()
                 if rp is not None:
                     rp.tick(link.clock.now(), link.state, period, link.clock.now)
@@ -687,19 +601,19 @@ class Flight:
         def back() -> bool:
             mode = link.state.custom_mode
             if mode not in (HOLD, OFFBOARD):
-                self._check_offboard()   # raises: another mode took the vehicle
+                self.stream.check_offboard()   # raises: another mode took the vehicle
             return mode == OFFBOARD
 
-        self._stream_hold(hold_pose, back, cfg.replan.pause_timeout_s,
+        self.stream.hold(hold_pose, back, cfg.replan.pause_timeout_s,
                           "the vehicle to be switched back to OFFBOARD", watch_offboard=False)
         self.phase = "replanning after the pause"
         pose = hold_pose()
         r = rp.resume(t_plan, link.state, link.clock.now,
-                      lambda done: self._stream_hold(pose, done, 30.0,
+                      lambda done: self.stream.hold(pose, done, 30.0,
                                                      "the replan after the pause"))
         self._pause_measure = False
         if not r.success:
-            raise _Degraded(f"the rest of the mission could not be replanned from where "
+            raise FlightDegraded(f"the rest of the mission could not be replanned from where "
                             f"the vehicle is after the pause: {r.reason}")
         self.phase = "the plan"
         self.event(f"resumed: the rest of the mission replanned from where the vehicle "
@@ -719,7 +633,7 @@ class Flight:
                    "vehicle is", "warning")
         self.phase = "hold (the mission changed)"
         st = link.state
-        self._hold(self._where_it_is(at_rest(self.reference.sample_at(link.clock.now()))))
+        self.stream.hold_mode(self._where_it_is(at_rest(self.reference.sample_at(link.clock.now()))))
         try:
             link.wait_for(lambda: st.vel_ned_m_s is not None and
                           math.hypot(*st.vel_ned_m_s) < 0.25, 30.0 / max(link.clock.rate,
@@ -739,21 +653,9 @@ class Flight:
                    f"{self.traj.duration_s:.1f} s) is flown from where the vehicle holds")
         self._setup_replanning()
         start = self._start_sample()
-        # PX4 takes OFFBOARD only with a live setpoint stream: stream the new start first.
-        t_stream = link.clock.now()
         self.phase = "pre-stream (the new mission)"
-        self._stream_hold(start, lambda: link.clock.now() - t_stream >= cfg.pre_stream_s,
-                          cfg.pre_stream_s + 5.0, "the setpoint stream before OFFBOARD",
-                          watch_offboard=False)
-        self._holding = start
-        self._send(start, link.clock.now())
-        self._command("OFFBOARD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("OFFBOARD"),
-                      done=lambda: link.state.custom_mode == OFFBOARD)
-        self.phase = "switching to OFFBOARD"
-        self._stream_hold(start, lambda: link.state.custom_mode == OFFBOARD,
-                          MODE_CONFIRM_S,
-                          "the heartbeat to show OFFBOARD", watch_offboard=False)
-        self._holding = None
+        pre_stream(self.stream, start, cfg.pre_stream_s, "the setpoint stream before OFFBOARD")
+        enter_offboard(self.stream, start)
         self.climb_to_start()
 
     def _where_it_is(self, pose):
@@ -833,7 +735,7 @@ class Flight:
 
         link.on_message = self._observe
         try:
-            self._stream_hold(pose, lambda: link.clock.now() - t0 >= MANOEUVRE_S,
+            self.stream.hold(pose, lambda: link.clock.now() - t0 >= MANOEUVRE_S,
                               MANOEUVRE_S + 5.0, f"the manoeuvre ({what})")
         finally:
             link.on_message = None
@@ -875,7 +777,7 @@ class Flight:
         self._log_response("identification manoeuvre")
         refusal, _, _ = self._infeasible(resp.gain_per_s)
         if refusal:
-            raise _Degraded(f"{refusal}: not flying it")
+            raise FlightDegraded(f"{refusal}: not flying it")
         return True
 
     def settle_heading(self) -> None:
@@ -909,7 +811,7 @@ class Flight:
                            f"after {k + 1} manoeuvre{'s' * (k > 0)} "
                            f"({link.clock.now() - t0:.1f} s)")
                 return
-        raise _Degraded(f"the vehicle's heading is still known to only "
+        raise FlightDegraded(f"the vehicle's heading is still known to only "
                         f"+-{math.degrees(std):.1f} deg after {cfg.response.heading_manoeuvres} "
                         f"manoeuvres (the plan waits for +-{cfg.response.max_heading_std_deg:g}): "
                         f"check its compass, or fly with --max-heading-std 0")
@@ -938,7 +840,7 @@ class Flight:
         # still closing), so the stream does not step at the hand-over.
         end = self.reference.sample_at(self.reference.end_s) if self.reference else \
             self.traj.sample(self.traj.duration_s)
-        self._hold(at_rest(end))
+        self.stream.hold_mode(at_rest(end))
         t_hold = link.clock.now()
         try:
             link.wait_for(lambda: link.clock.now() - t_hold >= cfg.hold_s and
@@ -950,9 +852,9 @@ class Flight:
             return
         self.phase = "landing"
         if cfg.return_to_launch:
-            self._command("RTL", m.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+            self.stream.command("RTL", m.MAV_CMD_NAV_RETURN_TO_LAUNCH)
         else:
-            self._command("LAND", m.MAV_CMD_NAV_LAND)
+            self.stream.command("LAND", m.MAV_CMD_NAV_LAND)
         try:
             link.wait_for(lambda: not link.state.armed, cfg.land_timeout_s / max(
                 link.clock.rate, 1e-3) + 10.0, "touchdown and disarm")
@@ -961,18 +863,6 @@ class Flight:
                 from None
         self.event("landed and disarmed")
 
-    def _hold(self, pose) -> None:
-        """HOLD, streaming ``pose`` (at rest) until it is acknowledged: a HOLD lost on the
-        link must not leave the vehicle to its offboard-loss failsafe."""
-        self._holding = pose
-        self._keepalive_next = -math.inf
-        try:
-            self._command("HOLD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("LOITER"),
-                          done=lambda: self.link.state.custom_mode == HOLD)
-        finally:
-            self._holding = None  # HOLD is the vehicle's own: the stream ends here
-            self.monitor.stream_paused()
-
     def _end_degraded(self, reason: str, code: ExitCode = ExitCode.DEGRADED) -> None:
         """The monitor's abort (or a changed mission): HOLD where the vehicle is, then
         FlightError(``code``)."""
@@ -980,7 +870,7 @@ class Flight:
         self.phase = "hold (flight degraded)"
         self.link.interrupt = None
         try:
-            self._command("HOLD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("LOITER"))
+            self.stream.command("HOLD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("LOITER"))
         except FlightError as exc:
             reason += f"; HOLD failed too: {exc}"
         raise FlightError(reason, code)
@@ -989,21 +879,8 @@ class Flight:
         """The whole sequence; FlightError on anything that stops it."""
         self.link.interrupt = self.cfg.interrupt
         try:
-            self.preflight()
-            self.arm_and_offboard()
-            self.climb_to_start()
-            self.identify_drag()
-            self.settle_heading()
-            while True:
-                try:
-                    self.fly_plan()
-                    break
-                except _MissionChanged as exc:
-                    if self.replanner is None or self.cfg.replan.reprepare is None:
-                        raise
-                    self._switch_mission(str(exc))   # HOLD, plan the new one, OFFBOARD
-            self.hold_and_land()
-        except _Degraded as exc:   # and _MissionChanged
+            self._sequence()
+        except FlightDegraded as exc:   # and MissionChanged
             try:
                 self._end_degraded(str(exc), exc.code)
             except FlightError as err:
@@ -1015,7 +892,26 @@ class Flight:
         except FlightError as exc:
             self.event(str(exc), "error", echo=False)
             raise
+        finally:
+            self.stats.setpoints = self.stream.sent
         return self.stats
+
+    def _sequence(self) -> None:
+        """The phases of the flight, in order."""
+        self.preflight()
+        self.arm_and_offboard()
+        self.climb_to_start()
+        self.identify_drag()
+        self.settle_heading()
+        while True:
+            try:
+                self.fly_plan()
+                break
+            except MissionChanged as exc:
+                if self.replanner is None or self.cfg.replan.reprepare is None:
+                    raise
+                self._switch_mission(str(exc))   # HOLD, plan the new one, OFFBOARD
+        self.hold_and_land()
 
     def _interrupted(self) -> None:
         """Ctrl-C: leave the vehicle in HOLD (or LAND), and say so."""

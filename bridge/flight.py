@@ -38,9 +38,11 @@ from bridge.flight_monitor import FlightMonitor
 from bridge.fly_config import FlyConfig
 from bridge.link_errors import LinkError
 from bridge.offboard_entry import enter_offboard, pre_stream
+from bridge.preflight import LimitCheck, find_vehicle, plan_samples, start_offset, wait_ready
 from bridge.px4_modes import HOLD, OFFBOARD, set_mode_params
 from bridge.replanning import REPLAN_SCHEMA, VERSION_SCHEMA, InFlightReplanner
 from bridge.setpoint_stream import SetpointStream, at_rest
+from bridge.startup_pace import StartupCheck
 from bridge.tracking_loop import tracking_loop
 from bridge.vehicle_link import VehicleLink
 from bridge.vehicle_response import MIN_SPEED_M_S, RESPONSE_SCHEMA, drag_compensation
@@ -60,40 +62,10 @@ EXECUTION_SCHEMA = {
         "duration_s": {"type": "number", "description": "planned flight time"}}}
 
 
-#: a plan may use at most this share of a vehicle limit (tilt, thrust) it is checked on
-LIMIT_MARGIN = 0.8
 #: the drag identification manoeuvre (``Flight.identify_drag``): its duration (vehicle s)
 #: and its top speed (m/s, or the plan's, if lower)
 MANOEUVRE_S = 4.0
 MANOEUVRE_SPEED_M_S = 1.5
-
-#: PX4's defaults of the link-loss timeouts its SITL start-up script multiplies by
-#: ``PX4_SIM_SPEED_FACTOR`` (``etc/init.d-posix/rcS``): COM_DL_LOSS_T, COM_OBC_LOSS_T (s)
-_LOSS_T_DEFAULTS = (10.0, 5.0)
-
-
-def sitl_speed_factor(dl_loss_t: float | None, obc_loss_t: float | None) -> float | None:
-    """The speed factor a PX4 SITL says it runs at, or None where it says nothing.
-
-    PX4's SITL start-up script, given ``PX4_SIM_SPEED_FACTOR`` F, sets the GCS and the
-    onboard-computer link-loss timeouts to F times their defaults (10 s, 5 s), the only
-    place PX4 tells a client its factor; both scaled by the same F is that script's mark
-    (a person who changed one is not taken for a simulator). At the defaults the vehicle
-    runs at 1x (a real one too: its clock is then compared with the wall clock)."""
-    if dl_loss_t is None or obc_loss_t is None:
-        return None
-    f_dl, f_obc = dl_loss_t / _LOSS_T_DEFAULTS[0], obc_loss_t / _LOSS_T_DEFAULTS[1]
-    if f_dl <= 0 or abs(f_dl - f_obc) > 1e-3 * max(f_dl, f_obc):
-        return None
-    return round(f_dl, 3)
-
-
-def plan_samples(trajectory):
-    """The plan sampled at 10 Hz (one ``TrajectorySample`` of arrays): what its limits and
-    its top speed are read from."""
-    t = np.linspace(0.0, trajectory.duration_s, max(2, int(trajectory.duration_s * 10)))
-    return trajectory.sample(t)
-
 
 @dataclass
 class FlightStats:
@@ -124,13 +96,11 @@ class Flight:
         self.cfg = config or FlyConfig()
         self.stats = FlightStats(planned_s=trajectory.duration_s)
         #: the plan at 10 Hz, for the pre-flight limit check and the monitor's thresholds
-        self._samples = plan_samples(trajectory)
-        #: MPC_TILTMAX_AIR (rad), MPC_THR_HOVER, MPC_THR_MAX as the vehicle reports them
-        self._vehicle_limits: tuple = (None, None, None)
+        samples = plan_samples(trajectory)
+        self.limit_check = LimitCheck(samples)
         self.monitor = FlightMonitor(self.cfg.limits, float(np.max(np.linalg.norm(
-            self._samples.vel_ned_m_s, axis=1))), wall=link.monotonic)
-        #: what the start-up check measured (bridge load, vehicle load and clock rate)
-        self.startup: dict = {}
+            samples.vel_ned_m_s, axis=1))), wall=link.monotonic)
+        self.pace = StartupCheck(self.cfg.startup_load_max, self.cfg.startup_check)
         self._next_watch = -math.inf
         #: every setpoint out, the flight's phase and the plan's offset (``offset_ne``)
         self.stream = SetpointStream(link, self.cfg.rate_hz, self.monitor, self._watch_link,
@@ -154,6 +124,11 @@ class Flight:
     @phase.setter
     def phase(self, text: str) -> None:
         self.stream.phase = text
+
+    @property
+    def startup(self) -> dict:
+        """What the start-up check measured (``StartupCheck.figures``)."""
+        return self.pace.figures
 
     @property
     def offset_ne(self) -> tuple[float, float]:
@@ -262,42 +237,22 @@ class Flight:
         return at_rest(self.traj.sample(0.0))
 
     def preflight(self) -> None:
+        """The vehicle found and ready, the plan within its limits and where it is
+        (``bridge.preflight``); the replanner built. FlightError before arming."""
         link, cfg = self.link, self.cfg
         self.phase = "connecting"
         try:
-            link.wait_heartbeat(cfg.connect_timeout_wall_s)
-            self.event(f"vehicle found on {link.url}: {link.describe_vehicle()}, mode "
-                       f"{link.state.mode_name}")
-            self.event(link.load_event_definitions())
+            find_vehicle(link, cfg.connect_timeout_wall_s, self.event)
             self.phase = "pre-flight checks"
-            try:
-                link.command(m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_HOME_POSITION)
-            except LinkError as exc:
-                raise LinkError(f"the vehicle sends heartbeats but answers no command ({exc});"
-                                " if it signs its link, check --signing-key") from None
-            link.wait_for(lambda: link.state.pos_ned_m is not None and link.clock.valid,
-                          cfg.ready_timeout_wall_s, "a local position from the vehicle")
-            link.wait_for(lambda: link.state.prearm_ok, cfg.ready_timeout_wall_s,
-                          "the vehicle to be ready to arm (SYS_STATUS pre-arm check)")
+            wait_ready(link, cfg.ready_timeout_wall_s)
         except LinkError as exc:
             raise FlightError(str(exc), ExitCode.VEHICLE_LOST) from None
         if link.state.armed:
             raise FlightError("the vehicle is already armed: refusing to take it over",
                               ExitCode.REFUSED)
-        self._check_limits()
-        start = self._start_sample()
-        pos = link.state.pos_ned_m
-        off = (pos[0] - float(start.pos_ned_m[0]), pos[1] - float(start.pos_ned_m[1]))
-        if cfg.relative:
-            self.offset_ne = off
-            self.event(f"plan shifted by ({off[0]:.2f}, {off[1]:.2f}) m to start here")
-        elif math.hypot(*off) > cfg.max_start_offset_m:
-            raise FlightError(
-                f"the plan starts at N {float(start.pos_ned_m[0]):.2f} E "
-                f"{float(start.pos_ned_m[1]):.2f} m but the vehicle is at N {pos[0]:.2f} E "
-                f"{pos[1]:.2f} m ({math.hypot(*off):.2f} m away, more than "
-                f"{cfg.max_start_offset_m:g} m); move it or fly with --relative",
-                ExitCode.REFUSED)
+        self.limit_check.check(link, self.response, self.monitor, self.event)
+        self.offset_ne = start_offset(self._start_sample(), link.state.pos_ned_m, cfg.relative,
+                                      cfg.max_start_offset_m, self.event)
         if cfg.replan.rate_hz:
             self._setup_replanning()
 
@@ -334,162 +289,21 @@ class Flight:
                             else ("mintime.plan_version", VERSION_SCHEMA))
             link.log.document(topic, name, schema, doc, link.time_ns(), link.publish_ns())
 
-    def _check_limits(self) -> None:
-        """The plan's demands within what the vehicle says it can do (``_infeasible``),
-        and its speed against ``MPC_XY_VEL_MAX``. Only PX4's names are asked for. Also
-        reads the velocity loop's damping of the acceleration feed-forward,
-        ``MPC_XY_VEL_D_ACC`` (``DragCompensation.damping``), and learns a SITL's speed
-        factor (``sitl_speed_factor``). A limit the vehicle does not report is not
-        checked, and said. FlightError (REFUSED) before arming."""
-        speed = self.monitor.plan_speed_m_s
-        p = self.link.read_params(["MPC_TILTMAX_AIR", "MPC_XY_VEL_MAX", "MPC_THR_HOVER",
-                                   "MPC_THR_MAX", "COM_DL_LOSS_T", "COM_OBC_LOSS_T",
-                                   "MPC_XY_VEL_D_ACC"])
-        resp = self.response
-        resp.damping(p["MPC_XY_VEL_D_ACC"])
-        if resp.on and resp.accel_gain != 1.0:
-            self.event(f"the plan's acceleration is streamed {resp.accel_gain:.2f}x: the "
-                       f"vehicle's velocity loop damps it by MPC_XY_VEL_D_ACC "
-                       f"{p['MPC_XY_VEL_D_ACC']:g}")
-        tilt = None if p["MPC_TILTMAX_AIR"] is None else math.radians(p["MPC_TILTMAX_AIR"])
-        vmax = p["MPC_XY_VEL_MAX"]
-        self._vehicle_limits = (tilt, p["MPC_THR_HOVER"], p["MPC_THR_MAX"])
-        self.monitor.announced_speedup = sitl_speed_factor(p["COM_DL_LOSS_T"],
-                                                           p["COM_OBC_LOSS_T"])
-        drag = resp.fixed_per_s or 0.0
-        refusal, tilt_needed, thrust_needed = self._infeasible(drag)
-        if refusal:
-            raise FlightError(refusal, ExitCode.REFUSED)
-        if vmax is not None and speed > vmax:
-            raise FlightError(f"the plan flies at up to {speed:.2f} m/s; the vehicle allows "
-                              f"{vmax:.2f} m/s (MPC_XY_VEL_MAX)", ExitCode.REFUSED)
-        thr_max = p["MPC_THR_MAX"]
-        unchecked = [name for name, value in (("tilt", tilt), ("thrust", thr_max),
-                                              ("speed", vmax)) if value is None]
-        self.event(f"limits ok: the plan needs {math.degrees(tilt_needed):.2f} deg of tilt"
-                   + (f" (vehicle {math.degrees(tilt):.0f} deg)" if tilt is not None else "")
-                   + (f", {100 * thrust_needed:.0f} % of full thrust (vehicle "
-                      f"{100 * thr_max:.0f} %)" if thrust_needed is not None
-                      and thr_max is not None else "")
-                   + f", {speed:.2f} m/s" + (f" with a drag of {drag:g} /s" if drag else "")
-                   + (f"; not reported by the vehicle, not checked: {', '.join(unchecked)}"
-                      if unchecked else ""),
-                   "warning" if len(unchecked) == 3 else "info")
-
-    def _infeasible(self, drag_per_s: float) -> tuple[str | None, float, float | None]:
-        """What the plan asks of the vehicle with a linear drag of ``drag_per_s``, each
-        within margin ``LIMIT_MARGIN`` of what it reports (``_vehicle_limits``): the tilt
-        its horizontal acceleration and the drag at its speed need, atan(|a_h + c·v_h| /
-        g), against ``MPC_TILTMAX_AIR``; the collective thrust, ``MPC_THR_HOVER`` ×
-        |a + c·v_h − g| / g, against ``MPC_THR_MAX``. (refusal or None, tilt needed
-        (rad), thrust needed (share of full, None without a hover thrust))."""
-        tilt, hover, thr_max = self._vehicle_limits
-        g = 9.80665
-        acc = np.array(self._samples.acc_ned_m_s2, float)
-        acc[:, :2] += drag_per_s * np.asarray(self._samples.vel_ned_m_s, float)[:, :2]
-        tilt_needed = math.atan2(float(np.max(np.hypot(acc[:, 0], acc[:, 1]))), g)
-        specific = float(np.max(np.linalg.norm(acc - np.array([0.0, 0.0, g]), axis=1)))
-        thrust_needed = None if hover is None else hover * specific / g
-        margin, why = LIMIT_MARGIN, f" with its drag of {drag_per_s:.2f} /s" \
-            if drag_per_s else ""
-        if tilt is not None and tilt_needed > margin * tilt:
-            return (f"the plan needs {math.degrees(tilt_needed):.1f} deg of tilt{why}; the "
-                    f"vehicle allows {math.degrees(tilt):.1f} deg (flown with "
-                    f"{100 * (1 - margin):.0f} % margin)", tilt_needed, thrust_needed)
-        if thrust_needed is not None and thr_max is not None and \
-                thrust_needed > margin * thr_max:
-            return (f"the plan needs {100 * thrust_needed:.0f} % of full thrust{why}; the "
-                    f"vehicle allows {100 * thr_max:.0f} % (MPC_THR_MAX, flown with "
-                    f"{100 * (1 - margin):.0f} % margin)", tilt_needed, thrust_needed)
-        return None, tilt_needed, thrust_needed
-
     def arm_and_offboard(self) -> None:
         link, cfg = self.link, self.cfg
         start = self._start_sample()
         self.phase = "pre-stream"
-        wall0, cpu0 = time.monotonic(), time.process_time()
         # In lockstep the vehicle moves only while the bridge waits: there is no pace to
         # measure, and the pre-arm stream lasts its vehicle time alone.
-        paced = link.transport.paced
+        self.pace.begin()
         aborted = None
         try:
             pre_stream(self.stream, start, cfg.pre_stream_s, "the pre-arm setpoint stream",
-                       cfg.startup_window_wall_s if paced else None)
+                       cfg.startup_window_wall_s if link.transport.paced else None)
         except FlightDegraded as exc:  # nothing is armed yet: this is the start-up check's
             aborted = str(exc)
-        if paced:
-            self.startup_check((time.process_time() - cpu0) / (time.monotonic() - wall0),
-                               aborted)
-        elif aborted:
-            raise FlightError(aborted, ExitCode.DEGRADED)
-        else:
-            self.startup = {"lockstep": True}
+        self.pace.judge(link, self.monitor, aborted, self.event)
         enter_offboard(self.stream, start, arm=True)
-
-    def startup_check(self, bridge_load: float, aborted: str | None = None) -> None:
-        """Refuse to arm when the pre-arm stream shows this machine cannot hold the pace.
-
-        Measured over the pre-arm stream (at least ``startup_window_wall_s`` of wall time,
-        telemetry in, setpoints out, everything logged, as in flight): the bridge's own
-        CPU share (``bridge_load``, of one core), the vehicle's clock rate against the
-        speed-up it announced, and the monitor's timing and backlog. The vehicle's load
-        (SYS_STATUS) is reported, and predicts the speed-up that would hold.
-        ``aborted``: the monitor's verdict if it ended the window early. Raises
-        FlightError(DEGRADED) naming what is short and a speed-up that would hold.
-        """
-        link, cfg, mon = self.link, self.cfg, self.monitor
-        announced = mon.announced_speedup
-        rate = link.clock.rate if link.clock.rate_fitted else None
-        vehicle_load = link.state.load
-        self.startup = {"bridge_load": bridge_load, "vehicle_load": vehicle_load,
-                        "clock_rate": rate, "announced_speedup": announced,
-                        "timing_worst_s": mon.timing.worst, "backlog_worst_s": mon.backlog.worst}
-        short = [aborted] if aborted else []
-        limit = cfg.startup_load_max
-        if bridge_load > limit:
-            short.append(f"the bridge needs {100 * bridge_load:.0f} % of a core (more than "
-                         f"{100 * limit:.0f} %)")
-        # The vehicle's pace is its clock against the speed-up it announced: its load
-        # (SYS_STATUS) says why it falls behind, not whether (PX4 SITL at 5x reports
-        # 70-80 % CPU load while its clock holds 4.9x of 5x).
-        if announced and rate is not None and rate < mon.limits.vehicle_rate_warn * announced:
-            short.append(f"the vehicle's clock runs at {rate:.1f}x of {announced:g}x"
-                         + (f" (it reports {100 * vehicle_load:.0f} % load)"
-                            if vehicle_load is not None else ""))
-        for fig in (mon.timing, mon.backlog):
-            if fig.worst > fig.warn:
-                short.append(f"{fig.name} {fig.worst:.3f} s (vehicle) already"
-                             + (f": {fig.worst_detail}" if fig.worst_detail else ""))
-        pace = (f"bridge {100 * bridge_load:.0f} % of a core"
-                + (f", vehicle {100 * vehicle_load:.0f} % busy" if vehicle_load is not None
-                   else "") + (f", vehicle clock {rate:.1f}x" if rate is not None else ""))
-        self.startup["holdable_speedup"] = holdable = self._holdable_speedup()
-        if not short or (not cfg.startup_check and not aborted):
-            self.event(f"start-up check: {pace}" + (f" (would refuse: {'; '.join(short)})"
-                                                     if short else ""),
-                       "warning" if short else "info")
-            return
-        hint = (f"; about {holdable:g}x would hold here" if holdable is not None else "")
-        raise FlightError(f"start-up check: this machine cannot hold the pace of this flight "
-                          f"({'; '.join(short)}){hint}", ExitCode.DEGRADED)
-
-    def _holdable_speedup(self) -> float | None:
-        """The speed-up the start-up figures say this machine holds with margin (each of
-        the bridge and the vehicle at most ``startup_load_max`` busy), or None for a real
-        vehicle."""
-        st, limit = self.startup, self.cfg.startup_load_max
-        announced = st["announced_speedup"]
-        if not announced:
-            return None
-        scale = [limit / st["bridge_load"]] if st["bridge_load"] > 0 else []
-        if st["vehicle_load"]:
-            scale.append(limit / st["vehicle_load"])
-        if st["clock_rate"] is not None:
-            scale.append(0.9 * st["clock_rate"] / announced)
-        if not scale:
-            return None
-        x = announced * min(scale)
-        return max(0.5, math.floor(x) if x >= 2 else round(x, 1))
 
     def climb_to_start(self) -> None:
         link, cfg = self.link, self.cfg
@@ -775,7 +589,7 @@ class Flight:
                    f"{fit.samples} samples): the plan's acceleration setpoints carry "
                    f"{resp.gain_per_s:.3f} m/s2 per m/s")
         self._log_response("identification manoeuvre")
-        refusal, _, _ = self._infeasible(resp.gain_per_s)
+        refusal, _, _ = self.limit_check.infeasible(resp.gain_per_s)
         if refusal:
             raise FlightDegraded(f"{refusal}: not flying it")
         return True

@@ -19,7 +19,7 @@ complete"). The monitor watches, in vehicle seconds and metres:
   kernel's stamp) and its handling, times the clock rate: how old the state is that
   the bridge acts on (a bridge short of CPU; left to grow, the socket overflows);
 - **vehicle**: the vehicle's clock rate against the speed-up it announced (a PX4
-  SITL's speed factor, ``bridge.flight.sitl_speed_factor``) and its own load
+  SITL's speed factor, ``bridge.startup_pace.sitl_speed_factor``) and its own load
   (SYS_STATUS.load). These only warn: the
   bridge follows the vehicle's clock, so a vehicle slower than announced flies the
   plan correctly, only slower; what such a vehicle breaks shows up as timing.
@@ -177,7 +177,7 @@ class FlightMonitor:
     limits: MonitorLimits = field(default_factory=MonitorLimits)
     #: the plan's top speed (m/s), from which the timing thresholds are derived
     plan_speed_m_s: float = 1.0
-    #: the speed-up the vehicle announced (``bridge.flight.sitl_speed_factor``), None
+    #: the speed-up the vehicle announced (``bridge.startup_pace.sitl_speed_factor``), None
     #: when it says none
     announced_speedup: float | None = None
     #: the wall clock (monotonic s): ``time.monotonic``, or a test's own

@@ -17,11 +17,11 @@ from mcap.reader import make_reader
 from px4 import px4_start  # noqa: F401 - the fixture
 from pymavlink.dialects.v20 import common as m
 
-from bridge.flight import sitl_speed_factor
 from bridge.flight_log import FlightLog
 from bridge.link_errors import LinkError
 from bridge.sitl_process import free_udp_port
 from bridge.stamps import StampKind, clock_stamp_s, sample_stamp_s
+from bridge.startup_pace import sitl_speed_factor
 from bridge.vehicle_link import VehicleLink
 
 PX4_SYSTEM = 6   # PX4 SITL instance 5

@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as m
 
-from bridge.flight import sitl_speed_factor
+from bridge.startup_pace import sitl_speed_factor
 from planner.mavlink_dialect import plan_ids_dialect
 from sim.mavlink import telemetry
 from sim.mavlink.memory_link import MemoryLink
@@ -257,7 +257,7 @@ def test_parameters_answer_with_px4s_types_and_units(ours):
 def test_speed_factor_parameters_are_px4_sitls():
     """At a speed-up X, COM_DL_LOSS_T = 10X and COM_OBC_LOSS_T = 5X with PX4's types, as
     PX4 SITL's start-up script sets them: the companion reads the factor from them
-    (bridge.flight.sitl_speed_factor), never from our own SIM_SPEED_FACTOR."""
+    (bridge.startup_pace.sitl_speed_factor), never from our own SIM_SPEED_FACTOR."""
     for speedup, px4 in ((1.0, PX4), (5.0, PX4_5X)):
         c = OurCompanion(speedup=speedup)
         try:

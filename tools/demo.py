@@ -11,10 +11,10 @@ the setpoint rate, the limit checks) and the plots in ``--out/plots`` are exactl
 checks it ran during the flight are printed beside them.
 
 The speed-up is one this machine holds: by default (``--speedup auto``) the demo asks
-for 10x (``max``: 20x), and when the flight's start-up check (``Flight.startup_check``: the bridge's
-and the vehicle's load and the vehicle's clock, measured over the pre-arm stream) finds
-the machine cannot hold it, the vehicle is restarted at the speed-up the check
-measured. A speed-up given explicitly is refused, not lowered (exit 7).
+for 10x (``max``: 20x), and when the flight's start-up check (``bridge.startup_pace``: the
+bridge's and the vehicle's load and the vehicle's clock, over the pre-arm stream) finds
+the machine cannot hold it, the vehicle is restarted at the speed-up the check names. A
+speed-up given explicitly is refused, not lowered (exit 7).
 """
 
 from __future__ import annotations

@@ -41,11 +41,12 @@ from bridge.offboard_entry import enter_offboard, pre_stream
 from bridge.preflight import LimitCheck, find_vehicle, plan_samples, start_offset, wait_ready
 from bridge.px4_modes import HOLD, OFFBOARD, set_mode_params
 from bridge.replanning import REPLAN_SCHEMA, VERSION_SCHEMA, InFlightReplanner
+from bridge.response_manoeuvres import ResponseManoeuvres
 from bridge.setpoint_stream import SetpointStream, at_rest
 from bridge.startup_pace import StartupCheck
 from bridge.tracking_loop import tracking_loop
 from bridge.vehicle_link import VehicleLink
-from bridge.vehicle_response import MIN_SPEED_M_S, RESPONSE_SCHEMA, drag_compensation
+from bridge.vehicle_response import RESPONSE_SCHEMA, drag_compensation
 from planner.replan import ReplanError
 from planner.splice import SplicedReference
 
@@ -62,10 +63,6 @@ EXECUTION_SCHEMA = {
         "duration_s": {"type": "number", "description": "planned flight time"}}}
 
 
-#: the drag identification manoeuvre (``Flight.identify_drag``): its duration (vehicle s)
-#: and its top speed (m/s, or the plan's, if lower)
-MANOEUVRE_S = 4.0
-MANOEUVRE_SPEED_M_S = 1.5
 
 @dataclass
 class FlightStats:
@@ -115,6 +112,10 @@ class Flight:
         #: how the vehicle answers the stream, and the feed-forward that carries it
         self.response = drag_compensation(self.cfg.response.drag_ff)
         self.tracking = tracking_loop(self.cfg.response.track_gains)
+        #: the manoeuvres before the plan: the drag identification, the heading settle
+        self.manoeuvres = ResponseManoeuvres(
+            self.stream, self.response, self.cfg.response, self.monitor.plan_speed_m_s,
+            self.limit_check.infeasible, self.climb_to_start, self._log_response, self.event)
 
     @property
     def phase(self) -> str:
@@ -515,125 +516,11 @@ class Flight:
             link.log.document("/vehicle/response", "mintime.vehicle_response",
                               RESPONSE_SCHEMA, doc, link.time_ns(), link.publish_ns())
 
-    def _observe(self, msg, _wall=None) -> bool:
-        """The drag identification's samples (attitude, velocity); True for a
-        LOCAL_POSITION_NED (what the live tracking check measures)."""
-        kind, st = msg.get_type(), self.link.state
-        if kind == "ATTITUDE_QUATERNION":
-            self.response.identifier.attitude(msg.time_boot_ms / 1000.0, st.q_wxyz)
-        elif kind == "LOCAL_POSITION_NED":
-            self.response.identifier.velocity(st.pos_stamp_s, st.vel_ned_m_s)
-            return True
-        return False
-
-    def _out_and_back(self, peak_m_s: float, what: str) -> None:
-        """From the start pose, out along the plan's initial heading and back in
-        ``MANOEUVRE_S`` at up to ``peak_m_s`` (a raised cosine: the setpoints carry its
-        velocity and acceleration), the drag identification watching the telemetry. The
-        caller settles at the start pose again (``climb_to_start``)."""
-        link = self.link
-        start = self._start_sample()
-        amp = peak_m_s * MANOEUVRE_S / math.pi   # d(t) = amp (1 - cos 2pi t/T) / 2
-        w = 2.0 * math.pi / MANOEUVRE_S
-        u = np.array([math.cos(float(start.yaw_rad)), math.sin(float(start.yaw_rad)), 0.0])
-        self.event(f"{what}: {amp:.1f} m out along the plan's first heading and back in "
-                   f"{MANOEUVRE_S:g} s, at up to {peak_m_s:.1f} m/s")
-        t0 = link.clock.now()
-
-        def pose():
-            t = min(link.clock.now() - t0, MANOEUVRE_S)
-            d = amp * (1.0 - math.cos(w * t)) / 2.0
-            return dataclasses.replace(start, pos_m=start.pos_m + d * u,
-                                       vel_m_s=amp * w * math.sin(w * t) / 2.0 * u,
-                                       acc_m_s2=amp * w * w * math.cos(w * t) / 2.0 * u)
-
-        link.on_message = self._observe
-        try:
-            self.stream.hold(pose, lambda: link.clock.now() - t0 >= MANOEUVRE_S,
-                              MANOEUVRE_S + 5.0, f"the manoeuvre ({what})")
-        finally:
-            link.on_message = None
-
-    def _manoeuvre_speed(self) -> float:
-        return min(MANOEUVRE_SPEED_M_S, self.monitor.plan_speed_m_s)
-
-    def identify_drag(self) -> None:
-        """The identification manoeuvre (``bridge.vehicle_response``, ``_out_and_back``)
-        at up to the plan's speed (1.5 m/s at most), so that the feed-forward is known
-        before the plan starts: switched on in flight, it meets an autopilot integrator
-        already carrying the drag, and the two overshoot together."""
-        resp = self.response
-        peak = self._manoeuvre_speed()
-        if resp.mode != "auto" or peak < 2.0 * MIN_SPEED_M_S:
-            return   # given, or turned off (identified from the plan's motion, logged only)
-        self.phase = "identifying the vehicle's drag"
-        self._out_and_back(peak, "identifying the vehicle's drag")
-        if not self._take_drag_fit():
-            fit = resp.fit
-            self.event(f"the vehicle's drag could not be identified ({fit.samples} samples"
-                       + (f", {fit.c_per_s:.3f} +- {fit.stderr_per_s:.3f} /s" if
-                          fit.c_per_s is not None and fit.stderr_per_s is not None else "")
-                       + "): flying without a drag feed-forward", "warning")
-            self._log_response("identification manoeuvre")
-        self.climb_to_start()   # the feed-forward fades in meanwhile (FADE_S)
-
-    def _take_drag_fit(self) -> bool:
-        """Refit the drag on the manoeuvres' samples. Identified just now (once): say it,
-        log it, and check the plan against the vehicle's limits with it, so that one it
-        cannot fly ends the flight in HOLD before the plan; True then."""
-        resp = self.response
-        if not resp.update(self.link.clock.now()):
-            return False
-        fit = resp.fit
-        self.event(f"the vehicle's drag: {fit.c_per_s:.3f} /s (+- {fit.stderr_per_s:.3f}, "
-                   f"{fit.samples} samples): the plan's acceleration setpoints carry "
-                   f"{resp.gain_per_s:.3f} m/s2 per m/s")
-        self._log_response("identification manoeuvre")
-        refusal, _, _ = self.limit_check.infeasible(resp.gain_per_s)
-        if refusal:
-            raise FlightDegraded(f"{refusal}: not flying it")
-        return True
-
-    def settle_heading(self) -> None:
-        """Start the plan only on a heading the vehicle itself is sure of
-        (``FlyConfig.max_heading_std_deg``, from ODOMETRY's yaw variance). A vehicle
-        whose estimator learns its heading from horizontal acceleration against GNSS
-        (PX4's) can say it is ready to arm long before it knows its heading, and learns
-        no more of it on the ground; flown then, every acceleration setpoint is flown
-        rotated by the heading's error (``docs/px4.md``). So, in the air, the
-        out-and-back manoeuvre is flown until the heading settles, up to
-        ``heading_manoeuvres`` times; a heading that does not settle ends the flight in
-        HOLD before the plan (exit 3, degraded). A vehicle that does not report the
-        figure is not held back."""
-        link, cfg = self.link, self.cfg
-        limit = math.radians(cfg.response.max_heading_std_deg)
-        std = link.state.heading_std_rad
-        if limit <= 0.0 or std is None or std <= limit:
-            return
-        self.phase = "settling the vehicle's heading"
-        t0 = link.clock.now()
-        for k in range(cfg.response.heading_manoeuvres):
-            self._out_and_back(self._manoeuvre_speed(),
-                               f"the vehicle's heading is known to +-{math.degrees(std):.1f} "
-                               f"deg (the plan waits for +-{cfg.response.max_heading_std_deg:g})")
-            if self.response.mode == "auto":
-                self._take_drag_fit()   # more samples: identified now, before the plan
-            self.climb_to_start()
-            std = link.state.heading_std_rad
-            if std <= limit:
-                self.event(f"the vehicle's heading settled: +-{math.degrees(std):.1f} deg "
-                           f"after {k + 1} manoeuvre{'s' * (k > 0)} "
-                           f"({link.clock.now() - t0:.1f} s)")
-                return
-        raise FlightDegraded(f"the vehicle's heading is still known to only "
-                        f"+-{math.degrees(std):.1f} deg after {cfg.response.heading_manoeuvres} "
-                        f"manoeuvres (the plan waits for +-{cfg.response.max_heading_std_deg:g}): "
-                        f"check its compass, or fly with --max-heading-std 0")
-
     def _measure(self, msg, _wall) -> None:
         """The live tracking check: the vehicle's estimate (LOCAL_POSITION_NED) against
         the plan at the estimate's own stamp; the drag identification's samples."""
-        if not self._observe(msg) or self._t0_vehicle is None or self._pause_measure:
+        if not self.response.observe(msg, self.link.state) or self._t0_vehicle is None \
+                or self._pause_measure:
             return
         st = self.link.state
         t_plan = st.pos_stamp_s - self._t0_vehicle
@@ -715,8 +602,8 @@ class Flight:
         self.preflight()
         self.arm_and_offboard()
         self.climb_to_start()
-        self.identify_drag()
-        self.settle_heading()
+        self.manoeuvres.identify_drag(self._start_sample())
+        self.manoeuvres.settle_heading(self._start_sample())
         while True:
             try:
                 self.fly_plan()

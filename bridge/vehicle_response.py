@@ -16,8 +16,8 @@ integrator already holds) over the samples where the vehicle moves faster than
 ``MIN_SPEED_M_S``. The estimate is used once it rests on ``MIN_SAMPLES`` samples with
 a relative standard error below ``MAX_REL_ERROR``.
 
-When: in a manoeuvre before the plan (``bridge.flight.Flight.identify_drag``: out along
-the plan's first heading and back, 4 s at up to 1.5 m/s), so that the feed-forward is
+When: in a manoeuvre before the plan (``bridge.response_manoeuvres``: out along the
+plan's first heading and back, 4 s at up to 1.5 m/s), so that the feed-forward is
 known when the plan starts: switched on in flight instead, it meets the autopilot's
 integrator already carrying the drag, and the two overshoot together.
 
@@ -143,8 +143,8 @@ class DragCompensation:
     """The feed-forward ``g·a + k·v`` streamed as the acceleration setpoint: ``k`` the
     drag a ``DragIdentifier`` finds in flight, or a given one (``fixed_per_s``); ``g``
     the autopilot's damping of the acceleration feed-forward (``accel_gain``, 1 until
-    set). ``on=False`` identifies and logs, and adds nothing (``Flight.identify_drag``
-    flies its manoeuvre in "auto" only)."""
+    set). ``on=False`` identifies and logs, and adds nothing (the identification
+    manoeuvre, ``ResponseManoeuvres.identify_drag``, is flown in "auto" only)."""
 
     def __init__(self, fixed_per_s: float | None = None, on: bool = True) -> None:
         self.identifier = DragIdentifier()
@@ -168,6 +168,19 @@ class DragCompensation:
         if velocity_d_gain is not None and math.isfinite(velocity_d_gain) and \
                 0.0 <= velocity_d_gain <= 2.0:
             self.accel_gain = 1.0 + velocity_d_gain
+
+    def observe(self, msg, state) -> bool:
+        """The identification's samples from one telemetry message (pymavlink), read off
+        ``state`` (the link's ``VehicleState``, already updated with it): the attitude of
+        an ATTITUDE_QUATERNION, the velocity of a LOCAL_POSITION_NED. True for a
+        LOCAL_POSITION_NED (what the flight's live tracking check measures)."""
+        kind = msg.get_type()
+        if kind == "ATTITUDE_QUATERNION":
+            self.identifier.attitude(msg.time_boot_ms / 1000.0, state.q_wxyz)
+        elif kind == "LOCAL_POSITION_NED":
+            self.identifier.velocity(state.pos_stamp_s, state.vel_ned_m_s)
+            return True
+        return False
 
     def update(self, t_s: float) -> bool:
         """Refit; True when the drag was identified just now (once)."""

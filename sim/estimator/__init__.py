@@ -28,17 +28,16 @@ plain public fields after each step. Its ``x`` is the error state: zero between 
 the correction ``K y`` right after one (also kept in ``x_post``), injected into the
 nominal state and reset to zero.
 
-**Consistency** (``tests/test_estimator.py``): over 30 seeded runs of a 3D flight the
-average NEES of position, velocity and attitude and the NIS of the position fixes sit in
-their chi-square 95 % bounds for both sensor profiles; the time-averaged NIS of 60 000
-motion-capture fixes is 2.999 for 3 dof. **Known limit:** with PX4's turn-on accelerometer
-bias (0.196 m/s² per axis) the horizontal bias enters the specific-force magnitude at second
-order (``|b_xy|² / 2g``, ~4 mm/s²), which no linearisation sees while that bias is
-unobservable (a hover at constant heading). The z accelerometer-bias estimate then carries
-about half a std of that error, and P correlates it with the horizontal bias as the truth
-does not: the accelerometer-bias NEES runs ~40 % high in a long hover. Position, velocity
-and attitude are not affected, and a turn in yaw removes it by making the horizontal bias
-observable.
+**Consistency** (``tests/test_estimator.py``): over seeded runs of a 3D flight the
+average NEES of position, velocity and attitude and the NIS of the position fixes must
+sit in their chi-square 95 % bounds, for both sensor profiles. **Known limit:** with
+PX4's turn-on accelerometer bias (0.196 m/s² per axis) the horizontal bias enters the
+specific-force magnitude at second order (``|b_xy|² / 2g``), which no linearisation sees
+while that bias is unobservable (a hover at constant heading). The z accelerometer-bias
+estimate then carries part of that error, and P correlates it with the horizontal bias
+as the truth does not: the accelerometer-bias NEES runs high in a long hover. Position,
+velocity and attitude are not affected, and a turn in yaw removes it by making the
+horizontal bias observable.
 """
 
 from sim.estimator.ekf import Ekf

@@ -19,7 +19,8 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from sim.attitude import Mat3, rotation_from_quat
-from sim.estimator import alignment, correction
+from sim.estimator.alignment import RestWindow, align
+from sim.estimator.correction import gate, inject, kalman_update, reset_to_fix
 from sim.estimator.measurements import (
     MagHeading,
     MotionHistory,
@@ -96,7 +97,7 @@ class Ekf:
         self._mag = MagHeading(tuning.earth_field)
         self._h_stack = np.zeros((_MAX_BATCH_ROWS, DIM))  # a batch's H, row by row
         self._r_cache: dict[tuple[float, ...], np.ndarray] = {}  # R of the usual batches
-        self._window = alignment.RestWindow()
+        self._window = RestWindow()
         # Fix bookkeeping for health and the rejection reset.
         self._t_last_fix_fused: float | None = None
         self._t_first_rejected: float | None = None
@@ -328,7 +329,7 @@ class Ekf:
         R = self._noise_covariance(tuple([v for o in batch for v in o.r_diag]))
         PHT = kf.P @ H.T
         S = H @ PHT + R
-        records = correction.gate(batch, S)
+        records = gate(batch, S)
         keep: list[int] = []  # rows of the observations the gate accepts
         i0 = 0
         stats, hook = self.stats, self.on_innovation
@@ -352,7 +353,7 @@ class Ekf:
                 both = np.ix_(keep, keep)
                 R, S = R[both], S[both]
                 y = [y[i] for i in keep]
-            correction.kalman_update(kf, np.array(y).reshape(len(y), 1), H, R, PHT, S)
+            kalman_update(kf, np.array(y).reshape(len(y), 1), H, R, PHT, S)
             self._inject()
         for obs, rec in zip(batch, records, strict=True):
             if obs.fix is not None:
@@ -370,7 +371,7 @@ class Ekf:
     def _inject(self) -> None:
         """Nominal ← nominal ⊕ error state; error state ← 0."""
         (self.pos_ned_m, self.vel_ned_m_s, self.q, self.gyro_bias_rad_s,
-         self.accel_bias_m_s2) = correction.inject(
+         self.accel_bias_m_s2) = inject(
             self.kf.x.ravel().tolist(), self.pos_ned_m, self.vel_ned_m_s, self.q,
             self.gyro_bias_rad_s, self.accel_bias_m_s2)
         self._rot = rotation_from_quat(self.q)
@@ -388,7 +389,7 @@ class Ekf:
             self._t_first_rejected = self.t_s
             self._first_rejected_fix = fix
         elif self.t_s - self._t_first_rejected >= self.tuning.pos_reset_after_s:
-            self.pos_ned_m, self.vel_ned_m_s = correction.reset_to_fix(
+            self.pos_ned_m, self.vel_ned_m_s = reset_to_fix(
                 self.kf.P, fix, self._first_rejected_fix, tau)
             self.stats["position"].rejection_streak = 0
             self._t_first_rejected = None
@@ -404,7 +405,7 @@ class Ekf:
         window, tu = self._window, self.tuning
         if not window.complete(tu.init_duration_s):
             return
-        self.q, self._rot = alignment.align(self.kf, window, tu, self._mag)
+        self.q, self._rot = align(self.kf, window, tu, self._mag)
         # The source-dependent choices left open, from what the fix and the baro report.
         fix = window.fix
         if self.fuse_baro is None:

@@ -1,4 +1,4 @@
-"""The vehicle's geofence: where it may fly, and how a breach is told and acted on.
+"""The vehicle's geofence: where it may fly, and when a breach begins.
 
 The allowed region, as PX4's navigator defines it (``Geofence::checkPolygons``):
 
@@ -18,10 +18,14 @@ region (positive inside): what a planner can check a sampled path against, with 
 margin, so that the vehicle will not see a breach. The companion has its own copy of
 these semantics (``sim`` and ``bridge`` share no code); this docstring is the reference.
 
-:class:`Geofence` is the monitor the vehicle runs: checked at ``CHECK_RATE_HZ`` of
-simulation time on the estimate (PX4 checks in its navigator loop, on the estimated
-global position), in every mode; a breach is reported once, when it begins, and the
-``GF_ACTION`` is taken once (a new breach needs the vehicle back inside first).
+:class:`Geofence` is the monitor the vehicle runs: polled at every control tick while
+armed, it checks at ``CHECK_RATE_HZ`` of simulation time on the estimate (PX4 checks in
+its navigator loop, on the estimated global position), in every mode, unless
+``GF_ACTION`` is 0 or there is nothing to check; a breach is reported once, when it
+begins (a new breach needs the vehicle back inside first). What the vehicle does about
+it (``GF_ACTION``: a mode change, the failsafe flag, where to hold) is its mode logic
+(``sim.vehicle``), as in PX4 the commander's failsafe acts on the navigator's
+``geofence_result``.
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ from enum import IntEnum
 from sim.mission_items import FenceAreas
 
 CHECK_RATE_HZ = 10.0   # geofence checks per second of simulation time
+_CHECK_PERIOD_S = 1.0 / CHECK_RATE_HZ
 
 
 class GeofenceAction(IntEnum):
@@ -41,7 +46,7 @@ class GeofenceAction(IntEnum):
     WARNING = 1
     HOLD = 2
     RTL = 3
-    TERMINATE = 4   # the vehicle lands instead: see ``Vehicle._geofence_breach``
+    TERMINATE = 4   # not simulated: the vehicle lands instead (``sim.vehicle``)
     LAND = 5
 
 
@@ -193,14 +198,28 @@ class Geofence:
 
     ``check(pos, home, max_hor, max_ver)`` returns the breach text when a breach
     *begins* (the vehicle was inside at the previous check), else None; ``breached``
-    says whether the last check found the vehicle outside. The vehicle calls it at
-    ``CHECK_RATE_HZ`` of simulation time.
+    says whether the last check found the vehicle outside. ``poll`` checks at
+    ``CHECK_RATE_HZ`` of simulation time: the vehicle calls it when ``due_s`` (s) is
+    reached.
     """
 
     def __init__(self) -> None:
         self.areas = FenceAreas()
         self.breached = False
         self.last_breach: str | None = None
+        self.due_s = -math.inf   # the next check's time (s of simulation time)
+
+    def poll(self, t_s: float, pos_ned_m: tuple[float, float, float],
+             home_ned_m: tuple[float, float, float] | None, action: int,
+             max_hor_dist_m: float, max_ver_dist_m: float) -> str | None:
+        """The check due at ``t_s`` (the next is due ``1 / CHECK_RATE_HZ`` later): the
+        text of a breach that begins now, else None. ``action`` is ``GF_ACTION``: with
+        ``NONE``, or nothing to check, nothing is a breach."""
+        self.due_s = t_s + _CHECK_PERIOD_S
+        if action == GeofenceAction.NONE or not self.enabled(max_hor_dist_m, max_ver_dist_m):
+            self.breached = False
+            return None
+        return self.check(pos_ned_m, home_ned_m, max_hor_dist_m, max_ver_dist_m)
 
     def enabled(self, max_hor_dist_m: float, max_ver_dist_m: float) -> bool:
         """Is there anything to check (an area, or a distance limit)?"""

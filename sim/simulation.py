@@ -27,9 +27,11 @@ from sim.autopilot import Autopilot, AutopilotGains, AutopilotOutput
 from sim.dynamics import RigidBody
 from sim.estimator import Ekf, EkfTuning, Estimate
 from sim.motors import mix
+from sim.nav_state import NavState
 from sim.sensors import SensorSuite, profile
 from sim.setpoint import Setpoint
-from sim.vehicle import NavState, Vehicle, VehicleParams
+from sim.vehicle import Vehicle
+from sim.vehicle_params import VehicleParams
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""The vehicle's geofence (issue #12): geometry, and breaches acted on in every mode."""
+"""The vehicle's geofence: geometry, and breaches acted on in every mode."""
 
 from __future__ import annotations
 

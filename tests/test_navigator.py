@@ -1,4 +1,4 @@
-"""Mission (AUTO.MISSION) and RTL (AUTO.RTL) on the headless vehicle (issue #12).
+"""Mission (AUTO.MISSION) and RTL (AUTO.RTL) on the headless vehicle.
 
 Missions are loaded as local NavItems (``Vehicle.load_mission``), as the MAVLink mission
 protocol hands them over; the vehicle flies on its estimate, the truth measures it.
@@ -12,6 +12,7 @@ from types import SimpleNamespace
 import pytest
 from pymavlink.dialects.v20 import common as m
 
+from sim.leg_reference import ERR_MAX_M, LegReference, corner_speed
 from sim.mavlink.commands import (
     ACCEPTED,
     DENIED,
@@ -24,8 +25,10 @@ from sim.mavlink.telemetry import extended_sys_state
 from sim.mavlink.vehicle_params import build_param_table
 from sim.mission_items import MissionState, NavItem, NavKind
 from sim.modes import FlightMode
-from sim.navigator import corner_speed
+from sim.nav_state import NavState
+from sim.navigator import Navigator
 from sim.simulation import SimConfig, Simulation
+from sim.vehicle_params import VehicleParams
 
 WP, TAKEOFF, LAND, RTL, SPEED = (NavKind.WAYPOINT, NavKind.TAKEOFF, NavKind.LAND,
                                  NavKind.RTL, NavKind.CHANGE_SPEED)
@@ -70,6 +73,74 @@ def test_corner_speed_is_pxs_turn_speed():
     assert corner_speed((0, 0), (10, 0), (0, 0), 2.0, 3.0, 0.5, 5.0) == pytest.approx(0.0)
     assert corner_speed((0, 0), (10, 0), (10.1, 0), 2.0, 3.0, 0.5, 5.0) == \
         pytest.approx(math.sqrt(2 * 3.0 * 0.1))
+
+
+def _hover(t_s: float, pos: tuple[float, float, float]) -> NavState:
+    return NavState(t_s, pos, (0.0, 0.0, 0.0), 0.0, True, 1.0)
+
+
+def test_the_leg_reference_accelerates_cruises_and_stops_at_the_leg_end():
+    """Followed exactly, the reference leaves at MPC_ACC_HOR, cruises at the cruise speed
+    and stops at the end of the leg, within acceptance."""
+    p, ref = VehicleParams(), LegReference()
+    ref.reset(_hover(0.0, (0.0, 0.0, -5.0)))
+    ref.set_leg((0.0, 0.0, -5.0), (30.0, 0.0, -5.0), 0.0, p.NAV_ACC_RAD, p.MPC_XY_CRUISE,
+                p.MPC_Z_VEL_MAX_UP, p.MPC_Z_VEL_MAX_DN)
+    assert ref.direction == (1.0, 0.0, 0.0) and ref.length_m == 30.0
+    speeds, accs, dt = [], [], 0.004
+    for k in range(1, round(20.0 / dt) + 1):
+        sp = ref.advance(ref.pos_ned_m, ref.tick_dt(k * dt), p)
+        speeds.append(math.hypot(*sp.vel_ned_m_s[:2]))
+        accs.append(math.hypot(*sp.acc_ned_m_s2[:2]))
+    assert max(accs) <= p.MPC_ACC_HOR + 1e-9
+    assert p.MPC_XY_CRUISE - 0.01 < max(speeds) <= p.MPC_XY_CRUISE + 1e-9
+    assert speeds[-1] < 0.01 and abs(ref.pos_ned_m[0] - 30.0) < 0.05
+    assert ref.arrived(ref.pos_ned_m, p.NAV_MC_ALT_RAD)
+
+
+def test_the_leg_reference_waits_for_a_vehicle_that_does_not_follow():
+    """PX4's time stretch: a vehicle that stays put holds the reference near ERR_MAX_M."""
+    p, ref = VehicleParams(), LegReference()
+    here = (0.0, 0.0, -5.0)
+    ref.reset(_hover(0.0, here))
+    ref.set_leg(here, (30.0, 0.0, -5.0), 0.0, p.NAV_ACC_RAD, p.MPC_XY_CRUISE,
+                p.MPC_Z_VEL_MAX_UP, p.MPC_Z_VEL_MAX_DN)
+    for k in range(1, 2501):
+        sp = ref.advance(here, ref.tick_dt(k * 0.004), p)
+    assert ERR_MAX_M - 0.5 < ref.pos_ned_m[0] < ERR_MAX_M + 1.0
+    assert math.hypot(*sp.vel_ned_m_s) < 1e-6
+
+
+class _Host:
+    """The least a navigator needs (``NavigatorHost``), with what it asks kept."""
+
+    def __init__(self) -> None:
+        self.params = VehicleParams()
+        self.landed = False
+        self.home_ned_m = (0.0, 0.0, 0.0)
+        self.ground_d_m = 0.0
+        self.events: list[str] = []
+        self.modes: list[tuple[FlightMode, str]] = []
+
+    def event(self, text: str, severity: str = "info") -> None:
+        self.events.append(text)
+
+    def request_mode(self, mode: FlightMode, why: str) -> None:
+        self.modes.append((mode, why))
+
+
+def test_the_navigator_flies_for_any_host_and_asks_it_for_rtl():
+    """The navigator knows its vehicle only through NavigatorHost: hovering at the only
+    waypoint, one tick reaches it and the RTL item asks the host for AUTO.RTL."""
+    host = _Host()
+    nav = Navigator(host)
+    nav.load_mission((NavItem(0, WP, (10.0, 0.0, -5.0)), NavItem(1, RTL, None)))
+    assert nav.mission_state is MissionState.NOT_STARTED and nav.mission_seq == 0
+    sp = nav.mission_setpoint(_hover(0.0, (10.0, 0.0, -5.0)))
+    assert sp.pos_ned_m == (10.0, 0.0, -5.0)
+    assert nav.reached == [0, 1] and nav.mission_state is MissionState.COMPLETE
+    assert host.modes == [(FlightMode.RTL, "mission item")]
+    assert host.events == ["mission started", "reached waypoint 0", "mission: return to launch"]
 
 
 def test_square_mission_from_the_ground_to_landed_and_disarmed():
@@ -279,7 +350,7 @@ def test_mission_and_geofence_parameters_are_listed_and_settable():
         assert table.index_of(name) is not None, name
     assert table.set("MPC_XY_CRUISE", 8.0) is None and sim.vehicle.params.MPC_XY_CRUISE == 8.0
     assert table.set("MPC_XY_VEL_MAX", 6.0) is None   # caps the cruise (PX4: every mode)
-    assert sim.vehicle.navigator._cruise() == 6.0
+    assert sim.vehicle.navigator.cruise_m_s() == 6.0
     assert table.set("GF_ACTION", 3) is None and sim.vehicle.params.GF_ACTION == 3
     assert "outside" in table.set("GF_ACTION", 6)
     _, _, kind, _, _ = table.wire_value(table.index_of("GF_ACTION"))

@@ -1,4 +1,4 @@
-"""The whole vehicle headless: physics + sensors + EKF + autopilot + modes (issue #3).
+"""The whole vehicle headless: physics + sensors + EKF + autopilot + modes.
 
 The autopilot flies on the EKF's estimate; the truth is read only to measure errors.
 """
@@ -8,9 +8,12 @@ import math
 import numpy as np
 import pytest
 
+from sim.land_detector import TRIGGER_S, LandDetector, LandState
 from sim.modes import FlightMode
+from sim.nav_state import NavState
 from sim.setpoint import Setpoint
 from sim.simulation import SimConfig, Simulation
+from sim.vehicle_params import VehicleParams
 
 
 def _ready(sim: Simulation, timeout_s: float = 30.0) -> None:
@@ -199,3 +202,22 @@ def test_land_detects_touchdown_and_disarms():
     assert "landing detected" in texts and "landed: auto-disarmed" in texts
     sim.run_for(0.5)
     assert sim.vehicle.arm().accepted
+
+
+def test_the_land_detector_says_maybe_landed_then_landed_and_in_air_only_off_the_ground():
+    """Landed until, armed, the vehicle leaves the ground; back on it, slow and with
+    little thrust, maybe landed, and landed TRIGGER_S later; disarmed, it stays landed."""
+    p, det = VehicleParams(), LandDetector()
+
+    def at(t_s, d, vd=0.0, thrust=0.5):
+        return NavState(t_s, (0.0, 0.0, d), (0.0, 0.0, vd), 0.0, True, thrust)
+
+    assert det.update(at(0.0, 0.0), 0.0, True, p) is LandState.LANDED
+    assert det.update(at(0.1, -0.1, -1.0, 1.2), 0.0, True, p) is LandState.LANDED
+    assert det.update(at(0.2, -1.0, -1.0, 1.2), 0.0, True, p) is LandState.IN_AIR
+    assert not det.landed
+    assert det.update(at(5.0, -0.05), 0.0, True, p) is LandState.MAYBE_LANDED
+    assert det.update(at(5.0 + TRIGGER_S - 0.01, -0.05), 0.0, True, p) \
+        is LandState.MAYBE_LANDED
+    assert det.update(at(5.0 + TRIGGER_S, -0.05), 0.0, True, p) is LandState.LANDED
+    assert det.update(at(6.0, -1.0), 0.0, False, p) is LandState.LANDED   # carried, disarmed

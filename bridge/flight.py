@@ -36,10 +36,11 @@ from bridge.exit_codes import ExitCode
 from bridge.flight_errors import FlightDegraded, FlightError, MissionChanged
 from bridge.flight_monitor import FlightMonitor
 from bridge.fly_config import FlyConfig
+from bridge.in_flight_switch import hold_for_new_mission, pause
 from bridge.link_errors import LinkError
 from bridge.offboard_entry import enter_offboard, pre_stream
 from bridge.preflight import LimitCheck, find_vehicle, plan_samples, start_offset, wait_ready
-from bridge.px4_modes import HOLD, OFFBOARD, set_mode_params
+from bridge.px4_modes import HOLD, set_mode_params
 from bridge.replanning import REPLAN_SCHEMA, VERSION_SCHEMA, InFlightReplanner
 from bridge.response_manoeuvres import ResponseManoeuvres
 from bridge.setpoint_stream import SetpointStream, at_rest
@@ -392,75 +393,24 @@ class Flight:
                    f"{self.traj.duration_s:.1f} s){extra}")
 
     def _pause(self, reference: SplicedReference, rp: InFlightReplanner) -> None:
-        """The vehicle was put in HOLD while the plan was flown (a pilot's pause): stream
-        where it holds until it is switched back to OFFBOARD, then replan the rest of the
-        mission from there (``InFlightReplanner.resume``) and go on. Any other mode, or a
-        pause longer than ``pause_timeout_s``, ends the flight as leaving OFFBOARD does;
-        a rest that cannot be replanned ends it in HOLD."""
-        link, cfg = self.link, self.cfg
-        now = link.clock.now()
-        version = reference.current
-        t_plan = now - version.t0_s
-        self.phase = "paused (HOLD)"
+        """The vehicle was put in HOLD while the plan was flown (a pilot's pause): hold,
+        then the rest replanned (``bridge.in_flight_switch.pause``), with no live
+        tracking check meanwhile."""
         self._pause_measure = True
-        self.event(f"paused: the vehicle was switched to {link.state.mode_name} "
-                   f"{now - self._t0_vehicle:.1f} s into the plan; streaming where it "
-                   "holds until it is back in "
-                   "OFFBOARD, then the rest of the mission is replanned from there",
-                   "warning")
-        pose = at_rest(reference.sample_at(now))
-
-        def hold_pose():
-            return self._where_it_is(pose)
-
-        def back() -> bool:
-            mode = link.state.custom_mode
-            if mode not in (HOLD, OFFBOARD):
-                self.stream.check_offboard()   # raises: another mode took the vehicle
-            return mode == OFFBOARD
-
-        self.stream.hold(hold_pose, back, cfg.replan.pause_timeout_s,
-                          "the vehicle to be switched back to OFFBOARD", watch_offboard=False)
-        self.phase = "replanning after the pause"
-        pose = hold_pose()
-        r = rp.resume(t_plan, link.state, link.clock.now,
-                      lambda done: self.stream.hold(pose, done, 30.0,
-                                                     "the replan after the pause"))
-        self._pause_measure = False
-        if not r.success:
-            raise FlightDegraded(f"the rest of the mission could not be replanned from where "
-                            f"the vehicle is after the pause: {r.reason}")
-        self.phase = "the plan"
-        self.event(f"resumed: the rest of the mission replanned from where the vehicle "
-                   f"is, {r.remaining_after_s:.1f} s (it had {r.remaining_before_s:.1f} s "
-                   "left when paused)")
+        try:
+            pause(self.stream, reference, rp, self._t0_vehicle, self.cfg.replan.pause_timeout_s,
+                  self.event)
+        finally:
+            self._pause_measure = False
 
     def _switch_mission(self, reason: str) -> None:
         """The vehicle's mission changed while its plan was flown (``--vehicle-mission
-        --replan``): hold where the vehicle is, plan the new mission from there (on the
-        vehicle's own data again, fence check included), then fly it from that point.
-        A new mission that cannot be planned or flown from here leaves the vehicle in
-        HOLD and ends the flight (exit 8) with the reason: a broken plan is never flown."""
-        from bridge.vehicle_mission import MissionRefused
-
-        link, cfg = self.link, self.cfg
-        self.event(f"{reason}: holding, and planning the new mission from where the "
-                   "vehicle is", "warning")
-        self.phase = "hold (the mission changed)"
-        st = link.state
-        self.stream.hold_mode(self._where_it_is(at_rest(self.reference.sample_at(link.clock.now()))))
-        try:
-            link.wait_for(lambda: st.vel_ned_m_s is not None and
-                          math.hypot(*st.vel_ned_m_s) < 0.25, 30.0 / max(link.clock.rate,
-                                                                          1e-3) + 5.0,
-                          "the vehicle to stop in HOLD")
-            prepared = cfg.replan.reprepare()
-        except MissionRefused as exc:
-            raise FlightError(f"{reason}; the new mission cannot be flown from here: {exc};"
-                              " the vehicle holds", ExitCode.MISSION_CHANGED) from None
-        except LinkError as exc:
-            raise FlightError(f"{reason}; {exc}; the vehicle holds",
-                              ExitCode.MISSION_CHANGED) from None
+        --replan``): hold and plan the new mission from where the vehicle is
+        (``bridge.in_flight_switch``), then fly it from there: OFFBOARD again, and the
+        start pose of the new plan."""
+        cfg = self.cfg
+        prepared = hold_for_new_mission(self.stream, self.reference, cfg.replan.reprepare,
+                                        reason, self.event)
         self.traj = prepared.trajectory
         self.offset_ne = (0.0, 0.0)   # a vehicle mission is planned in its local frame
         self.stats.planned_s += prepared.trajectory.duration_s
@@ -472,14 +422,6 @@ class Flight:
         pre_stream(self.stream, start, cfg.pre_stream_s, "the setpoint stream before OFFBOARD")
         enter_offboard(self.stream, start)
         self.climb_to_start()
-
-    def _where_it_is(self, pose):
-        """``pose`` (at rest) moved to the vehicle's estimated position, in plan frame."""
-        st = self.link.state
-        if st.pos_ned_m is None:
-            return pose
-        p = np.asarray(st.pos_ned_m) - np.array([*self.offset_ne, 0.0])
-        return dataclasses.replace(pose, pos_m=p * np.array([1.0, 1.0, -1.0]))
 
     def _compensated(self, sample, t_vehicle: float):
         """``sample`` with the drag feed-forward on its acceleration (``self.response``)."""

@@ -15,8 +15,8 @@ exactly on an edge falls is not promised).
 
 :func:`margin_m` is the signed horizontal distance to the nearest boundary of that
 region (positive inside): what a planner can check a sampled path against, with its own
-margin, so that the vehicle will not see a breach. The companion has its own copy of
-these semantics (``sim`` and ``bridge`` share no code); this docstring is the reference.
+margin, so that the vehicle will not see a breach. The companion's planner reads the
+same semantics (``planner/fence.py``); this docstring is the reference.
 
 :class:`Geofence` is the monitor the vehicle runs: polled at every control tick while
 armed, it checks at ``CHECK_RATE_HZ`` of simulation time on the estimate (PX4 checks in

@@ -216,7 +216,6 @@ class Navigator:
         p = self._host.params
         return min(c if c is not None else p.MPC_XY_CRUISE, p.MPC_XY_VEL_MAX)
 
-    _cruise = cruise_m_s   # the name tests/test_px4_wire.py reads
 
     # -- mission ------------------------------------------------------------------------
 

@@ -20,7 +20,7 @@ from sim.mavlink.commands import (
     Command,
     handle_command,
 )
-from sim.mavlink.geo import Home
+from planner.geodetic import Home
 from sim.mavlink.telemetry import extended_sys_state
 from sim.mavlink.vehicle_params import build_param_table
 from sim.mission_items import MissionState, NavItem, NavKind

@@ -301,7 +301,7 @@ def test_mpc_xy_vel_max_is_what_the_vehicle_limits_horizontal_speed_to():
     assert math.hypot(vn, ve) == pytest.approx(v.params.MPC_XY_VEL_MAX)
     assert (vn / ve, vd) == (pytest.approx(0.75), -1.0)   # its direction and climb kept
     v.params.MPC_XY_CRUISE = 15.0
-    assert v.navigator._cruise() == v.params.MPC_XY_VEL_MAX
+    assert v.navigator.cruise_m_s() == v.params.MPC_XY_VEL_MAX
 
 
 def test_command_answers_match_px4s(ours):

@@ -15,7 +15,7 @@ speed factor; this vehicle reports them so and has no link-loss failsafe of its 
 ``MPC_TILTMAX_AIR`` (deg) is the autopilot's tilt limit ``MT_TILT_MAX_RAD`` in PX4's
 name and unit: setting either sets both. Mission, RTL and geofence parameters
 (``MPC_XY_CRUISE``, ``NAV_ACC_RAD``, ``RTL_*``, ``GF_*``) and ``MPC_XY_VEL_MAX`` are
-PX4's, with PX4's multicopter defaults (``sim.vehicle.VehicleParams``).
+PX4's, with PX4's multicopter defaults (``sim.vehicle_params.VehicleParams``).
 """
 
 from __future__ import annotations

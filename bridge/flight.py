@@ -1,38 +1,42 @@
-"""Fly a planned trajectory on a MAVLink vehicle, as a companion computer does with PX4.
+"""Fly a planned trajectory on a MAVLink vehicle, as a companion computer does with PX4:
+the flight's sequence of phases, its events, and the link watch.
 
-Sequence (``fly``): wait for the vehicle → pre-flight checks (ready to arm, position
-valid, the plan starts where the vehicle is, the plan within the vehicle's limits) →
-stream setpoints at the start pose for at least 1 s (vehicle) and 1 s (wall), and
-check that this machine holds the pace (``startup_check``) → arm → OFFBOARD → climb to
-and settle at the start pose (a 2D plan is flown at its altitude) → fly the plan on the
-vehicle's clock → HOLD → LAND → disarmed.
+Sequence (``Flight.run``): wait for the vehicle → pre-flight checks (``bridge.preflight``:
+ready to arm, position valid, the plan starts where the vehicle is, the plan within the
+vehicle's limits) → stream setpoints at the start pose for at least 1 s (vehicle) and
+1 s (wall), and check that this machine holds the pace (``bridge.startup_pace``) → arm
+→ OFFBOARD (``bridge.offboard_entry``) → climb to and settle at the start pose (a 2D
+plan is flown at its altitude) → the manoeuvres before the plan, where asked for
+(``bridge.response_manoeuvres``) → fly the plan on the vehicle's clock (each setpoint:
+``bridge.setpoint_corrections``; with replanning, a pilot's pause and a mission changed
+on the vehicle: ``bridge.in_flight_switch``) → HOLD → LAND → disarmed
+(``bridge.flight_endings``).
 
-Holding a pose (the start, the end) streams the pose at rest: the plan's position and
-yaw with zero velocity, acceleration and yaw rate (``at_rest``). The plan's own t = 0
-sample carries the acceleration and yaw-rate feed-forward of its first instant, which
-at a real vehicle's limits (2 m/s²) pushed the vehicle off the very pose it was asked
-to settle at (issue #16). The plan then starts from that rest state: position and yaw
-continuous, velocity within the plan's start speed.
+Holding a pose (the start, the end) streams the pose at rest
+(``bridge.setpoint_stream.at_rest``): the plan's own t = 0 sample carries the
+acceleration and yaw-rate feed-forward of its first instant, which would push the
+vehicle off the very pose it is asked to settle at. The plan then starts from that rest
+state: position and yaw continuous, velocity within the plan's start speed.
 
-Setpoints go out at ``rate_hz`` of *vehicle* time, each indexed by the vehicle's
-clock (``bridge.vehicle_clock``), so the flight is right at any simulator speed-up.
-Watching: leaving OFFBOARD (a failsafe, a GCS taking over) stops the stream; a lost
-heartbeat ends the flight; tracking or timing past the limits of
-``bridge.flight_monitor`` end it in HOLD; each is reported and raises FlightError with
-an ``ExitCode``. Ctrl-C sends HOLD (or LAND) and re-raises.
+Setpoints go out at ``rate_hz`` of *vehicle* time, each indexed by the vehicle's clock
+(``bridge.vehicle_clock``), so the flight is right at any simulator speed-up. The link
+watch, every turn of a stream: a reboot or a lost heartbeat ends the flight; leaving
+OFFBOARD (a failsafe, a GCS taking over) stops the stream; tracking or timing past the
+limits of ``bridge.flight_monitor``, or a changed mission on the vehicle, end it in HOLD;
+each is reported and raises FlightError with an ``ExitCode`` (``bridge.flight_errors``).
+Ctrl-C sends HOLD (or LAND) and re-raises.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
-from pymavlink.dialects.v20 import common as m
 
 from bridge.exit_codes import ExitCode
+from bridge.flight_endings import end_degraded, hold_and_land, interrupted
 from bridge.flight_errors import FlightDegraded, FlightError, MissionChanged
 from bridge.flight_monitor import FlightMonitor
 from bridge.fly_config import FlyConfig
@@ -40,9 +44,10 @@ from bridge.in_flight_switch import hold_for_new_mission, pause
 from bridge.link_errors import LinkError
 from bridge.offboard_entry import enter_offboard, pre_stream
 from bridge.preflight import LimitCheck, find_vehicle, plan_samples, start_offset, wait_ready
-from bridge.px4_modes import HOLD, set_mode_params
+from bridge.px4_modes import HOLD
 from bridge.replanning import REPLAN_SCHEMA, VERSION_SCHEMA, InFlightReplanner
 from bridge.response_manoeuvres import ResponseManoeuvres
+from bridge.setpoint_corrections import plan_setpoint
 from bridge.setpoint_stream import SetpointStream, at_rest
 from bridge.startup_pace import StartupCheck
 from bridge.tracking_loop import tracking_loop
@@ -62,7 +67,6 @@ EXECUTION_SCHEMA = {
                         "description": "plan position + (N, E) offset = vehicle local NED"},
         "rate_hz": {"type": "number", "description": "setpoint rate (vehicle time)"},
         "duration_s": {"type": "number", "description": "planned flight time"}}}
-
 
 
 @dataclass
@@ -141,102 +145,56 @@ class Flight:
     def offset_ne(self, offset: tuple[float, float]) -> None:
         self.stream.offset_ne = offset
 
-    # -- reporting ----------------------------------------------------------------------
-
-    def event(self, text: str, level: str = "info", echo: bool = True) -> None:
-        """``text`` to the log's events, and (``echo``) to the progress lines."""
-        link = self.link
-        if link.log is not None:
-            link.log.event(level, text, link.time_ns(), link.publish_ns())
-        if self.cfg.progress and echo:
-            self.cfg.progress(("" if level == "info" else f"{level}: ") + text)
-
-    def _progress_line(self, t_plan: float, dist: float) -> None:
-        # For a person: every half second of wall time, whatever clock the link keeps.
-        if self.cfg.progress is None or time.monotonic() - self._last_progress < 0.5:
-            return
-        self._last_progress = time.monotonic()
-        seg = int(self.traj.sample(min(t_plan, self.traj.duration_s)).segment)
-        s = self.traj.segments[seg]
-        link = self.link
-        loss = link.lost_frames / max(1, link.lost_frames + link.received)
-        rtt = f", rtt {1000 * link.rtt_s:.0f} ms" if link.rtt_s is not None else ""
-        self.cfg.progress(f"segment {seg + 1}/{len(self.traj.segments)} {s.start}->{s.end}  "
-                          f"t {t_plan:7.1f}/{self.traj.duration_s:.1f} s  "
-                          f"distance to reference {dist:5.2f} m  link: heartbeat "
-                          f"{link.heartbeat_age_s():.1f} s ago, loss {100 * loss:.1f} %{rtt}")
-
-    # -- checks -------------------------------------------------------------------------
-
-    def _check_link(self) -> None:
-        if self.cfg.interrupt is not None and self.cfg.interrupt.is_set():
-            raise KeyboardInterrupt
-        clock = self.link.clock
-        if clock.reboots:
-            before, after = clock.last_reboot
-            raise FlightError(f"the vehicle rebooted during {self.phase}: its clock went "
-                              f"back from {before:.1f} s to {after:.1f} s since boot; the "
-                              f"flight is over (last seen before it: {self._vehicle_state()})",
-                              ExitCode.VEHICLE_LOST)
-        if self.link.heartbeat_age_s() > self.cfg.heartbeat_timeout_wall_s:
-            raise FlightError(f"lost the vehicle: no heartbeat for "
-                              f"{self.link.heartbeat_age_s():.1f} s (during {self.phase})",
-                              ExitCode.VEHICLE_LOST)
-
-    def _watch_link(self, offboard: bool) -> None:
-        """Every turn of a stream: what ends the flight (``_check_link``), the vehicle
-        out of OFFBOARD (``offboard``: ``SetpointStream.check_offboard``), the monitor's
-        verdict (``_watch``)."""
-        self._check_link()
-        if offboard:
-            self.stream.check_offboard()
-        self._watch()
-
-    def _watch(self) -> None:
-        """The monitor's timing sample and verdict, every 20 ms of the link's clock (wall
-        time; vehicle time in lockstep) at most."""
-        now_wall = self.link.monotonic()
-        if now_wall < self._next_watch:
-            return
-        self._next_watch = now_wall + 0.02
-        link, mon = self.link, self.monitor
-        clock = link.clock
-        t = clock.now()
-        mon.link_timing(t, link.max_backlog_s, link.max_clock_lead_s, clock.rate)
-        link.max_backlog_s = link.max_clock_lead_s = 0.0
-        for line in mon.warnings_due():
-            self.event(f"{line} during {self.phase}", "warning")
-        if clock.rate_fitted:
-            pace = mon.vehicle_pace(clock.rate, link.state.load)
-            if pace:
-                self.event(pace, "warning")
-        reason = mon.abort_reason(t)
-        if reason:
-            raise FlightDegraded(reason)
-        expected, now_id = self.cfg.mission_id, link.state.mission_id
-        if expected is not None and now_id is not None and now_id != expected \
-                and self.phase not in ("hold", "landing", "hold (flight degraded)"):
-            raise MissionChanged(f"the mission on the vehicle changed (mission_id "
-                                  f"{expected} -> {now_id}) during {self.phase}: the plan "
-                                  "was made for the old one")
-
-    def _vehicle_state(self) -> str:
-        """What the vehicle last said of itself, for an error message."""
-        st = self.link.state
-        landed = {m.MAV_LANDED_STATE_ON_GROUND: "on the ground",
-                  m.MAV_LANDED_STATE_IN_AIR: "in the air",
-                  m.MAV_LANDED_STATE_LANDING: "landing"}.get(st.landed_state, "landed state "
-                                                                             "unknown")
-        alt = f", altitude {-st.pos_ned_m[2]:.2f} m" if st.pos_ned_m is not None else ""
-        texts = "; ".join(t for _, _, t in list(st.statustexts)[-3:])
-        return (f"vehicle: {st.mode_name}, {'armed' if st.armed else 'disarmed'}, {landed}"
-                f"{alt}" + (f"; it says: {texts}" if texts else ""))
-
     # -- the sequence -------------------------------------------------------------------
+
+    def run(self) -> FlightStats:
+        """The whole sequence; FlightError on anything that stops it."""
+        self.link.interrupt = self.cfg.interrupt
+        try:
+            self._sequence()
+        except FlightDegraded as exc:   # and MissionChanged
+            try:
+                end_degraded(self.stream, str(exc), exc.code, self.event)
+            except FlightError as err:
+                self.event(str(err), "error", echo=False)   # the caller says it, once
+                raise
+        except KeyboardInterrupt:
+            interrupted(self.link, self.cfg.on_interrupt, self.phase, self.event)
+            raise
+        except FlightError as exc:
+            self.event(str(exc), "error", echo=False)
+            raise
+        finally:
+            self.stats.setpoints = self.stream.sent
+        return self.stats
+
+    def _sequence(self) -> None:
+        """The phases of the flight, in order."""
+        self.preflight()
+        self.arm_and_offboard()
+        self.climb_to_start()
+        self.manoeuvres.identify_drag(self._start_sample())
+        self.manoeuvres.settle_heading(self._start_sample())
+        while True:
+            try:
+                self.fly_plan()
+                break
+            except MissionChanged as exc:
+                if self.replanner is None or self.cfg.replan.reprepare is None:
+                    raise
+                self._switch_mission(str(exc))   # HOLD, plan the new one, OFFBOARD
+        hold_and_land(self.stream, self._end_sample(), self.cfg, self.event)
 
     def _start_sample(self):
         """The start pose at rest: what the vehicle holds before the plan starts."""
         return at_rest(self.traj.sample(0.0))
+
+    def _end_sample(self):
+        """Where the reference ends (the last plan spliced in, with any blend still
+        closing), so that the stream does not step at the hand-over to HOLD."""
+        if self.reference is not None:
+            return self.reference.sample_at(self.reference.end_s)
+        return self.traj.sample(self.traj.duration_s)
 
     def preflight(self) -> None:
         """The vehicle found and ready, the plan within its limits and where it is
@@ -284,22 +242,16 @@ class Flight:
         link.catch_up()
         self.event(text, "warning" if "cannot be sustained" in text else "info")
 
-    def _record(self, topic: str, doc: dict) -> None:
-        link = self.link
-        if link.log is not None:
-            name, schema = (("mintime.replan", REPLAN_SCHEMA) if topic == "/plan/replans"
-                            else ("mintime.plan_version", VERSION_SCHEMA))
-            link.log.document(topic, name, schema, doc, link.time_ns(), link.publish_ns())
-
     def arm_and_offboard(self) -> None:
+        """The pre-arm stream (the start-up check's window), then arm and OFFBOARD
+        (``bridge.offboard_entry``)."""
         link, cfg = self.link, self.cfg
         start = self._start_sample()
         self.phase = "pre-stream"
-        # In lockstep the vehicle moves only while the bridge waits: there is no pace to
-        # measure, and the pre-arm stream lasts its vehicle time alone.
         self.pace.begin()
         aborted = None
         try:
+            # in lockstep there is no pace to measure: the stream lasts its vehicle time
             pre_stream(self.stream, start, cfg.pre_stream_s, "the pre-arm setpoint stream",
                        cfg.startup_window_wall_s if link.transport.paced else None)
         except FlightDegraded as exc:  # nothing is armed yet: this is the start-up check's
@@ -308,6 +260,8 @@ class Flight:
         enter_offboard(self.stream, start, arm=True)
 
     def climb_to_start(self) -> None:
+        """Stream the start pose until the vehicle has been within ``start_tolerance_m``
+        of it for ``settle_s`` (vehicle s); FlightError after ``climb_timeout_s``."""
         link, cfg = self.link, self.cfg
         start = self._start_sample()
         target = (float(start.pos_ned_m[0]) + self.offset_ne[0],
@@ -331,6 +285,8 @@ class Flight:
                    f"alt {-target[2]:.2f} m)")
 
     def fly_plan(self) -> None:
+        """Stream the reference (the plan, and every replan spliced in) on the vehicle's
+        clock from now to its end, the live tracking check measuring."""
         link, cfg = self.link, self.cfg
         self.phase = "the plan"
         period = 1.0 / cfg.rate_hz
@@ -355,11 +311,11 @@ class Flight:
                 if now > reference.end_s:
                     break
                 # one expression for "due" here and in the wait below: two that round
-                # differently left a wait of 0 with nothing due, which in lockstep (where
-                # only a wait moves the vehicle's clock) never ended
+                # differently can leave a wait of 0 with nothing due, which in lockstep
+                # (where only a wait moves the vehicle's clock) never ends
                 if now >= t0 + k * period:
-                    sample = self._tracked(self._compensated(reference.sample_at(now), now),
-                                           now, t0, reference)
+                    sample = plan_setpoint(reference, now, t0, self.response, self.tracking,
+                                           link.state, self.offset_ne)
                     self.stream.send(sample, now)
                     k = max(k + 1, int(t_plan / period) + 1)
                     pos = link.state.pos_ned_m
@@ -423,40 +379,61 @@ class Flight:
         enter_offboard(self.stream, start)
         self.climb_to_start()
 
-    def _compensated(self, sample, t_vehicle: float):
-        """``sample`` with the drag feed-forward on its acceleration (``self.response``)."""
-        acc = self.response.acceleration(t_vehicle, sample.acc_m_s2, sample.vel_m_s)
-        if acc is None:
-            return sample
-        return dataclasses.replace(sample, acc_m_s2=np.array(acc))
+    # -- the link watch -----------------------------------------------------------------
 
-    def _tracked(self, sample, now: float, t0: float, reference):
-        """``sample`` with the outer tracking loop's correction on its acceleration
-        (``self.tracking``): the plan at the estimate's own stamp against the estimate."""
-        st = self.link.state
-        if not self.tracking.on or st.pos_ned_m is None or st.pos_stamp_s is None:
-            return sample
-        ref = reference.sample_at(min(max(st.pos_stamp_s, t0), reference.end_s))
-        pos, vel = ref.pos_ned_m, ref.vel_m_s
-        dn, de = self.tracking.correction(
-            (float(pos[0]) + self.offset_ne[0], float(pos[1]) + self.offset_ne[1]),
-            (float(vel[0]), float(vel[1])), st.pos_ned_m, st.vel_ned_m_s,
-            now - st.pos_stamp_s)
-        if dn == 0.0 and de == 0.0:
-            return sample
-        acc = np.array(sample.acc_m_s2, float)
-        acc[0] += dn
-        acc[1] += de
-        return dataclasses.replace(sample, acc_m_s2=acc)
+    def _watch_link(self, offboard: bool) -> None:
+        """Every turn of a stream: what ends the flight (``_check_link``), the vehicle
+        out of OFFBOARD (``offboard``: ``SetpointStream.check_offboard``), the monitor's
+        verdict (``_watch``)."""
+        self._check_link()
+        if offboard:
+            self.stream.check_offboard()
+        self._watch()
 
-    def _log_response(self, when: str) -> None:
-        link = self.link
-        if link.log is not None:
-            doc = {**self.response.summary(self._t0_vehicle, when),
-                   "track_kp_per_s2": self.tracking.kp_per_s2,
-                   "track_kv_per_s": self.tracking.kv_per_s}
-            link.log.document("/vehicle/response", "mintime.vehicle_response",
-                              RESPONSE_SCHEMA, doc, link.time_ns(), link.publish_ns())
+    def _check_link(self) -> None:
+        """Ctrl-C (``FlyConfig.interrupt``), a vehicle that rebooted, a lost heartbeat."""
+        if self.cfg.interrupt is not None and self.cfg.interrupt.is_set():
+            raise KeyboardInterrupt
+        clock = self.link.clock
+        if clock.reboots:
+            before, after = clock.last_reboot
+            raise FlightError(f"the vehicle rebooted during {self.phase}: its clock went "
+                              f"back from {before:.1f} s to {after:.1f} s since boot; the "
+                              f"flight is over (last seen before it: "
+                              f"{self.link.state.describe()})", ExitCode.VEHICLE_LOST)
+        if self.link.heartbeat_age_s() > self.cfg.heartbeat_timeout_wall_s:
+            raise FlightError(f"lost the vehicle: no heartbeat for "
+                              f"{self.link.heartbeat_age_s():.1f} s (during {self.phase})",
+                              ExitCode.VEHICLE_LOST)
+
+    def _watch(self) -> None:
+        """The monitor's timing sample and verdict, every 20 ms of the link's clock (wall
+        time; vehicle time in lockstep) at most; the vehicle's mission against the one
+        planned for."""
+        now_wall = self.link.monotonic()
+        if now_wall < self._next_watch:
+            return
+        self._next_watch = now_wall + 0.02
+        link, mon = self.link, self.monitor
+        clock = link.clock
+        t = clock.now()
+        mon.link_timing(t, link.max_backlog_s, link.max_clock_lead_s, clock.rate)
+        link.max_backlog_s = link.max_clock_lead_s = 0.0
+        for line in mon.warnings_due():
+            self.event(f"{line} during {self.phase}", "warning")
+        if clock.rate_fitted:
+            pace = mon.vehicle_pace(clock.rate, link.state.load)
+            if pace:
+                self.event(pace, "warning")
+        reason = mon.abort_reason(t)
+        if reason:
+            raise FlightDegraded(reason)
+        expected, now_id = self.cfg.mission_id, link.state.mission_id
+        if expected is not None and now_id is not None and now_id != expected \
+                and self.phase not in ("hold", "landing", "hold (flight degraded)"):
+            raise MissionChanged(f"the mission on the vehicle changed (mission_id "
+                                 f"{expected} -> {now_id}) during {self.phase}: the plan "
+                                 "was made for the old one")
 
     def _measure(self, msg, _wall) -> None:
         """The live tracking check: the vehicle's estimate (LOCAL_POSITION_NED) against
@@ -474,97 +451,46 @@ class Flight:
                                            float(ref[2])))
             self.monitor.tracking_error(st.pos_stamp_s, err, t_plan)
 
-    def hold_and_land(self) -> None:
-        link, cfg = self.link, self.cfg
-        self.phase = "hold"
-        # The stream goes on (the end pose, at rest) until HOLD is acknowledged: a HOLD
-        # lost on the link must not leave the vehicle to its offboard-loss failsafe.
-        # The end pose: where the reference ends (the last plan spliced in, with any blend
-        # still closing), so the stream does not step at the hand-over.
-        end = self.reference.sample_at(self.reference.end_s) if self.reference else \
-            self.traj.sample(self.traj.duration_s)
-        self.stream.hold_mode(at_rest(end))
-        t_hold = link.clock.now()
-        try:
-            link.wait_for(lambda: link.clock.now() - t_hold >= cfg.hold_s and
-                          link.state.custom_mode == HOLD,
-                          cfg.hold_s / max(link.clock.rate, 1e-3) + 10.0, "HOLD")
-        except LinkError as exc:
-            raise FlightError(str(exc), ExitCode.WAIT_TIMEOUT) from None
-        if not cfg.land:
+    # -- reporting ----------------------------------------------------------------------
+
+    def event(self, text: str, level: str = "info", echo: bool = True) -> None:
+        """``text`` to the log's events, and (``echo``) to the progress lines."""
+        link = self.link
+        if link.log is not None:
+            link.log.event(level, text, link.time_ns(), link.publish_ns())
+        if self.cfg.progress and echo:
+            self.cfg.progress(("" if level == "info" else f"{level}: ") + text)
+
+    def _progress_line(self, t_plan: float, dist: float) -> None:
+        # For a person: every half second of wall time, whatever clock the link keeps.
+        if self.cfg.progress is None or time.monotonic() - self._last_progress < 0.5:
             return
-        self.phase = "landing"
-        if cfg.return_to_launch:
-            self.stream.command("RTL", m.MAV_CMD_NAV_RETURN_TO_LAUNCH)
-        else:
-            self.stream.command("LAND", m.MAV_CMD_NAV_LAND)
-        try:
-            link.wait_for(lambda: not link.state.armed, cfg.land_timeout_s / max(
-                link.clock.rate, 1e-3) + 10.0, "touchdown and disarm")
-        except LinkError as exc:
-            raise FlightError(f"{exc} ({self._vehicle_state()})", ExitCode.WAIT_TIMEOUT) \
-                from None
-        self.event("landed and disarmed")
+        self._last_progress = time.monotonic()
+        seg = int(self.traj.sample(min(t_plan, self.traj.duration_s)).segment)
+        s = self.traj.segments[seg]
+        link = self.link
+        loss = link.lost_frames / max(1, link.lost_frames + link.received)
+        rtt = f", rtt {1000 * link.rtt_s:.0f} ms" if link.rtt_s is not None else ""
+        self.cfg.progress(f"segment {seg + 1}/{len(self.traj.segments)} {s.start}->{s.end}  "
+                          f"t {t_plan:7.1f}/{self.traj.duration_s:.1f} s  "
+                          f"distance to reference {dist:5.2f} m  link: heartbeat "
+                          f"{link.heartbeat_age_s():.1f} s ago, loss {100 * loss:.1f} %{rtt}")
 
-    def _end_degraded(self, reason: str, code: ExitCode = ExitCode.DEGRADED) -> None:
-        """The monitor's abort (or a changed mission): HOLD where the vehicle is, then
-        FlightError(``code``)."""
-        self.event(f"{reason}: ending the flight in HOLD", "error")
-        self.phase = "hold (flight degraded)"
-        self.link.interrupt = None
-        try:
-            self.stream.command("HOLD", m.MAV_CMD_DO_SET_MODE, *set_mode_params("LOITER"))
-        except FlightError as exc:
-            reason += f"; HOLD failed too: {exc}"
-        raise FlightError(reason, code)
+    def _record(self, topic: str, doc: dict) -> None:
+        """A replanner's record (``/plan/replans``, ``/plan/versions``) to the log."""
+        link = self.link
+        if link.log is not None:
+            name, schema = (("mintime.replan", REPLAN_SCHEMA) if topic == "/plan/replans"
+                            else ("mintime.plan_version", VERSION_SCHEMA))
+            link.log.document(topic, name, schema, doc, link.time_ns(), link.publish_ns())
 
-    def run(self) -> FlightStats:
-        """The whole sequence; FlightError on anything that stops it."""
-        self.link.interrupt = self.cfg.interrupt
-        try:
-            self._sequence()
-        except FlightDegraded as exc:   # and MissionChanged
-            try:
-                self._end_degraded(str(exc), exc.code)
-            except FlightError as err:
-                self.event(str(err), "error", echo=False)   # the caller says it, once
-                raise
-        except KeyboardInterrupt:
-            self._interrupted()
-            raise
-        except FlightError as exc:
-            self.event(str(exc), "error", echo=False)
-            raise
-        finally:
-            self.stats.setpoints = self.stream.sent
-        return self.stats
-
-    def _sequence(self) -> None:
-        """The phases of the flight, in order."""
-        self.preflight()
-        self.arm_and_offboard()
-        self.climb_to_start()
-        self.manoeuvres.identify_drag(self._start_sample())
-        self.manoeuvres.settle_heading(self._start_sample())
-        while True:
-            try:
-                self.fly_plan()
-                break
-            except MissionChanged as exc:
-                if self.replanner is None or self.cfg.replan.reprepare is None:
-                    raise
-                self._switch_mission(str(exc))   # HOLD, plan the new one, OFFBOARD
-        self.hold_and_land()
-
-    def _interrupted(self) -> None:
-        """Ctrl-C: leave the vehicle in HOLD (or LAND), and say so."""
-        what = self.cfg.on_interrupt
-        self.event(f"interrupted during {self.phase}: sending {what.upper()}", "warning")
-        self.link.interrupt = None  # the HOLD/LAND command itself must be allowed to wait
-        try:
-            if what == "land":
-                self.link.command(m.MAV_CMD_NAV_LAND)
-            else:
-                self.link.command(m.MAV_CMD_DO_SET_MODE, *set_mode_params("LOITER"))
-        except LinkError as exc:
-            self.event(f"could not send {what.upper()}: {exc}", "error")
+    def _log_response(self, when: str) -> None:
+        """``/vehicle/response``: the drag fit and the feed-forward flown, the tracking
+        loop's gains, at the moment named ``when``."""
+        link = self.link
+        if link.log is not None:
+            doc = {**self.response.summary(self._t0_vehicle, when),
+                   "track_kp_per_s2": self.tracking.kp_per_s2,
+                   "track_kv_per_s": self.tracking.kv_per_s}
+            link.log.document("/vehicle/response", "mintime.vehicle_response",
+                              RESPONSE_SCHEMA, doc, link.time_ns(), link.publish_ns())

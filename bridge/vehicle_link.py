@@ -84,6 +84,18 @@ class VehicleState:
     def mode_name(self) -> str:
         return mode_name(self.custom_mode)
 
+    def describe(self) -> str:
+        """What the vehicle last said of itself (mode, armed, landed state, altitude, its
+        last texts), for an error message."""
+        landed = {m.MAV_LANDED_STATE_ON_GROUND: "on the ground",
+                  m.MAV_LANDED_STATE_IN_AIR: "in the air",
+                  m.MAV_LANDED_STATE_LANDING: "landing"}.get(self.landed_state,
+                                                             "landed state unknown")
+        alt = f", altitude {-self.pos_ned_m[2]:.2f} m" if self.pos_ned_m is not None else ""
+        texts = "; ".join(t for _, _, t in list(self.statustexts)[-3:])
+        return (f"vehicle: {self.mode_name}, {'armed' if self.armed else 'disarmed'}, "
+                f"{landed}{alt}" + (f"; it says: {texts}" if texts else ""))
+
 
 #: HEARTBEAT types that are not a vehicle's autopilot (ground stations, companions, ...)
 _NOT_VEHICLES = frozenset((m.MAV_TYPE_GCS, m.MAV_TYPE_ONBOARD_CONTROLLER, m.MAV_TYPE_GIMBAL,

@@ -1,0 +1,291 @@
+"""The live view (``--live``): the flight log's channels served to Foxglove as they are
+written, over the Foxglove WebSocket protocol (subprotocol ``foxglove.sdk.v1``).
+
+The server is Foxglove's own (``foxglove-sdk``, a Rust core) on a ``foxglove.Context`` of
+the live view's own, so nothing else in the process logs to it and it logs nowhere else.
+The flight log calls ``publish`` for each record it writes; a viewer subscribes to the
+topics its panels show, and the SDK sends only those.
+
+Contract for the flight:
+
+- ``publish`` never blocks and never raises: the SDK queues each message per viewer and,
+  when a viewer reads too slowly, drops that viewer's oldest queued messages (its control
+  queue full, it disconnects that viewer); an error of ours or of the SDK is counted
+  (``errors``, the first in ``error``) and stops the live view, never the flight.
+- Times are the vehicle's clock (ns since its boot; the log's ``publish_time``): each
+  message's log time, and the server's time (the ``time`` capability), broadcast as the
+  newest message's time, so a viewer of a flight at a speed-up plays at that speed-up.
+- A viewer that connects late still gets the documents (the plan ``/plan/path``, the
+  mission, ...): the latest message of every latched channel (``latched``) is logged
+  again when a viewer subscribes to it. The SDK logs to every subscriber of a channel
+  (its Python API cannot address one viewer), so the viewers already there get that
+  message again; for a document or a path that is harmless.
+- ``/vehicle/track``: the estimate's track so far (``foxglove.PosesInFrame``), one pose
+  per ``track_step_s`` of vehicle time from ``/vehicle/pose``, at most ``max_track_poses``
+  (past that every other pose goes and the step doubles), sent every
+  ``track_publish_s`` of vehicle time while someone watches it, and on subscribing.
+- ``/tf``: ``ned`` placed in an upright ``world`` (``bridge.foxglove_schemas.world_to_ned``),
+  latched, so a 3D panel shows the flight with the sky up.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+
+import foxglove
+import orjson
+from foxglove.websocket import Capability, ChannelView, Client, ServerListener
+
+from bridge.foxglove_schemas import FIGURES_TOPIC, FRAME_TRANSFORM, world_to_ned
+from bridge.schemas import FOXGLOVE, foxglove_time
+
+#: the estimate's pose, the source of the track
+POSE_TOPIC = "/vehicle/pose"
+TRACK_TOPIC = "/vehicle/track"
+TF_TOPIC = "/tf"
+#: schemas of channels that stream (each message replaces nothing): never latched
+_STREAM_SCHEMAS = frozenset({"foxglove.PoseInFrame", "foxglove.Log", "foxglove.LocationFix"})
+_TRACK_SCHEMA = FOXGLOVE["foxglove.PosesInFrame"]
+_NS = 1_000_000_000
+
+
+class LiveViewError(Exception):
+    """The live view cannot start (the port is taken, the host is not this machine's)."""
+
+
+def latched(topic: str, schema_name: str) -> bool:
+    """Whether a channel's latest message is sent again to a viewer that subscribes late:
+    the documents and paths (the plan, the mission, the vehicle's response, ``/tf``), not
+    the streams (MAVLink, poses, events, fixes, the figures)."""
+    return not (topic.startswith("/mavlink/") or topic == FIGURES_TOPIC
+                or schema_name in _STREAM_SCHEMAS)
+
+
+def _schema_bytes(schema: bytes | str | dict) -> bytes:
+    if isinstance(schema, bytes):
+        return schema
+    if isinstance(schema, str):
+        return schema.encode()
+    return json.dumps(schema).encode()
+
+
+class _Listener(ServerListener):
+    """The server's callbacks, passed on to the live view once there is one (the server
+    starts first: its port is the view's)."""
+
+    def __init__(self) -> None:
+        self.view: LiveView | None = None
+
+    def on_subscribe(self, client: Client, channel: ChannelView) -> None:
+        if self.view is not None:
+            self.view._on_subscribe(channel.topic)
+
+
+class LiveView:
+    """A Foxglove WebSocket server mirroring the flight log; ``LiveView.start`` makes one."""
+
+    def __init__(self, server, context: foxglove.Context, host: str, *, track_step_s: float,
+                 track_publish_s: float, time_step_s: float, max_track_poses: int) -> None:
+        self._server = server
+        self._context = context
+        self.host = host
+        #: the port the server listens on (the one bound, when started with port 0)
+        self.port: int = server.port
+        #: publishes and callbacks that failed; the first stops the live view
+        self.errors = 0
+        #: the first failure, as text; None while there is none
+        self.error: str | None = None
+        #: messages logged to the server (viewers subscribed or not)
+        self.messages = 0
+        self._lock = threading.Lock()
+        self._stopped = False
+        self._stop_lock = threading.Lock()   # one stop at a time: close waits for _fail's
+        self._channels: dict[str, foxglove.Channel] = {}
+        self._latest: dict[str, tuple[bytes, int]] = {}   # latched topic -> (payload, ns)
+        self._newest_ns = 0
+        self._broadcast_ns: int | None = None
+        self._time_step_ns = int(time_step_s * _NS)
+        self._track: list[dict] = []
+        self._track_ns: int | None = None                 # the newest track pose's time
+        self._track_step_ns = int(track_step_s * _NS)
+        self._track_publish_ns = int(track_publish_s * _NS)
+        self._track_sent_ns: int | None = None
+        self._max_track = max(2, max_track_poses)
+        self._track_channel = self._channel(TRACK_TOPIC, _TRACK_SCHEMA["title"],
+                                            _schema_bytes(_TRACK_SCHEMA))
+        self._channel(TF_TOPIC, FRAME_TRANSFORM["title"], _schema_bytes(FRAME_TRANSFORM))
+        self._latest[TF_TOPIC] = (orjson.dumps(world_to_ned(0)), 0)
+
+    @classmethod
+    def start(cls, host: str = "127.0.0.1", port: int = 8765, *, track_step_s: float = 0.2,
+              track_publish_s: float = 1.0, time_step_s: float = 0.02,
+              max_track_poses: int = 2000) -> LiveView:
+        """Listen on ``host``:``port`` (port 0: a free one, then in ``.port``).
+        ``time_step_s``: the vehicle time between two broadcasts of the server's time.
+        Raises ``LiveViewError`` naming host:port if the server cannot listen there."""
+        if not 0 <= port <= 65535:
+            raise LiveViewError(f"live view: cannot listen on {host}:{port}: "
+                                f"a port is 0..65535")
+        context = foxglove.Context()
+        listener = _Listener()
+        try:
+            server = foxglove.start_server(name="mintime", host=host, port=port,
+                                           capabilities=[Capability.Time],
+                                           server_listener=listener, context=context)
+        except Exception as exc:   # the SDK's bind and address errors are RuntimeErrors
+            detail = str(exc).removeprefix("FoxgloveError: ")
+            raise LiveViewError(f"live view: cannot listen on {host}:{port}: {detail}") \
+                from exc
+        try:
+            view = cls(server, context, host, track_step_s=track_step_s,
+                       track_publish_s=track_publish_s, time_step_s=time_step_s,
+                       max_track_poses=max_track_poses)
+        except BaseException:
+            server.stop()
+            raise
+        listener.view = view
+        return view
+
+    @property
+    def url(self) -> str:
+        """The address a viewer opens (Foxglove: Open connection, Foxglove WebSocket)."""
+        return f"ws://{self.host}:{self.port}"
+
+    @property
+    def running(self) -> bool:
+        """False once closed or stopped by an error."""
+        return not self._stopped
+
+    # -- what the flight log calls ------------------------------------------------------
+
+    def publish(self, topic: str, schema_name: str, schema: bytes | str | dict,
+                payload: bytes | dict, vehicle_ns: int) -> None:
+        """Mirror one record: ``payload`` (JSON bytes, or a dict to encode) on ``topic``,
+        whose JSON schema is ``schema`` (named ``schema_name``), at ``vehicle_ns`` (the
+        vehicle's clock, ns). Never blocks, never raises (``errors``)."""
+        if self._stopped:
+            return
+        try:
+            self._publish(topic, schema_name, schema, payload, max(0, int(vehicle_ns)))
+        except Exception as exc:   # the flight goes on without the live view
+            self._fail(exc)
+
+    def _publish(self, topic: str, schema_name: str, schema, payload, t_ns: int) -> None:
+        data = payload if isinstance(payload, bytes) else \
+            orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY)
+        channel = self._channels.get(topic)
+        if channel is None:
+            channel = self._channel(topic, schema_name, _schema_bytes(schema))
+        broadcast = None
+        with self._lock:
+            if latched(topic, schema_name):
+                self._latest[topic] = (data, t_ns)
+            if t_ns > self._newest_ns:
+                self._newest_ns = t_ns
+            if self._broadcast_ns is None or \
+                    self._newest_ns - self._broadcast_ns >= self._time_step_ns:
+                broadcast = self._broadcast_ns = self._newest_ns
+        if broadcast is not None:
+            self._server.broadcast_time(broadcast)
+        channel.log(data, log_time=t_ns)
+        self.messages += 1
+        if topic == POSE_TOPIC:
+            self._track_pose(data, t_ns)
+
+    def _channel(self, topic: str, schema_name: str, schema: bytes) -> foxglove.Channel:
+        channel = foxglove.Channel(
+            topic, message_encoding="json", context=self._context,
+            schema=foxglove.Schema(name=schema_name, encoding="jsonschema", data=schema))
+        self._channels[topic] = channel
+        return channel
+
+    # -- the track ----------------------------------------------------------------------
+
+    def _track_pose(self, data: bytes, t_ns: int) -> None:
+        """Add the pose to the track if ``track_step_s`` has passed since the last one (or
+        the clock went back: a new clock), and send the track when due and watched."""
+        with self._lock:
+            if self._track_ns is not None and 0 <= t_ns - self._track_ns < self._track_step_ns:
+                return
+        pose = orjson.loads(data)["pose"]
+        with self._lock:
+            self._track.append(pose)
+            self._track_ns = t_ns
+            if len(self._track) > self._max_track:
+                self._track = self._track[::2]
+                self._track_step_ns *= 2
+            due = self._track_sent_ns is None or \
+                not 0 <= t_ns - self._track_sent_ns < self._track_publish_ns
+        if due and self._track_channel.has_sinks():
+            self._log_track()
+
+    def _log_track(self) -> None:
+        with self._lock:
+            if self._track_ns is None:
+                return
+            t_ns, poses = self._track_ns, list(self._track)
+            self._track_sent_ns = t_ns
+        msg = {"timestamp": foxglove_time(t_ns), "frame_id": "ned", "poses": poses}
+        self._track_channel.log(orjson.dumps(msg), log_time=t_ns)
+
+    # -- viewers ------------------------------------------------------------------------
+
+    def _on_subscribe(self, topic: str) -> None:
+        """A viewer subscribed: the vehicle's time now, then a latched channel's latest
+        message, or the track, again."""
+        if self._stopped:
+            return
+        try:
+            with self._lock:
+                now = None if self._broadcast_ns is None else self._newest_ns
+                if now is not None:
+                    self._broadcast_ns = now
+            if now is not None:
+                self._server.broadcast_time(now)
+            if topic == TRACK_TOPIC:
+                self._log_track()
+                return
+            with self._lock:
+                latest = self._latest.get(topic)
+            channel = self._channels.get(topic)
+            if latest is not None and channel is not None:
+                channel.log(latest[0], log_time=latest[1])
+        except Exception as exc:   # called on the SDK's thread: nothing may escape
+            self._fail(exc)
+
+    # -- stopping -----------------------------------------------------------------------
+
+    def _fail(self, exc: BaseException) -> None:
+        """Count the failure; the first stops the server, on a thread of its own (this may
+        be the flight's thread, or the SDK's, which stopping waits for)."""
+        with self._lock:
+            self.errors += 1
+            first = self.error is None
+            if first:
+                self.error = f"{type(exc).__name__}: {exc}"
+            self._stopped = True
+        if first:
+            threading.Thread(target=self._stop_server, name="live-view-stop",
+                             daemon=True).start()
+
+    def _stop_server(self) -> None:
+        with self._stop_lock:
+            try:
+                self._server.stop()   # a second stop does nothing
+            except Exception:   # stopping a server that failed: nothing more to do
+                pass
+
+    def close(self) -> None:
+        """Stop the server (its viewers are disconnected) and close the channels."""
+        with self._lock:
+            self._stopped = True
+        self._stop_server()
+        for channel in list(self._channels.values()):
+            channel.close()
+
+    def __enter__(self) -> LiveView:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

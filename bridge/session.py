@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from bridge.exit_codes import ExitCode
-from bridge.flight import Flight, FlightError, FlightStats
+from bridge.flight import Flight, FlightStats
+from bridge.flight_errors import FlightError
 from bridge.flight_log import FlightLog
 from bridge.fly_config import FlyConfig
 from bridge.link_errors import LinkError

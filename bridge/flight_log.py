@@ -131,7 +131,7 @@ class FlightLog:
         cid = self._channels.get(topic)
         if cid is None:  # the schema is built once per message type
             # The message's own class: the plan-id dialect's MISSION_CURRENT has fields
-            # pymavlink's common does not (bridge.mavlink_dialect).
+            # pymavlink's common does not (planner.mavlink_dialect).
             cls = type(msg) if hasattr(msg, "fieldnames") else \
                 mavlink2.mavlink_map.get(msg.get_msgId())
             if cls is None:

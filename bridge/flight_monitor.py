@@ -3,9 +3,9 @@
 A flight over MAVLink is only as good as its timing: the bridge indexes the plan by the
 vehicle's clock, so a bridge that falls behind the vehicle's telemetry, a setpoint
 stream with holes, or a clock estimate that runs ahead of the vehicle all turn into a
-reference in the wrong place, and the vehicle chases it (issue #15: Table III at 20x on
-an overloaded 2-core machine flew 3.6 m RMS from its plan and still said "flight
-complete"). The monitor watches, in vehicle seconds and metres:
+reference in the wrong place, and the vehicle chases it, while every command still
+succeeds: without these checks such a flight ends "complete". The monitor watches, in
+vehicle seconds and metres:
 
 - **tracking**: the vehicle's own estimate (LOCAL_POSITION_NED, at its stamp) against the
   plan at that instant, 3D distance (m);

@@ -3,7 +3,8 @@ plan against the vehicle's limits and drag. Each refusal is a FlightError (REFUS
 before anything is armed.
 
 The limits are what the vehicle reports (PX4's parameter names; a limit it does not
-report is not checked, and said), each used to at most ``LIMIT_MARGIN``:
+report is not checked, and said); the plan may need at most ``LIMIT_MARGIN`` of the
+tilt and of the thrust:
 
 - tilt: ``atan(|a_h + c·v_h| / g)`` against MPC_TILTMAX_AIR, ``a_h`` the plan's
   horizontal acceleration, ``v_h`` its velocity, ``c`` the vehicle's linear drag (1/s)

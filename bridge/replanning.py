@@ -1,44 +1,38 @@
-"""Replanning while the plan is flown (``mintime fly --replan HZ``, issue #14).
+"""Replanning while the plan is flown (``mintime fly --replan HZ``).
 
 Every 1/HZ seconds of vehicle time the companion plans the rest of the mission from the
 vehicle's estimate (``planner.replan``) and splices the new plan into the reference it
 streams (``planner.splice``), so the setpoints stay continuous. One replan:
 
 1. at vehicle time t_req, take the latest estimate of the position (at its stamp) and
-   carry it to t_eff = t_req + budget along the reference (its deviation from the
-   reference is kept): t_eff is when the new plan will take effect, and it starts
-   there at the reference's own speed. Not the estimate's speed: that carries the
-   estimator's noise and the autopilot's corrections, and a plan held to the paper's
-   0.01 m/s² sheds a speed error of 1 cm/s in a second; re-seeded with it ten times a
-   second, the reference's speed wandered with the noise and its blends stacked the
-   differences up (paper_2d, calm air, the first 80 s: acceleration setpoints up to
-   0.14 m/s² against 0.03 open loop, truth speed 14.6 % over V_max against 10.4 %;
-   from the reference's speed 0.020 m/s² and 4.2 %). What departs from the plan for
-   long, where the vehicle is, is what a replan takes up; the autopilot keeps the speed.
+   carry it to t_eff = t_req + budget along the reference, its deviation dp from the
+   reference kept: t_eff is when the new plan takes effect, and it starts there at the
+   reference's own speed. Not the estimate's speed: that carries the estimator's noise
+   and the autopilot's corrections, and a plan held to the paper's tight acceleration
+   bound sheds a speed error only slowly; re-seeded with it at every replan, the
+   reference's speed would wander with the noise and its blends stack the differences
+   up. What departs from the plan for long, where the vehicle is, is what a replan takes
+   up; the autopilot keeps the speed.
    Not all of it: a dead band of radius r = max(``DEADBAND_M``, ``DEADBAND_SIGMAS`` x the
-   estimator's own horizontal accuracy, ESTIMATOR_STATUS; the larger of its two on
-   GNSS, and the last one received if they stop) is taken off its length (dp (1 −
-   r/|dp|), none within r). Within r the deviation is the estimate's noise and
-   the autopilot's own lag behind a moving reference, and a plan that takes either up
-   keeps it: on Table II in calm air, seed 1, each replan absorbing the lag slid the
-   reference back and the flight took 375.3 s against the plan's 351.3; with the 2 cm
-   band, 351.4 s, as open loop. With GNSS (a metre of noise) the band is three sigmas
-   wide, so a replan does not steer the plan after the noise.
-   (Also measured and dropped: taking the autopilot's own lag out of the deviation,
-   which flew speed and acceleration further past their bounds than no replanning at
-   all. README, "Replanning".)
+   estimator's own horizontal accuracy, ESTIMATOR_STATUS; the larger of its two on GNSS,
+   and the last one received if they stop) is taken off its length (dp (1 − r/|dp|),
+   none within r). Within r the deviation is the estimate's noise and the autopilot's
+   own lag behind a moving reference, and a plan that takes either up keeps it: each
+   replan absorbing the lag would slide the reference back and lengthen the flight. With
+   GNSS (a metre of noise) the band is three sigmas wide, so a replan does not steer the
+   plan after the noise.
 2. solve (IPOPT, warm-started from the current plan shifted in time). Over UDP the solve
    runs in a worker thread (CasADi releases the GIL) while the stream goes on; in
-   lockstep it runs in line, and its measured wall time is charged as vehicle time, as
-   if the companion ran at real time beside the vehicle: a lockstep result is what a
-   real companion of this speed would see;
+   lockstep it runs in line, and its wall time is charged as vehicle time, as if the
+   companion ran at real time beside the vehicle: a lockstep result is what a real
+   companion of this speed would see;
 3. the latency L (vehicle time from t_req to the solution) decides: L ≤ budget: the plan
    is spliced in at t_eff; budget < L ≤ deadline: at t_req + L (late, still blended in);
    L > deadline (two periods by default), a failure, or an infeasible problem: the plan
    being flown is kept. Every replan is counted and logged with its reason.
 
 The budget is 1.5x the latency measured at start-up (``start``), at least one setpoint
-period, at most the deadline. A rate the solver cannot sustain (the measured latency past
+period, at most the deadline. A rate the solver cannot sustain (the start-up latency past
 the deadline) is said at start-up and lowered to one it can.
 
 Log: ``/plan/replans`` (one record per replan: vehicle times, latency, iterations,
@@ -91,7 +85,7 @@ VERSION_SCHEMA = {
 BUDGET_FACTOR = 1.5
 #: replans missing their deadline this many times in a row lower the rate in flight to
 #: one the latencies seen in flight sustain (a solve in flight shares the machine with
-#: the flight, and at 5x against PX4 SITL took twice what it took at start-up)
+#: the flight, and can take longer than at start-up)
 MISSES_TO_SLOW_DOWN = 2
 #: the dead band on the deviation a replan takes up (m), at least; and in estimator
 #: sigmas (module docstring, 1.)
@@ -359,8 +353,9 @@ class InFlightReplanner:
             at_new, at_ref = new.sample(start - req.t_effect), ref.sample_at(start)
             jump = float(np.linalg.norm(at_new.pos_m - at_ref.pos_m))
             # the speed gap too: a plan whose soft start clipped the reference's speed
-            # (blends of the last ones had lifted it 1.5 % past V_max) differs from it
-            # by mm/s, and a blend at its 0.2 s floor sent 0.1 m/s² for 0.01 m/s² plans
+            # (where earlier blends lifted it past V_max) differs from it by a little
+            # speed, which a blend at its floor would close with far more acceleration
+            # than the plan's bound
             gap = float(np.linalg.norm(at_new.vel_m_s - at_ref.vel_m_s))
             # within the new plan: a blend past its end would mix in its held end pose
             left = new.duration_s - (start - req.t_effect)
@@ -385,7 +380,7 @@ class InFlightReplanner:
         """A replan later than its deadline: after ``MISSES_TO_SLOW_DOWN`` in a row, the
         rate and the budget follow what replans take in flight (the slowest of the last
         ones), and the flight says so. Over a paced link only: a lockstep flight keeps its
-        rate, as it did before this, whatever its solves were charged."""
+        rate whatever its solves were charged, so that it repeats."""
         self._misses += 1
         if self._misses < MISSES_TO_SLOW_DOWN or self.synchronous:
             return   # in lockstep a solve costs no vehicle time but what it is charged

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 #: The vehicle's offboard-loss timeout (``COM_OF_LOSS_T``, PX4's default 1 s) counts
 #: simulated time, so at a speed-up of X a host that deschedules the companion for 1/X
-#: wall seconds fires it: at 10x, 0.1 s, which a shared 2-core CI machine does now and
-#: then. A vehicle started here gets max(1 s, X * HICCUP_WALL_S), which rides out a
+#: wall seconds fires it: at 10x, 0.1 s, which a loaded host does now and then. A
+#: vehicle started here gets max(1 s, X * HICCUP_WALL_S), which rides out a
 #: hiccup of that much wall time.
 HICCUP_WALL_S = 0.5
 #: PX4's largest COM_OF_LOSS_T (s); the vehicle refuses more

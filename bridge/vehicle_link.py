@@ -529,12 +529,12 @@ class VehicleLink:
 
         ``while_waiting()`` is called between reads (the flight keeps its setpoint
         stream alive through a slow or lossy ACK). Eight sends, 0.5 s apart: on a link
-        losing 20 % each way a send-and-ACK fails 36 % of the time, and eight failures
-        in a row happen once in 3500. ``done()``: the command's effect as the vehicle's
-        HEARTBEAT shows it (armed, the mode): a heartbeat after the first send that
-        shows it counts as the ACK (ACCEPTED), for an ACK lost on the way (against PX4
-        SITL at 5x on a loaded machine three of four arm ACKs were lost, and the vehicle
-        sat armed for 7 s before the bridge knew). Raises LinkError when neither comes.
+        losing 20 % each way a send-and-ACK fails with 1 − 0.8² = 36 %, eight in a row
+        with 0.36⁸ ≈ 1/3500. ``done()``: the command's effect as the vehicle's HEARTBEAT
+        shows it (armed, the mode): a heartbeat after the first send that shows it counts
+        as the ACK (ACCEPTED), for an ACK lost on the way, so that a vehicle already
+        armed (or switched) is not left waiting on an ACK that never comes. Raises
+        LinkError when neither comes.
         """
         p = list(params) + [math.nan] * (7 - len(params))
         first_sent = self.monotonic()

@@ -1,5 +1,5 @@
 """`mintime fly` against vehicles that refuse, drop out or go silent: a clear message,
-a non-zero exit, no hang, and a complete log every time (issue #5)."""
+a non-zero exit, no hang, and a complete log every time."""
 
 from __future__ import annotations
 

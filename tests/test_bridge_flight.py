@@ -1,4 +1,4 @@
-"""The bridge flying the simulator over real UDP, and the MCAP log read back (issue #5)."""
+"""The bridge flying the simulator over real UDP, and the MCAP log read back."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """The mission completes over a lossy link (20 % loss, up to 50 ms delay) and tracks
-within twice the clean figure (issue #5).
+within twice the clean figure.
 
 The mission is Table II's first turn, shortened to 4 m x 2 m (34.7 s): the loss and
 the delay act on every setpoint and every command alike. The delay is the link's in the

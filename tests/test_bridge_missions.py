@@ -1,12 +1,12 @@
-"""The missions at a real vehicle's limits (issue #16), flown in lockstep (the bridge's
-flight code on the vehicle's clock: deterministic, and fast): fast_2d (3 m/s) and
-survey_3d (5 m/s, climbs), with both sensor profiles. Bounds are the measured figures
-with margin (the numbers measured are in each case's comment).
+"""The missions at a real vehicle's limits, flown in lockstep (the bridge's flight code
+on the vehicle's clock: deterministic, and fast): fast_2d (3 m/s) and survey_3d (5 m/s,
+climbs), with both sensor profiles. Bounds are the measured figures with margin (the
+numbers measured are in each case's comment).
 
-Table III (issue #15, the flight that diverged at 20x over UDP while reporting "flight
-complete") is flown on the vehicle alone in tests/test_simulation.py: in lockstep it
-took a minute, a tenth of the suite. The causes of that divergence have their own tests
-(tests/test_vehicle_link.py, tests/test_dynamics.py, tests/test_bridge_overload.py).
+Table III is flown on the vehicle alone in tests/test_simulation.py (in lockstep it takes
+a long share of the suite). What a flight needs to follow it over UDP at a speed-up has
+its own tests (tests/test_vehicle_link.py, tests/test_dynamics.py,
+tests/test_bridge_overload.py).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ pytestmark = pytest.mark.slow
     ("fast_2d", "mocap", 0.10, 0.25), ("fast_2d", "gnss", 0.25, 0.50),
     ("survey_3d", "mocap", 0.10, 0.25), ("survey_3d", "gnss", 0.25, 0.50)])
 def test_missions_at_real_vehicle_speeds(tmp_path, mission, profile, rms_bound, max_bound):
-    """Issue #16: each mission at a real vehicle's limits and each sensor profile, flown
+    """Each mission at a real vehicle's limits and each sensor profile, flown
     by the bridge's flight code in lockstep (the same code as over UDP, on the vehicle's
     clock: deterministic, and a few seconds each)."""
     from planner import load_mission, plan_mission

@@ -1,4 +1,4 @@
-"""A bridge starved of CPU must end its flight loudly, never as "flight complete" (issue #15).
+"""A bridge starved of CPU must end its flight loudly, never as "flight complete".
 
 The starving is the operating system's: the `mintime fly` process is stopped (SIGSTOP)
 for 300 ms of every 400 ms, as a host with too little CPU for the vehicle's speed-up

@@ -1,4 +1,4 @@
-"""`mintime campaign` (issue #11): the spec's checks, a campaign on the embedded Dask
+"""`mintime campaign`: the spec's checks, a campaign on the embedded Dask
 cluster and on a real `dask scheduler` with two `dask worker` processes, resuming,
 the report in headless Chromium, and the exact reproduction of a flight."""
 

@@ -1,5 +1,5 @@
 """The bridge's live checks (bridge.flight_monitor), fed explicit vehicle and wall times so
-every verdict here is exact and machine-independent (issue #15)."""
+every verdict here is exact and machine-independent."""
 
 from __future__ import annotations
 

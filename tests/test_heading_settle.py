@@ -1,4 +1,5 @@
-"""The plan starts only on a heading the vehicle is sure of (``Flight.settle_heading``).
+"""The plan starts only on a heading the vehicle is sure of
+(``bridge.response_manoeuvres.ResponseManoeuvres.settle_heading``).
 
 Our vehicle's EKF on the ``gnss`` profile reports its heading to about 1.2 degrees
 (1 sigma, ODOMETRY's yaw variance) after the climb, and learns it to a few tenths of a

@@ -1,4 +1,4 @@
-"""Replanning in flight (issue #14): the replanner (``planner.replan``), the spliced
+"""Replanning in flight: the replanner (``planner.replan``), the spliced
 reference (``planner.splice``), the bridge's replan loop (``bridge.replanning``) and a
 lockstep flight through gusts with ``--replan 10``, read back from its MCAP log.
 """

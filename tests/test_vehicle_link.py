@@ -70,10 +70,10 @@ def test_frames_left_in_a_read_datagram_are_read_without_waiting(monkeypatch):
 
 
 def test_telemetry_read_late_is_timed_by_its_arrival_not_its_reading():
-    """Issue #15: a bridge short of CPU reads telemetry late. Stamped with the time of
-    reading, every stamp looked as late as the backlog, and the vehicle clock estimate
-    (and every setpoint indexed by it) fell ~20 vehicle seconds behind at 20x. The
-    kernel's arrival stamp keeps the clock right, and the backlog is measured."""
+    """A bridge short of CPU reads telemetry late. Stamped with the time of reading,
+    every stamp would look as late as the backlog, and the vehicle clock estimate (and
+    every setpoint indexed by it) would fall behind by the backlog times the speed-up.
+    The kernel's arrival stamp keeps the clock right, and the backlog is measured."""
     port = free_udp_port()
     link = VehicleLink(f"udpin:127.0.0.1:{port}", target_system=1)
     mav = m.MAVLink(None, srcSystem=1, srcComponent=1)

@@ -24,7 +24,7 @@ from pathlib import Path
 from tools.campaign.spec import CampaignSpec, SpecError
 
 #: how long an address given with --scheduler may take to answer: with the start-up
-#: before it, an unreachable scheduler is refused within 10 s (issue #11)
+#: before it, an unreachable scheduler is refused within 10 s
 CONNECT_TIMEOUT_S = 5.0
 
 

@@ -39,8 +39,8 @@ os.environ.setdefault("MAVLINK20", "1")
 import numpy as np  # noqa: E402
 from pymavlink.dialects.v20 import common as m  # noqa: E402
 
-from bridge.flight import FlyConfig  # noqa: E402
 from bridge.flight_log import FlightLog  # noqa: E402
+from bridge.fly_config import FlyConfig  # noqa: E402
 from bridge.session import fly_session  # noqa: E402
 from bridge.setpoints import setpoint_message  # noqa: E402
 from bridge.sitl_process import start_sitl  # noqa: E402

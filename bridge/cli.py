@@ -218,15 +218,12 @@ def parse_key(text: str | None) -> bytes | None:
     given empty). ValueError for a key of whitespace only, as the vehicle says of it."""
     if not text:
         return None
-    import hashlib
-    import re
+    from planner.signing_key import parse_signing_key
 
-    text = text.strip()
-    if not text:
-        raise ValueError("--signing-key: the signing key is empty")
-    if re.fullmatch(r"[0-9a-fA-F]{64}", text):
-        return bytes.fromhex(text)
-    return hashlib.sha256(text.encode("utf-8")).digest()
+    try:
+        return parse_signing_key(text)
+    except ValueError as exc:
+        raise ValueError(f"--signing-key: {exc}") from None
 
 
 def print_summary(result, as_json: bool) -> None:

@@ -103,9 +103,8 @@ class PymavlinkTransport:
         On UDP the arrival is the kernel's receive stamp (SO_TIMESTAMPNS), not the time
         Python got round to reading: a bridge that falls behind the vehicle's telemetry
         reads old messages, and stamped with the time of reading they would tell the
-        vehicle clock (``VehicleClock``) that the vehicle is as far behind. That lag, up
-        to a second of wall time, was why Table III diverged at 20x (issue #15): every
-        setpoint was indexed ~20 vehicle seconds late. Other link kinds (TCP, serial)
+        vehicle clock (``VehicleClock``) that the vehicle is as far behind, and every
+        setpoint would be indexed that late into the plan. Other link kinds (TCP, serial)
         are read through pymavlink, stamped when read."""
         conn = self.conn
         if self._timestamps is None:

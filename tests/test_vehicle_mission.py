@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from bridge.exit_codes import ExitCode
-from bridge.flight import FlyConfig
+from bridge.fly_config import FlyConfig
 from bridge.vehicle_mission import prepare_vehicle_plan
 from planner.fence import Fence, FenceCircle
 from planner.limits import SMALL_QUADROTOR

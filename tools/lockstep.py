@@ -174,7 +174,7 @@ def fly_lockstep(trajectory, log_path, vehicle: LockstepVehicle, config=None,
     ``SessionResult``; the log's metadata carries ``vehicle.describe()``. Raises what
     the vehicle raises (VehicleTimeLimit). With ``trajectory`` None, ``prepare(link)``
     makes the plan once the vehicle is found (``bridge.vehicle_mission``)."""
-    from bridge.flight import FlyConfig
+    from bridge.fly_config import FlyConfig
     from bridge.session import fly_session
 
     return fly_session(trajectory, "lockstep", log_path, config or FlyConfig(), mission_name,

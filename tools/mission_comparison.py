@@ -38,8 +38,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pymavlink.dialects.v20 import common as m  # noqa: E402
 
-from bridge.flight import FlyConfig  # noqa: E402
 from bridge.flight_log import FlightLog  # noqa: E402
+from bridge.fly_config import FlyConfig  # noqa: E402
 from bridge.mission_transfer import FENCE, MISSION, upload  # noqa: E402
 from bridge.vehicle_link import VehicleLink  # noqa: E402
 from bridge.vehicle_mission import prepare_vehicle_plan  # noqa: E402

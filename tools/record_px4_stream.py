@@ -59,7 +59,7 @@ COMPANION_SYSID, COMPANION_COMPID = 1, 191
 STAMP_FIELDS = ("time_boot_ms", "time_usec", "time_unix_usec")
 #: what a stamp's age (vehicle s) may be and still be "now"
 NOW_AGE_S = 0.1
-#: the parameters a companion reads (bridge.flight, MAVSDK's action plugin)
+#: the parameters a companion reads (bridge.preflight, MAVSDK's action plugin)
 PARAMS = ("MPC_TILTMAX_AIR", "MPC_XY_VEL_MAX", "MPC_THR_HOVER", "MPC_THR_MAX",
           "COM_OF_LOSS_T", "COM_DL_LOSS_T", "COM_OBC_LOSS_T", "COM_RC_LOSS_T",
           "MIS_TAKEOFF_ALT", "MAV_SYS_ID", "NAV_ACC_RAD", "MPC_XY_CRUISE")

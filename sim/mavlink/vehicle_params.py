@@ -131,7 +131,7 @@ def build_param_table(server) -> ParamTable:
                "onboard computer link loss timeout (s; reported as PX4 SITL sets it: "
                "5 x speed-up)"),
         # PX4's thrust figures (fractions of full thrust): what a companion compares a
-        # plan's acceleration with before flying it (bridge.flight._check_limits).
+        # plan's acceleration with before flying it (bridge.preflight.LimitCheck).
         _const("MPC_THR_HOVER", sim.airframe.hover_thrust_n / sim.airframe.thrust_max_n,
                MAV_PARAM_TYPE_REAL32, "hover thrust (fraction of full thrust, read-only)"),
         _const("MPC_THR_MAX", 1.0, MAV_PARAM_TYPE_REAL32,

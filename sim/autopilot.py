@@ -71,10 +71,9 @@ def _lateral_gains(poles: tuple[float, float, float, float]) -> tuple[float, ...
     return e3 / GRAVITY_M_S2, e4 / GRAVITY_M_S2, e1, e2
 
 
-# The two slow poles were −1.6, −2.2: without an integrator the simulated drag
-# (0.1 N per m/s) then left a lag of K4·c/(m·g·K2) = 34 ms × speed (10 cm at 3 m/s),
-# and the jerk the tilt feed-forward cannot carry an error ∝ K3/(g·K2) = 0.068 s²;
-# −3, −4 cut them to 14 ms and 0.023 s² (issue 16: fast_2d 16 → 8 cm RMS on mocap).
+# The slow poles set what the structure without an integrator leaves behind: the drag
+# (c per m/s) a lag of K4·c/(m·g·K2) × speed, and the jerk the tilt feed-forward cannot
+# carry an error ∝ K3/(g·K2); at −3, −4 those are 14 ms × speed and 0.023 s².
 _K1, _K2, _K3, _K4 = _lateral_gains((-3.0, -4.0, -9.0, -11.0))
 # Saturation bounds, as the tilt (rad) each term alone may ask for (bound = K4 · tilt).
 # A sum of saturations behaves only if each inner term dominates the ones outside it

@@ -1,4 +1,4 @@
-"""COMMAND_LONG / COMMAND_INT handling with PX4 semantics (``mavlink-contract.md`` §3).
+"""COMMAND_LONG / COMMAND_INT handling with PX4 semantics (``docs/mavlink.md``, Commands).
 
 Every command addressed to us (target system 1 or 0, component 1 or 0) gets exactly
 one COMMAND_ACK to its sender; resends are idempotent (arming twice is fine). Unused

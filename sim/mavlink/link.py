@@ -1,7 +1,7 @@
 """One MAVLink link: a MAVLink 2 encoder and a per-datagram parser (``MavlinkLink``),
 on a loopback UDP socket (``UdpLink``; in memory for lockstep: ``memory_link``).
 
-PX4 SITL conventions (``mavlink-contract.md`` §1): the link binds 127.0.0.1:port and
+PX4 SITL conventions (``docs/mavlink.md``, Ports and ids): the link binds 127.0.0.1:port and
 sends to a default remote until a valid frame arrives; from then on it answers the
 last sender, from the same socket, so both ``udpin`` and ``udpout`` clients work.
 

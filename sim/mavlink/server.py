@@ -7,7 +7,7 @@ at high speed-ups, ``MIN_SLEEP_WALL_S``). Clients can neither
 block nor slow it: sockets are non-blocking, input per poll is bounded, and a handler
 that fails on a strange message drops that message, never the loop.
 
-Ports for instance N (``mavlink-contract.md`` §1): the API/offboard link binds
+Ports for instance N (``docs/mavlink.md``, Ports and ids): the API/offboard link binds
 127.0.0.1:14580+N and first sends to 14540+N; the GCS link binds 18570+N and first
 sends to 14550. Each then answers whoever spoke last. The system id is N+1, as PX4
 SITL's (``MAV_SYS_ID``); what differs from PX4 SITL on the wire is in

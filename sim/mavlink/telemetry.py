@@ -48,7 +48,7 @@ CAPABILITIES = (m.MAV_PROTOCOL_CAPABILITY_MISSION_INT | m.MAV_PROTOCOL_CAPABILIT
 
 
 def base_mode(mode: FlightMode, armed: bool) -> int:
-    """HEARTBEAT base_mode as PX4 sets it (``mavlink-contract.md`` §2)."""
+    """HEARTBEAT base_mode as PX4 sets it (``docs/mavlink.md``, Telemetry)."""
     flags = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     if mode is FlightMode.POSCTL:
         flags |= m.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | m.MAV_MODE_FLAG_STABILIZE_ENABLED

@@ -214,7 +214,8 @@ def _axes(err, t, sig: Series | None, key: str, unit: str, names,
         s = np.column_stack([np.interp(t, sig.t_s, sig[key][:, i]) for i in range(3)])
     for i, name in enumerate(names):
         entry = {f"rms_{unit}": _rms(err[:, i]),
-                 f"max_{unit}": float(np.nanmax(np.abs(err[:, i]))) if len(err) else math.nan}
+                 f"max_{unit}": float(np.nanmax(np.abs(err[:, i])))
+                 if np.isfinite(err[:, i]).any() else math.nan}   # an axis with no data: NaN
         if s is not None and np.isfinite(s[:, i]).any():
             ok = np.isfinite(s[:, i]) & np.isfinite(err[:, i])
             entry[f"sigma_mean_{unit}"] = float(np.mean(s[ok, i])) if ok.any() else math.nan

@@ -67,8 +67,50 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect-timeout", type=float, default=20.0, metavar="S",
                         help="give up if no vehicle heartbeat within S wall seconds")
     add_monitor_arguments(parser)
+    add_live_argument(parser)
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress lines")
+
+
+#: the live view's host when ``--live`` names only a port: this machine only
+LIVE_HOST = "127.0.0.1"
+
+
+def live_address(text: str) -> tuple[str, int]:
+    """``--live [HOST:]PORT``: (host, port); the host defaults to ``LIVE_HOST``, port 0
+    picks a free one. argparse's type: ArgumentTypeError on anything else."""
+    host, sep, port = text.rpartition(":")
+    host = host.strip("[]") if sep else LIVE_HOST
+    try:
+        number = int(port)
+    except ValueError:
+        number = -1
+    if not host or not 0 <= number <= 65535:
+        raise argparse.ArgumentTypeError(f"expected [HOST:]PORT with PORT in 0..65535, "
+                                         f"got {text!r}")
+    return host, number
+
+
+def add_live_argument(parser: argparse.ArgumentParser, what: str = "the flight") -> None:
+    """``--live [HOST:]PORT``, shared by fly, demo and sim."""
+    parser.add_argument("--live", type=live_address, default=None, metavar="[HOST:]PORT",
+                        help=f"serve {what} live to Foxglove (Open connection, Foxglove "
+                             f"WebSocket, ws://HOST:PORT) while it flies; HOST defaults to "
+                             f"{LIVE_HOST} (this machine only), PORT 0 picks a free one; "
+                             "layout: tools/foxglove/mintime-layout.json")
+
+
+def open_live_view(address: tuple[str, int] | None, prog: str):
+    """The live view at ``address`` (``live_address``), its URL said on stderr; None when
+    not asked for. ``bridge.live_view.LiveViewError`` (an OSError) when it cannot listen
+    there: one line naming host and port, to print."""
+    if address is None:
+        return None
+    from bridge.live_view import LiveView
+
+    view = LiveView.start(*address)
+    print(f"{prog}: live view on {view.url}", file=sys.stderr, flush=True)
+    return view
 
 
 def add_monitor_arguments(parser: argparse.ArgumentParser) -> None:
@@ -304,9 +346,17 @@ def run(args: argparse.Namespace) -> int:
     if args.system_id is not None and not 1 <= args.system_id <= 255:
         print("mintime fly: error: --system-id must be in 1..255", file=sys.stderr)
         return 2
-    result = fly_session(traj, url, args.log, config, name, source, text, key,
-                         prepare=prepare,
-                         target_system=args.system_id)
+    try:   # before the vehicle is contacted: a port in use refuses the flight
+        live = open_live_view(args.live, "mintime fly")
+    except OSError as exc:   # LiveViewError: the port is taken
+        print(f"mintime fly: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        result = fly_session(traj, url, args.log, config, name, source, text, key,
+                             prepare=prepare, target_system=args.system_id, live=live)
+    finally:
+        if live is not None:
+            live.close()
     if result.code not in (0, 130):
         print(f"mintime fly: error: {result.message}", file=sys.stderr)
     print_summary(result, args.json)

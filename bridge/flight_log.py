@@ -7,7 +7,8 @@ Channels (JSON encoding, JSON-schema schemas):
 - ``/mavlink/out/<MSG>``: every message the bridge sent (setpoints, commands);
 - ``/vehicle/pose`` (``foxglove.PoseInFrame``, estimate), ``/vehicle/truth_pose`` (from
   SIM_STATE when the vehicle is a simulator), ``/plan/path`` (``foxglove.PosesInFrame``):
-  what Foxglove's 3D panel shows, in frame ``ned``;
+  what Foxglove's 3D panel shows, in frame ``ned``; ``/vehicle/location``
+  (``foxglove.LocationFix``, from GLOBAL_POSITION_INT): what its Map panel shows;
 - ``/plan/trajectory`` (the stored plan, ``mintime.trajectory`` JSON), ``/plan/execution``
   (the plan's start on the vehicle clock and its N/E offset), ``/plan/mission``
   (the mission file's text), ``/bridge/events`` (``foxglove.Log``), ``/vehicle/events``
@@ -22,6 +23,12 @@ record written before the bridge has any estimate (the first heartbeat, a refusa
 the vehicle answered) waits, and is written once there is one (``vehicle_ns``); only a
 log whose vehicle was never heard has records at publish_time 0.
 
+A pose or a fix with a value that is not finite is not written (``skipped`` counts it):
+its schema has numbers there, and JSON would carry null.
+
+The live view (``live``, a ``bridge.live_view.LiveView``, or None): every record written
+is also published to it, on the same topic with the same schema, at its publish time.
+
 Crash safety: the writer closes a chunk and flushes the file at least every
 ``flush_interval_s`` of wall time, so a killed bridge leaves a file whose complete
 chunks a streaming reader recovers; ``close`` writes the summary and index.
@@ -30,6 +37,7 @@ chunks a streaming reader recovers; ``close`` writes the summary and index.
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -38,6 +46,7 @@ import orjson
 from mcap.writer import CompressionType, Writer
 from pymavlink.dialects.v20 import common as mavlink2
 
+from bridge.foxglove_schemas import location_fix
 from bridge.schemas import FOXGLOVE, foxglove_time, mavlink_json, mavlink_schema, pose
 
 #: a record's payload: its bytes, or a function of its publish time (ns) giving them
@@ -60,10 +69,16 @@ class FlightLog:
         self._writer.start(profile="", library="mintime")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
+        self._channel_info: dict[int, tuple[str, str, bytes]] = {}   # (topic, schema, text)
         self._flush_interval_s = flush_interval_s
         self._last_flush = time.monotonic()
         self.messages = 0
+        #: poses and fixes not written: a value not finite
+        self.skipped = 0
         self.closed = False
+        #: where every record written is published too (``bridge.live_view.LiveView``),
+        #: or None
+        self.live = None
         #: log_time (ns) -> the vehicle's clock then (ns), or None while not known: what
         #: a record written with ``publish_ns=None`` is stamped with (``VehicleLink``)
         self.vehicle_ns: Callable[[int], int | None] = lambda _log_ns: None
@@ -88,6 +103,7 @@ class FlightLog:
             cid = self._writer.register_channel(topic=topic, message_encoding="json",
                                                 schema_id=sid)
             self._channels[topic] = cid
+            self._channel_info[cid] = (topic, schema_name, schema_data)
         return cid
 
     def _write(self, cid: int, payload: Payload, log_ns: int, publish_ns: int | None) -> None:
@@ -117,6 +133,9 @@ class FlightLog:
         self._writer.add_message(channel_id=cid, log_time=log_ns, data=payload,
                                  publish_time=publish_ns, sequence=self.messages)
         self.messages += 1
+        if self.live is not None:   # never blocks, never raises
+            topic, schema_name, schema = self._channel_info[cid]
+            self.live.publish(topic, schema_name, schema, payload, publish_ns)
         now = time.monotonic()
         if now - self._last_flush >= self._flush_interval_s:
             self._writer.flush()
@@ -153,9 +172,24 @@ class FlightLog:
 
     def pose(self, topic: str, n: float, e: float, d: float, q_wxyz, log_ns: int,
              publish_ns: int | None) -> None:
+        """A ``foxglove.PoseInFrame`` in frame ``ned`` (m; quaternion body to NED, w x y
+        z); skipped (``skipped``) if a value is not finite."""
+        if not all(map(math.isfinite, (n, e, d, *q_wxyz))):
+            self.skipped += 1
+            return
         self._stamped(topic, "foxglove.PoseInFrame",
                       lambda ns: {"timestamp": foxglove_time(ns), "frame_id": "ned",
                                   "pose": pose(n, e, d, q_wxyz)}, log_ns, publish_ns)
+
+    def location(self, topic: str, lat_deg: float, lon_deg: float, alt_m: float,
+                 log_ns: int, publish_ns: int | None) -> None:
+        """A ``foxglove.LocationFix`` (WGS-84 deg, m AMSL) for a Map panel; skipped
+        (``skipped``) if a value is not finite."""
+        if not (math.isfinite(lat_deg) and math.isfinite(lon_deg) and math.isfinite(alt_m)):
+            self.skipped += 1
+            return
+        self._stamped(topic, "foxglove.LocationFix",
+                      lambda ns: location_fix(lat_deg, lon_deg, alt_m, ns), log_ns, publish_ns)
 
     def event(self, level: str, text: str, log_ns: int, publish_ns: int | None) -> None:
         self._stamped("/bridge/events", "foxglove.Log",

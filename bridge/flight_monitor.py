@@ -194,6 +194,8 @@ class FlightMonitor:
         self._vehicle_last_report = -math.inf
         self._last_setpoint_s: float | None = None
         self._gap_late_s = 0.0
+        #: the last tracking sample, (vehicle s, m): what the live view's figures show
+        self.last_tracking: tuple[float, float] | None = None
 
     # -- inputs ---------------------------------------------------------------------------
 
@@ -226,6 +228,8 @@ class FlightMonitor:
                             "in the bridge")
 
     def tracking_error(self, t_vehicle_s: float, error_m: float, t_plan_s: float) -> None:
+        """The estimate at ``t_vehicle_s`` stood ``error_m`` from the plan at ``t_plan_s``."""
+        self.last_tracking = (t_vehicle_s, error_m)
         self.tracking.sample(error_m, t_vehicle_s, self.wall(), f"plan time {t_plan_s:.1f} s")
 
     def vehicle_pace(self, rate: float, load: float | None) -> str | None:

@@ -1,11 +1,10 @@
-"""The Foxglove messages the live view adds to those of ``bridge.schemas``: the vehicle on a
-map (``foxglove.LocationFix``), the frame that stands the NED scene upright
-(``foxglove.FrameTransform``), and the pilot's figures for a Plot panel.
+"""Builders of the Foxglove messages beyond a pose: the vehicle on a map
+(``foxglove.LocationFix``), the frame that stands the NED scene upright
+(``foxglove.FrameTransform``), both with their schemas in ``bridge.schemas.FOXGLOVE``;
+and the pilot's figures for a Plot panel (``FIGURES``, the live view's only: not logged).
 
-Each schema is the part of Foxglove's published one
-(https://docs.foxglove.dev/docs/visualization/message-schemas) that we fill, with the
-published required fields, so a message built here validates against the published schema
-and its channel's schema text tells a viewer what the fields mean. Times are
+A message built here validates against Foxglove's published schema
+(https://docs.foxglove.dev/docs/visualization/message-schemas). Times are
 ``{"sec", "nsec"}`` of the vehicle's clock (``bridge.schemas.foxglove_time``).
 """
 
@@ -19,40 +18,6 @@ _TIME = {"type": "object", "title": "time",
          "properties": {"sec": {"type": "integer", "minimum": 0},
                         "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}},
          "required": ["sec", "nsec"]}
-_VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"},
-         "required": list("xyz")}
-_QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"},
-         "required": list("xyzw")}
-
-#: ``foxglove.LocationFix``: a fix in WGS-84 for the Map panel; covariance ENU, m^2
-LOCATION_FIX = {
-    "title": "foxglove.LocationFix", "type": "object",
-    "properties": {
-        "timestamp": _TIME,
-        "frame_id": {"type": "string"},
-        "latitude": {"type": "number", "description": "deg, WGS-84"},
-        "longitude": {"type": "number", "description": "deg, WGS-84"},
-        "altitude": {"type": "number", "description": "m above mean sea level"},
-        "position_covariance": {"type": "array", "items": {"type": "number"},
-                                "minItems": 9, "maxItems": 9,
-                                "description": "m^2, East-North-Up, row-major"},
-        "position_covariance_type": {"type": "integer", "minimum": 0, "maximum": 3,
-                                     "description": "0 unknown, 1 approximated, "
-                                                    "2 diagonal known, 3 known"},
-    },
-    "required": ["timestamp", "frame_id", "latitude", "longitude", "altitude",
-                 "position_covariance", "position_covariance_type"],
-}
-
-#: ``foxglove.FrameTransform``: the pose of ``child_frame_id`` in ``parent_frame_id``
-FRAME_TRANSFORM = {
-    "title": "foxglove.FrameTransform", "type": "object",
-    "properties": {"timestamp": _TIME, "parent_frame_id": {"type": "string"},
-                   "child_frame_id": {"type": "string"}, "translation": _VEC3,
-                   "rotation": _QUAT},
-    "required": ["timestamp", "parent_frame_id", "child_frame_id", "translation",
-                 "rotation"],
-}
 
 #: where the pilot's figures go (``figures``), one message per tracking step or slower
 FIGURES_TOPIC = "/live/figures"
@@ -72,9 +37,6 @@ FIGURES = {
     "required": ["timestamp", "tracking_error_m", "speed_m_s", "v_max_m_s",
                  "link_loss_fraction"],
 }
-
-#: the schemas here by name, as ``bridge.schemas.FOXGLOVE`` holds the log's
-SCHEMAS = {s["title"]: s for s in (LOCATION_FIX, FRAME_TRANSFORM, FIGURES)}
 
 #: the frame the 3D panel stands upright: x east, y north, z up (ENU)
 WORLD_FRAME = "world"

@@ -26,18 +26,20 @@ Contract for the flight:
   ``track_publish_s`` of vehicle time while someone watches it, and on subscribing.
 - ``/tf``: ``ned`` placed in an upright ``world`` (``bridge.foxglove_schemas.world_to_ned``),
   latched, so a 3D panel shows the flight with the sky up.
+- ``/live/figures`` (``LiveFigures``): the pilot's figures, the live view's only.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import threading
 
 import foxglove
 import orjson
 from foxglove.websocket import Capability, ChannelView, Client, ServerListener
 
-from bridge.foxglove_schemas import FIGURES_TOPIC, FRAME_TRANSFORM, world_to_ned
+from bridge.foxglove_schemas import FIGURES, FIGURES_TOPIC, figures, world_to_ned
 from bridge.schemas import FOXGLOVE, foxglove_time
 
 #: the estimate's pose, the source of the track
@@ -47,11 +49,13 @@ TF_TOPIC = "/tf"
 #: schemas of channels that stream (each message replaces nothing): never latched
 _STREAM_SCHEMAS = frozenset({"foxglove.PoseInFrame", "foxglove.Log", "foxglove.LocationFix"})
 _TRACK_SCHEMA = FOXGLOVE["foxglove.PosesInFrame"]
+_TF_SCHEMA = FOXGLOVE["foxglove.FrameTransform"]
 _NS = 1_000_000_000
 
 
-class LiveViewError(Exception):
-    """The live view cannot start (the port is taken, the host is not this machine's)."""
+class LiveViewError(OSError):
+    """The live view cannot start (the port is taken, the host is not this machine's): an
+    OSError, so a caller catches it without loading this module."""
 
 
 def latched(topic: str, schema_name: str) -> bool:
@@ -114,7 +118,7 @@ class LiveView:
         self._max_track = max(2, max_track_poses)
         self._track_channel = self._channel(TRACK_TOPIC, _TRACK_SCHEMA["title"],
                                             _schema_bytes(_TRACK_SCHEMA))
-        self._channel(TF_TOPIC, FRAME_TRANSFORM["title"], _schema_bytes(FRAME_TRANSFORM))
+        self._channel(TF_TOPIC, _TF_SCHEMA["title"], _schema_bytes(_TF_SCHEMA))
         self._latest[TF_TOPIC] = (orjson.dumps(world_to_ned(0)), 0)
 
     @classmethod
@@ -289,3 +293,47 @@ class LiveView:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class LiveFigures:
+    """The pilot's figures on ``FIGURES_TOPIC`` (``bridge.foxglove_schemas.figures``), at
+    most one per ``period_s`` of vehicle time: the live view's only, never logged.
+
+    Called with each estimate the vehicle sends (LOCAL_POSITION_NED, once the link has
+    handled it: ``VehicleLink.on_estimate``), it reads what the flight computes already:
+    the live tracking check's error for that very estimate (``FlightMonitor.last_tracking``;
+    null when the plan is not being measured), the estimate's horizontal speed against
+    ``v_max_m_s`` (the plan's speed limit), and the link's loss (MAVLink sequence gaps
+    over all frames expected, ``VehicleLink.lost_frames`` and ``received``). Built only
+    with ``--live``: a flight without it pays nothing.
+    """
+
+    def __init__(self, view: LiveView, link, monitor, v_max_m_s: float | None,
+                 period_s: float = 0.1) -> None:
+        self._view = view
+        self._link = link
+        self._monitor = monitor
+        self._v_max = v_max_m_s
+        self._period_ms = max(1, round(period_s * 1000))
+        self._next_ms: int | None = None
+        self._schema = _schema_bytes(FIGURES)
+        #: figures published
+        self.published = 0
+
+    def __call__(self, msg) -> None:
+        t_ms = msg.time_boot_ms
+        nxt = self._next_ms
+        if nxt is not None and 0 < nxt - t_ms <= self._period_ms:
+            return   # not due (a stamp far back is a new clock: due)
+        self._next_ms = t_ms + self._period_ms
+        t_s = t_ms / 1000.0
+        last = self._monitor.last_tracking if self._monitor is not None else None
+        tracking = last[1] if last is not None and last[0] == t_s else None
+        link = self._link
+        expected = link.lost_frames + link.received
+        loss = link.lost_frames / expected if expected else None
+        t_ns = t_ms * 1_000_000
+        self._view.publish(FIGURES_TOPIC, FIGURES["title"], self._schema,
+                           figures(tracking, math.hypot(msg.vx, msg.vy), self._v_max, loss,
+                                   t_ns), t_ns)
+        self.published += 1

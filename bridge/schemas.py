@@ -1,5 +1,6 @@
-"""JSON schemas for the flight log: MAVLink messages from pymavlink's field definitions,
-and the Foxglove schemas a viewer understands (``foxglove.PoseInFrame``, ...).
+"""JSON schemas for the flight log and the live view: MAVLink messages from pymavlink's
+field definitions, and the Foxglove schemas a viewer understands (``foxglove.PoseInFrame``,
+``foxglove.LocationFix``, ...).
 
 A MAVLink channel's schema is generated from the message class (field names, C types,
 array lengths, units), so every message type pymavlink knows gets a precise schema
@@ -78,6 +79,19 @@ _VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
 _QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
 _POSE = {"type": "object", "properties": {"position": _VEC3, "orientation": _QUAT}}
 
+# The vehicle on a map and the frame that stands the scene upright: the part of each
+# published schema that we fill, with its published required fields, so a message built
+# by ``bridge.foxglove_schemas`` validates against the published one.
+_TIME_REQUIRED = {"type": "object", "title": "time",
+                  "properties": {"sec": {"type": "integer", "minimum": 0},
+                                 "nsec": {"type": "integer", "minimum": 0,
+                                          "maximum": 999_999_999}},
+                  "required": ["sec", "nsec"]}
+_VEC3_REQUIRED = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"},
+                  "required": list("xyz")}
+_QUAT_REQUIRED = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"},
+                  "required": list("xyzw")}
+
 #: Foxglove schemas (https://docs.foxglove.dev/docs/visualization/message-schemas).
 FOXGLOVE = {
     "foxglove.PoseInFrame": {
@@ -93,6 +107,32 @@ FOXGLOVE = {
                                                      "description": "1 debug .. 5 fatal"},
                        "message": {"type": "string"}, "name": {"type": "string"},
                        "file": {"type": "string"}, "line": {"type": "integer"}}},
+    #: a fix in WGS-84 for the Map panel; covariance ENU, m^2
+    "foxglove.LocationFix": {
+        "title": "foxglove.LocationFix", "type": "object",
+        "properties": {
+            "timestamp": _TIME_REQUIRED,
+            "frame_id": {"type": "string"},
+            "latitude": {"type": "number", "description": "deg, WGS-84"},
+            "longitude": {"type": "number", "description": "deg, WGS-84"},
+            "altitude": {"type": "number", "description": "m above mean sea level"},
+            "position_covariance": {"type": "array", "items": {"type": "number"},
+                                    "minItems": 9, "maxItems": 9,
+                                    "description": "m^2, East-North-Up, row-major"},
+            "position_covariance_type": {"type": "integer", "minimum": 0, "maximum": 3,
+                                         "description": "0 unknown, 1 approximated, "
+                                                        "2 diagonal known, 3 known"},
+        },
+        "required": ["timestamp", "frame_id", "latitude", "longitude", "altitude",
+                     "position_covariance", "position_covariance_type"]},
+    #: the pose of ``child_frame_id`` in ``parent_frame_id``
+    "foxglove.FrameTransform": {
+        "title": "foxglove.FrameTransform", "type": "object",
+        "properties": {"timestamp": _TIME_REQUIRED, "parent_frame_id": {"type": "string"},
+                       "child_frame_id": {"type": "string"}, "translation": _VEC3_REQUIRED,
+                       "rotation": _QUAT_REQUIRED},
+        "required": ["timestamp", "parent_frame_id", "child_frame_id", "translation",
+                     "rotation"]},
 }
 
 

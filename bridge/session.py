@@ -154,12 +154,22 @@ def _reprepare(link: VehicleLink, log: FlightLog, config: FlyConfig, prepare):
     return prepared
 
 
+def _watch_figures(live, link: VehicleLink, flight: Flight, trajectory) -> None:
+    """The pilot's figures to the live view, from each estimate the vehicle sends: V_max
+    the plan's limit where its metadata has it, else its top speed."""
+    from bridge.live_view import LiveFigures
+
+    limit = (trajectory.metadata.get("limits") or {}).get("speed_max_m_s")
+    v_max = float(limit) if limit is not None else flight.monitor.plan_speed_m_s
+    link.on_estimate = LiveFigures(live, link, flight.monitor, v_max)
+
+
 def fly_session(trajectory, url: str, log_path: str | Path, config: FlyConfig,
                 mission_name: str = "", mission_source: str = "", mission_text: str = "",
                 signing_key: bytes | None = None, extra_metadata: dict | None = None,
                 argv: list[str] | None = None,
                 transport: Transport | None = None, prepare=None,
-                target_system: int | None = None) -> SessionResult:
+                target_system: int | None = None, live=None) -> SessionResult:
     """Fly ``trajectory`` on the vehicle at ``url`` (or through ``transport``: see
     ``bridge.transport``); the log is complete on return.
 
@@ -167,6 +177,8 @@ def fly_session(trajectory, url: str, log_path: str | Path, config: FlyConfig,
     the plan from the vehicle's own data (``bridge.vehicle_mission``): it returns a
     ``PreparedPlan`` or raises ``MissionRefused``. ``target_system``: the vehicle's
     system id; None flies the first autopilot on the link (``VehicleLink``).
+    ``live``: a ``bridge.live_view.LiveView`` that every record of the log is published
+    to, with the pilot's figures (``LiveFigures``); the caller closes it.
     """
     meta = {**_versions(), "command_line": redacted_argv(argv or sys.argv), "url": url,
             "setpoint_rate_hz": config.rate_hz, "mission": mission_name,
@@ -174,6 +186,7 @@ def fly_session(trajectory, url: str, log_path: str | Path, config: FlyConfig,
     if trajectory is not None:
         meta["planned_time_s"] = f"{trajectory.duration_s:.3f}"
     log = FlightLog(log_path, meta)
+    log.live = live
     stats = FlightStats(planned_s=trajectory.duration_s if trajectory is not None else 0.0)
     # Ctrl-C becomes a flag the flight loop checks, so it never lands mid-write.
     if config.interrupt is None:
@@ -201,6 +214,8 @@ def fly_session(trajectory, url: str, log_path: str | Path, config: FlyConfig,
                 config.replan.reprepare = lambda: _reprepare(link, log, config, prepare)
         flight = Flight(link, trajectory, config)
         stats = flight.stats
+        if live is not None:
+            _watch_figures(live, link, flight, trajectory)
 
         def result(code: ExitCode, message: str) -> SessionResult:
             return SessionResult(code, message, stats, Path(log_path),

@@ -147,6 +147,9 @@ class VehicleLink:
         self._acks: deque = deque(maxlen=50)
         self._last_heartbeat_sent = -math.inf
         self.on_message = None  # optional callback(msg, wall_s)
+        #: optional callback(msg) after each LOCAL_POSITION_NED from the vehicle has been
+        #: handled (state, log, ``on_message``): the live view's figures
+        self.on_estimate = None
         self.params: dict[str, tuple[float, int]] = {}
         self.rtt_s: float | None = None
         self._timesync_sent_ns = 0
@@ -324,6 +327,9 @@ class VehicleLink:
                 self._log_derived(msg, arrival, sent_s)
         if self.on_message is not None:
             self.on_message(msg, wall)
+        if self.on_estimate is not None and from_vehicle and \
+                msg.get_type() == "LOCAL_POSITION_NED":
+            self.on_estimate(msg)
 
     def _track_loss(self, seq: int) -> None:
         if self._last_seq is not None:
@@ -423,6 +429,10 @@ class VehicleLink:
         if kind == "LOCAL_POSITION_NED":
             self.log.pose("/vehicle/pose", msg.x, msg.y, msg.z, st.q_wxyz, self.time_ns(),
                           int(msg.time_boot_ms * 1e6))
+        elif kind == "GLOBAL_POSITION_INT":
+            self.log.location("/vehicle/location", msg.lat * 1e-7, msg.lon * 1e-7,
+                              msg.alt * 1e-3, self.time_ns(),
+                              self._message_ns(msg, True, arrival, sent_s))
         elif kind == "SIM_STATE" and st.truth_ned_m is not None:
             self.log.pose("/vehicle/truth_pose", *st.truth_ned_m,
                           (msg.q1, msg.q2, msg.q3, msg.q4), self.time_ns(),

@@ -71,7 +71,9 @@ def _status_line(server) -> str:
             f"  drops {drops}" + (f"  lag {server.lag_s:.1f}s" if server.lag_s else ""))
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace, observer=None) -> int:
+    """Serve the vehicle until stopped. ``observer``: ``VehicleServer.observer``, called
+    after every tick (what watches the vehicle from this process)."""
     from planner.geodetic import Home
     from sim.mavlink.server import ServerConfig, VehicleServer
     from sim.mavlink.signing import parse_signing_key
@@ -100,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"mintime sim: error: {exc}", file=sys.stderr)
         return 2
 
+    server.observer = observer
     stop = {"flag": False}
 
     def _terminate(_signum, _frame) -> None:

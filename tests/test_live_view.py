@@ -28,16 +28,7 @@ from mcap.reader import make_reader
 from websockets.sync.client import connect
 
 from bridge.flight_log import FlightLog
-from bridge.foxglove_schemas import (
-    FIGURES,
-    FIGURES_TOPIC,
-    FRAME_TRANSFORM,
-    LOCATION_FIX,
-    SCHEMAS,
-    figures,
-    location_fix,
-    world_to_ned,
-)
+from bridge.foxglove_schemas import FIGURES, FIGURES_TOPIC, figures, location_fix, world_to_ned
 from bridge.live_view import TRACK_TOPIC, LiveView, LiveViewError, latched
 from bridge.schemas import FOXGLOVE, foxglove_time, pose
 
@@ -45,6 +36,7 @@ DATA = Path(__file__).parent / "data" / "foxglove_schemas"
 LAYOUT = Path(__file__).parents[1] / "tools" / "foxglove" / "mintime-layout.json"
 POSE = "foxglove.PoseInFrame"
 POSES = "foxglove.PosesInFrame"
+FRAME_TRANSFORM = FOXGLOVE["foxglove.FrameTransform"]
 NS = 1_000_000_000
 #: a guard against a hang, never a timing being measured
 WAIT_S = 20.0
@@ -326,7 +318,7 @@ def _published(name: str) -> dict:
 
 
 def test_our_schemas_are_json_schemas():
-    for schema in [*FOXGLOVE.values(), *SCHEMAS.values()]:
+    for schema in [*FOXGLOVE.values(), FIGURES]:
         jsonschema.Draft202012Validator.check_schema(schema)
     for name in ("PoseInFrame", "PosesInFrame", "Log", "LocationFix", "FrameTransform"):
         assert _published(f"foxglove.{name}")["title"] == f"foxglove.{name}"
@@ -345,13 +337,15 @@ def test_every_foxglove_message_we_write_validates_against_the_published_schema(
             log.event(level, f"an event at {level}", 13, 2 * NS)
         for level in range(8):
             log.vehicle_event(level, "the vehicle says", 14, 2 * NS + level)
-        log.document("/vehicle/location", LOCATION_FIX["title"], LOCATION_FIX,
-                     location_fix(47.397742, 8.545594, 488.1, 3 * NS), 15, 3 * NS)
+        log.location("/vehicle/location", 47.397742, 8.545594, 488.1, 15, 3 * NS)
+        log.pose("/vehicle/pose", math.nan, 2.0, -3.0, q, 15, 3 * NS)   # skipped
+        log.location("/vehicle/location", math.inf, 8.5, 488.0, 15, 3 * NS)   # skipped
         log.document("/tf", FRAME_TRANSFORM["title"], FRAME_TRANSFORM, world_to_ned(0), 16, 0)
         log.document(FIGURES_TOPIC, FIGURES["title"], FIGURES,
                      figures(0.12, 7.5, 10.0, 0.01, 4 * NS), 17, 4 * NS)
         log.document(FIGURES_TOPIC, FIGURES["title"], FIGURES,
                      figures(float("nan"), None, 10.0, float("inf"), 5 * NS), 18, 5 * NS)
+        assert log.skipped == 2
     seen: dict[str, int] = {}
     with open(path, "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages():

@@ -1,8 +1,9 @@
 """The ``mintime`` command line: one entry point, one subcommand per job.
 
 Each subcommand lives with the package that owns it (``planner/cli.py`` for
-``plan``, ...) and is imported only when it runs (``mintime --help`` imports none), so
-``mintime plan`` never loads pymavlink and ``mintime sim`` never loads the planner.
+``plan``, ...; ``sim``'s through ``tools/live_sim.py``, which adds its ``--live``) and is
+imported only when it runs (``mintime --help`` imports none), so ``mintime plan`` never
+loads pymavlink and ``mintime sim`` never loads the planner.
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ import sys
 #: and ``run(args) -> int``.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("planner.cli", "plan a minimum-time trajectory for a mission file"),
-    "sim": ("sim.cli", "run the simulated vehicle as a MAVLink server on UDP loopback"),
+    "sim": ("tools.live_sim", "run the simulated vehicle as a MAVLink server on UDP "
+                              "loopback (--live: served to Foxglove)"),
     "fly": ("bridge.cli", "fly a mission or stored trajectory on a MAVLink vehicle"),
     "demo": ("tools.demo", "plan the paper's 2D mission and fly it in the simulator"),
     "analyze": ("tools.analysis.cli", "analyse flight logs: tracking, estimation, limits, "

@@ -26,7 +26,7 @@ import sys
 import time
 from pathlib import Path
 
-from bridge.cli import add_monitor_arguments, live_checks_line, response_options
+from bridge.cli import add_live_argument, add_monitor_arguments, live_checks_line, response_options
 from sim.cli import param_arg, triple_arg
 
 #: what ``--speedup auto`` and ``--speedup max`` ask for first
@@ -76,6 +76,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("."),
                         help="output folder for flight.mcap and plots (default .)")
     add_monitor_arguments(parser)
+    add_live_argument(parser)
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
@@ -89,18 +90,35 @@ SUMMARY_KEYS = ("mission", "complete", "planned_time_s", "flown_time_s", "tracki
 
 
 def run(args: argparse.Namespace) -> int:
-    from bridge.cli import load_plan, monitor_limits
+    from bridge.cli import monitor_limits, open_live_view
     from bridge.exit_codes import ExitCode
-    from planner import PlannerError
-
-    def progress(msg: str) -> None:
-        print(f"[demo] {msg}", file=sys.stderr, flush=True)
 
     try:
         limits = monitor_limits(args)
     except ValueError as exc:
         print(f"mintime demo: error: {exc}", file=sys.stderr)
         return ExitCode.REFUSED
+    try:   # before the vehicle starts: a port in use refuses the demo
+        live = open_live_view(args.live, "mintime demo")
+    except OSError as exc:   # bridge.live_view.LiveViewError: the port is taken
+        print(f"mintime demo: error: {exc}", file=sys.stderr)
+        return ExitCode.REFUSED
+    try:
+        return _run(args, limits, live)
+    finally:
+        if live is not None:
+            live.close()
+
+
+def _run(args: argparse.Namespace, limits, live) -> int:
+    """The demo with its limits checked and its live view (or None) open."""
+    from bridge.cli import load_plan
+    from bridge.exit_codes import ExitCode
+    from planner import PlannerError
+
+    def progress(msg: str) -> None:
+        print(f"[demo] {msg}", file=sys.stderr, flush=True)
+
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     progress(f"planning {args.mission} ({args.method})")
@@ -121,12 +139,12 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     if args.lockstep:
         speedup = None
-        result = _fly_lockstep(args, traj, name, source, text, limits, progress)
+        result = _fly_lockstep(args, traj, name, source, text, limits, progress, live)
         if result is None:
             return ExitCode.REFUSED
     else:
         result, speedup = _fly_at_a_holdable_speedup(args, traj, name, source, text, limits,
-                                                     progress)
+                                                     progress, live)
         if result is None:
             return ExitCode.VEHICLE_LOST
     wall = time.monotonic() - t0
@@ -155,7 +173,8 @@ def run(args: argparse.Namespace) -> int:
     return result.code
 
 
-def _fly_at_a_holdable_speedup(args, traj, name, source, text, limits, progress):
+def _fly_at_a_holdable_speedup(args, traj, name, source, text, limits, progress,
+                               live=None):
     """The flight over UDP: (SessionResult or None, the speed-up flown at). With
     ``--speedup auto``/``max``, a start-up check that finds the machine cannot hold the
     pace restarts the vehicle at the speed-up it measured (up to ``AUTO_TRIES``); an
@@ -165,7 +184,7 @@ def _fly_at_a_holdable_speedup(args, traj, name, source, text, limits, progress)
     auto = isinstance(args.speedup, str)
     speedup = AUTO_SPEEDUP[args.speedup] if auto else args.speedup
     for attempt in range(AUTO_TRIES if auto else 1):
-        result = _fly(args, traj, name, source, text, speedup, limits, progress)
+        result = _fly(args, traj, name, source, text, speedup, limits, progress, live)
         if result is None:
             return None, speedup
         holdable = result.startup.get("holdable_speedup")
@@ -212,9 +231,9 @@ def vehicle_arguments(args) -> list[str]:
     return out
 
 
-def _fly(args, traj, name, source, text, speedup: float, limits, progress):
-    """One vehicle, one flight at ``speedup``: the SessionResult, or None when the
-    vehicle did not start."""
+def _fly(args, traj, name, source, text, speedup: float, limits, progress, live=None):
+    """One vehicle, one flight at ``speedup`` (served to ``live``, a LiveView, if not
+    None): the SessionResult, or None when the vehicle did not start."""
     from bridge.fly_config import FlyConfig, ReplanConfig
     from bridge.session import fly_session
     from bridge.sitl_process import offboard_loss_timeout_s, start_sitl
@@ -238,14 +257,14 @@ def _fly(args, traj, name, source, text, speedup: float, limits, progress):
                            text, extra_metadata={"seed": args.seed, "profile": args.profile,
                                                  "speedup": speedup,
                                                  "com_of_loss_t_s": loss_t,
-                                                 "vehicle": vehicle.banner})
+                                                 "vehicle": vehicle.banner}, live=live)
     finally:
         vehicle.stop()
 
 
-def _fly_lockstep(args, traj, name, source, text, limits, progress):
-    """The flight in lockstep (``tools.lockstep``): the SessionResult, or None when the
-    vehicle could not be built (the reason is printed)."""
+def _fly_lockstep(args, traj, name, source, text, limits, progress, live=None):
+    """The flight in lockstep (``tools.lockstep``, served to ``live`` if not None): the
+    SessionResult, or None when the vehicle could not be built (the reason is printed)."""
     from bridge.fly_config import FlyConfig, ReplanConfig
     from tools.lockstep import LockstepVehicle, fly_lockstep
 
@@ -262,4 +281,5 @@ def _fly_lockstep(args, traj, name, source, text, limits, progress):
     config = FlyConfig(rate_hz=args.rate, progress=progress, limits=limits,
                        replan=ReplanConfig(rate_hz=args.replan, latency_s=args.replan_latency),
                        response=response_options(args))
-    return fly_lockstep(traj, args.out / "flight.mcap", vehicle, config, name, source, text)
+    return fly_lockstep(traj, args.out / "flight.mcap", vehicle, config, name, source, text,
+                        live=live)

@@ -169,16 +169,17 @@ class LockstepTransport:
 def fly_lockstep(trajectory, log_path, vehicle: LockstepVehicle, config=None,
                  mission_name: str = "", mission_source: str = "", mission_text: str = "",
                  extra_metadata: dict | None = None, argv: list[str] | None = None,
-                 signing_key: bytes | None = None, prepare=None):
+                 signing_key: bytes | None = None, prepare=None, live=None):
     """``bridge.session.fly_session`` of ``trajectory`` on ``vehicle`` in lockstep: the
     ``SessionResult``; the log's metadata carries ``vehicle.describe()``. Raises what
     the vehicle raises (VehicleTimeLimit). With ``trajectory`` None, ``prepare(link)``
-    makes the plan once the vehicle is found (``bridge.vehicle_mission``)."""
+    makes the plan once the vehicle is found (``bridge.vehicle_mission``). ``live``: a
+    ``bridge.live_view.LiveView`` the flight is served to (the caller closes it)."""
     from bridge.fly_config import FlyConfig
     from bridge.session import fly_session
 
     return fly_session(trajectory, "lockstep", log_path, config or FlyConfig(), mission_name,
                        mission_source, mission_text, signing_key=signing_key, argv=argv,
                        extra_metadata={**vehicle.describe(), **(extra_metadata or {})},
-                       transport=LockstepTransport(vehicle), prepare=prepare)
+                       transport=LockstepTransport(vehicle), prepare=prepare, live=live)
 

@@ -161,6 +161,10 @@ class VehicleServer:
         self._next_due_tick = 0  # first tick at which a telemetry stream can be due
         self._pending_replies: list = []
         self.telemetry_errors = DropCounters()
+        #: optional callback(server) after every physics tick, in the loop's thread: what
+        #: watches the vehicle in the same process (a viewer of its state); it must return
+        #: at once, and it costs the loop nothing while None
+        self.observer: Callable[[VehicleServer], None] | None = None
 
     def _udp_links(self, cfg: ServerConfig) -> None:
         n = cfg.instance
@@ -469,6 +473,8 @@ class VehicleServer:
         missions = self.missions   # an upload's timeouts, items reached: rarely anything
         if missions.upload is not None or missions.reached_sent != len(sim.vehicle.reached):
             missions.tick()
+        if self.observer is not None:
+            self.observer(self)
 
     def flush(self) -> None:
         """Put every queued message on the wire."""

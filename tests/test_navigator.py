@@ -12,6 +12,7 @@ from types import SimpleNamespace
 import pytest
 from pymavlink.dialects.v20 import common as m
 
+from planner.geodetic import Home
 from sim.leg_reference import ERR_MAX_M, LegReference, corner_speed
 from sim.mavlink.commands import (
     ACCEPTED,
@@ -20,7 +21,6 @@ from sim.mavlink.commands import (
     Command,
     handle_command,
 )
-from planner.geodetic import Home
 from sim.mavlink.telemetry import extended_sys_state
 from sim.mavlink.vehicle_params import build_param_table
 from sim.mission_items import MissionState, NavItem, NavKind

@@ -12,9 +12,14 @@ Contract for the flight:
   when a viewer reads too slowly, drops that viewer's oldest queued messages (its control
   queue full, it disconnects that viewer); an error of ours or of the SDK is counted
   (``errors``, the first in ``error``) and stops the live view, never the flight.
+- It costs the flight little: a message on a channel nobody subscribes to goes no further
+  than a check; the others wait in a queue that a thread of the live view hands to the
+  SDK every ``flush_wall_s`` of wall time, in one burst, so that the server's threads wake
+  up once a batch, not once a message (a wake-up costs far more than a message).
 - Times are the vehicle's clock (ns since its boot; the log's ``publish_time``): each
   message's log time, and the server's time (the ``time`` capability), broadcast as the
-  newest message's time, so a viewer of a flight at a speed-up plays at that speed-up.
+  newest message's time after each batch (at most once per ``time_step_s`` of it), so a
+  viewer of a flight at a speed-up plays at that speed-up.
 - A viewer that connects late still gets the documents (the plan ``/plan/path``, the
   mission, ...): the latest message of every latched channel (``latched``) is logged
   again when a viewer subscribes to it. The SDK logs to every subscriber of a channel
@@ -34,6 +39,7 @@ from __future__ import annotations
 import json
 import math
 import threading
+from collections import deque
 
 import foxglove
 import orjson
@@ -51,6 +57,18 @@ _STREAM_SCHEMAS = frozenset({"foxglove.PoseInFrame", "foxglove.Log", "foxglove.L
 _TRACK_SCHEMA = FOXGLOVE["foxglove.PosesInFrame"]
 _TF_SCHEMA = FOXGLOVE["foxglove.FrameTransform"]
 _NS = 1_000_000_000
+#: the channels a layout shows, made when the view starts: advertised to a viewer as it
+#: connects, not while it may be subscribing to the channels it has just been told of
+#: (the SDK can advertise a channel new to a viewer before it takes subscriptions to it)
+KNOWN_CHANNELS = {
+    POSE_TOPIC: FOXGLOVE["foxglove.PoseInFrame"],
+    "/vehicle/truth_pose": FOXGLOVE["foxglove.PoseInFrame"],
+    "/vehicle/location": FOXGLOVE["foxglove.LocationFix"],
+    "/plan/path": FOXGLOVE["foxglove.PosesInFrame"],
+    "/bridge/events": FOXGLOVE["foxglove.Log"],
+    "/vehicle/events": FOXGLOVE["foxglove.Log"],
+    FIGURES_TOPIC: FIGURES,
+}
 
 
 class LiveViewError(OSError):
@@ -76,21 +94,23 @@ def _schema_bytes(schema: bytes | str | dict) -> bytes:
 
 class _Listener(ServerListener):
     """The server's callbacks, passed on to the live view once there is one (the server
-    starts first: its port is the view's)."""
+    starts first: its port is the view's). A callback only notes what happened: the SDK
+    calls it on its own thread, where calling the server again is not safe."""
 
     def __init__(self) -> None:
         self.view: LiveView | None = None
 
     def on_subscribe(self, client: Client, channel: ChannelView) -> None:
         if self.view is not None:
-            self.view._on_subscribe(channel.topic)
+            self.view._subscribed.append(channel.topic)   # answered on the view's thread
 
 
 class LiveView:
     """A Foxglove WebSocket server mirroring the flight log; ``LiveView.start`` makes one."""
 
     def __init__(self, server, context: foxglove.Context, host: str, *, track_step_s: float,
-                 track_publish_s: float, time_step_s: float, max_track_poses: int) -> None:
+                 track_publish_s: float, time_step_s: float, max_track_poses: int,
+                 flush_wall_s: float) -> None:
         self._server = server
         self._context = context
         self.host = host
@@ -106,6 +126,14 @@ class LiveView:
         self._stopped = False
         self._stop_lock = threading.Lock()   # one stop at a time: close waits for _fail's
         self._channels: dict[str, foxglove.Channel] = {}
+        #: topic -> (its channel, latched, the pose the track is made of)
+        self._topics: dict[str, tuple[foxglove.Channel, bool, bool]] = {}
+        #: (channel, payload, ns) to log, for channels someone subscribes to
+        self._queue: deque = deque()
+        #: topics a viewer subscribed to since the last batch
+        self._subscribed: deque = deque()
+        self._flush_wall_s = flush_wall_s
+        self._wake = threading.Event()
         self._latest: dict[str, tuple[bytes, int]] = {}   # latched topic -> (payload, ns)
         self._newest_ns = 0
         self._broadcast_ns: int | None = None
@@ -119,14 +147,20 @@ class LiveView:
         self._track_channel = self._channel(TRACK_TOPIC, _TRACK_SCHEMA["title"],
                                             _schema_bytes(_TRACK_SCHEMA))
         self._channel(TF_TOPIC, _TF_SCHEMA["title"], _schema_bytes(_TF_SCHEMA))
+        for topic, schema in KNOWN_CHANNELS.items():
+            self._channel(topic, schema["title"], _schema_bytes(schema))
         self._latest[TF_TOPIC] = (orjson.dumps(world_to_ned(0)), 0)
+        self._flusher = threading.Thread(target=self._flush_loop, name="live-view-flush",
+                                         daemon=True)
+        self._flusher.start()
 
     @classmethod
     def start(cls, host: str = "127.0.0.1", port: int = 8765, *, track_step_s: float = 0.2,
               track_publish_s: float = 1.0, time_step_s: float = 0.02,
-              max_track_poses: int = 2000) -> LiveView:
+              max_track_poses: int = 2000, flush_wall_s: float = 0.04) -> LiveView:
         """Listen on ``host``:``port`` (port 0: a free one, then in ``.port``).
-        ``time_step_s``: the vehicle time between two broadcasts of the server's time.
+        ``time_step_s``: the vehicle time between two broadcasts of the server's time;
+        ``flush_wall_s``: the wall time between two batches handed to the server.
         Raises ``LiveViewError`` naming host:port if the server cannot listen there."""
         if not 0 <= port <= 65535:
             raise LiveViewError(f"live view: cannot listen on {host}:{port}: "
@@ -144,7 +178,7 @@ class LiveView:
         try:
             view = cls(server, context, host, track_step_s=track_step_s,
                        track_publish_s=track_publish_s, time_step_s=time_step_s,
-                       max_track_poses=max_track_poses)
+                       max_track_poses=max_track_poses, flush_wall_s=flush_wall_s)
         except BaseException:
             server.stop()
             raise
@@ -176,26 +210,53 @@ class LiveView:
             self._fail(exc)
 
     def _publish(self, topic: str, schema_name: str, schema, payload, t_ns: int) -> None:
+        known = self._topics.get(topic)
+        if known is None:
+            channel = self._channels.get(topic) or \
+                self._channel(topic, schema_name, _schema_bytes(schema))
+            known = self._topics[topic] = (channel, latched(topic, schema_name),
+                                           topic == POSE_TOPIC)
+        channel, is_latched, is_pose = known
         data = payload if isinstance(payload, bytes) else \
             orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY)
-        channel = self._channels.get(topic)
-        if channel is None:
-            channel = self._channel(topic, schema_name, _schema_bytes(schema))
-        broadcast = None
-        with self._lock:
-            if latched(topic, schema_name):
+        if is_latched:
+            with self._lock:
                 self._latest[topic] = (data, t_ns)
-            if t_ns > self._newest_ns:
-                self._newest_ns = t_ns
-            if self._broadcast_ns is None or \
-                    self._newest_ns - self._broadcast_ns >= self._time_step_ns:
-                broadcast = self._broadcast_ns = self._newest_ns
-        if broadcast is not None:
-            self._server.broadcast_time(broadcast)
-        channel.log(data, log_time=t_ns)
+        if t_ns > self._newest_ns:
+            self._newest_ns = t_ns
+        if channel.has_sinks():
+            self._queue.append((channel, data, t_ns))
         self.messages += 1
-        if topic == POSE_TOPIC:
+        if is_pose:
             self._track_pose(data, t_ns)
+
+    # -- the batches --------------------------------------------------------------------
+
+    def _flush_loop(self) -> None:
+        """Every ``flush_wall_s``: the queued messages to the server, then its time."""
+        while not self._stopped:
+            self._wake.wait(self._flush_wall_s)
+            try:
+                self._flush()
+            except Exception as exc:   # on our thread: nothing may escape
+                self._fail(exc)
+                return
+
+    def _flush(self) -> None:
+        subscribed = self._subscribed
+        while subscribed:
+            self._on_subscribe(subscribed.popleft())
+        queue = self._queue
+        while queue:
+            channel, data, t_ns = queue.popleft()
+            channel.log(data, log_time=t_ns)
+        with self._lock:
+            newest, last = self._newest_ns, self._broadcast_ns
+            due = newest > 0 and (last is None or newest - last >= self._time_step_ns)
+            if due:
+                self._broadcast_ns = newest
+        if due:
+            self._server.broadcast_time(newest)
 
     def _channel(self, topic: str, schema_name: str, schema: bytes) -> foxglove.Channel:
         channel = foxglove.Channel(
@@ -236,13 +297,14 @@ class LiveView:
     # -- viewers ------------------------------------------------------------------------
 
     def _on_subscribe(self, topic: str) -> None:
-        """A viewer subscribed: the vehicle's time now, then a latched channel's latest
-        message, or the track, again."""
+        """A viewer subscribed (on the view's thread, not in the SDK's callback, which
+        must not call back into the server): the vehicle's time now, then a latched
+        channel's latest message, or the track, again."""
         if self._stopped:
             return
         try:
             with self._lock:
-                now = None if self._broadcast_ns is None else self._newest_ns
+                now = self._newest_ns or None
                 if now is not None:
                     self._broadcast_ns = now
             if now is not None:
@@ -255,7 +317,7 @@ class LiveView:
             channel = self._channels.get(topic)
             if latest is not None and channel is not None:
                 channel.log(latest[0], log_time=latest[1])
-        except Exception as exc:   # called on the SDK's thread: nothing may escape
+        except Exception as exc:   # the flight goes on without the live view
             self._fail(exc)
 
     # -- stopping -----------------------------------------------------------------------
@@ -269,6 +331,7 @@ class LiveView:
             if first:
                 self.error = f"{type(exc).__name__}: {exc}"
             self._stopped = True
+        self._wake.set()
         if first:
             threading.Thread(target=self._stop_server, name="live-view-stop",
                              daemon=True).start()
@@ -281,9 +344,18 @@ class LiveView:
                 pass
 
     def close(self) -> None:
-        """Stop the server (its viewers are disconnected) and close the channels."""
+        """Hand the server what is queued, stop it (its viewers are disconnected) and
+        close the channels."""
+        if not self._stopped:
+            try:
+                self._flush()
+            except Exception as exc:   # closing: the flight is over, nothing to stop
+                self._fail(exc)
         with self._lock:
             self._stopped = True
+        self._wake.set()
+        if self._flusher is not threading.current_thread():
+            self._flusher.join(timeout=5.0)
         self._stop_server()
         for channel in list(self._channels.values()):
             channel.close()

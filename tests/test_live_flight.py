@@ -129,9 +129,9 @@ def _watch_flight(url: str) -> None:
             channel = viewer.channels[topic]
             assert channel["schemaName"] == schema and channel["encoding"] == "json"
             assert json.loads(channel["schema"]) == FOXGLOVE[schema]
-        assert {"/plan/path", "/tf", "/vehicle/track", "/mavlink/in/HEARTBEAT"} <= \
-            set(viewer.channels)
         viewer.until(lambda: len(viewer.on("/vehicle/pose")) >= 100, "100 poses")
+        assert {"/plan/path", "/tf", "/vehicle/track", "/mavlink/in/HEARTBEAT",
+                "/mavlink/in/GLOBAL_POSITION_INT"} <= set(viewer.channels)
         times = [t for t, _ in viewer.on("/vehicle/pose")]
         assert times == sorted(times) and times[-1] - times[0] >= NS   # vehicle time
         for t, msg in viewer.on("/vehicle/pose"):

@@ -68,7 +68,8 @@ def run(args) -> int:
     analyses = []
     for path in args.logs:
         try:
-            analyses.append(analyze(path, args.window, args.tolerance))
+            analyses.append(analyze(path, args.window, args.tolerance,
+                                    every_channel=bool(args.csv)))
         except LogFileError as exc:
             print(f"mintime analyze: error: {exc}", file=sys.stderr)
             return 2

@@ -51,19 +51,21 @@ def write_csv(fd: FlightData, out_dir) -> list[Path]:
     if fd.log.format == "ulog" and fd.log.native is not None:
         return _ulog_csv(fd.log.native, out)
     for name, topic in sorted(fd.log.topics.items()):
-        rows = []
+        # Two passes over the channel, none of it held: its columns, then its rows.
         columns: dict[str, None] = {}
-        for row in topic.decoded():
+        for row in topic.rows():
             flat: dict = {}
             _flatten(row, "", flat)
-            rows.append(flat)
             for k in flat:
                 columns.setdefault(k, None)
         path = out / file_name(name)
         with open(path, "w", newline="", encoding="utf-8") as f:
             w = csv.writer(f)
             w.writerow(["log_time_ns", "publish_time_ns", *columns])
-            for log_ns, pub_ns, flat in zip(topic.log_ns, topic.publish_ns, rows, strict=True):
+            for log_ns, pub_ns, row in zip(topic.log_ns.tolist(), topic.publish_ns.tolist(),
+                                           topic.rows(), strict=True):
+                flat = {}
+                _flatten(row, "", flat)
                 w.writerow([log_ns, pub_ns, *("" if flat.get(c) is None else flat[c]
                                               for c in columns)])
         written.append(path)

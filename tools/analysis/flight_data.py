@@ -27,13 +27,13 @@ A tlog (``tlog_reader``) arrives in the same channels; a PX4 ULog fills the same
 from its own topics (``ulog_flight``). ``sources`` names what each series came from.
 
 Anything missing is None, with the reason in ``missing``; nothing here raises on a log
-that lacks a channel.
+that lacks a channel. The channels whose payloads are read are :data:`CHANNELS` (a
+reader may keep only those); each is decoded straight into the columns it gives.
 """
 
 from __future__ import annotations
 
 import math
-import re
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -45,6 +45,7 @@ from planner.geodetic import global_to_ned
 from planner.trajectory import Trajectory, TrajectoryFileError
 from tools.analysis.flight_modes import POSITION_MODES, ModeChange
 from tools.analysis.log_reader import RecoveredLog
+from tools.analysis.topic import integer, number, source_of
 
 _NS = 1e-9
 
@@ -202,26 +203,28 @@ class FlightData:
         return t0, replanned if replanned is not None else t0 + self.trajectory.duration_s
 
 
-def _f(v) -> float:
-    """A payload value as a float; anything that is not a finite-able number is NaN."""
-    if isinstance(v, (int, float)) and not isinstance(v, bool):
-        return float(v)
-    return math.nan
+#: a payload value as a float (NaN unless a number), as an int (else a default)
+_f, _i = number, integer
+#: the (system, component) a logged MAVLink message came from; (0, 0) if unknown
+source = source_of
+
+#: the channels whose payloads the analysis reads (the others: their times, and the
+#: sources of the vehicle's MAVLink messages, ``topic.Sources``)
+CHANNELS = frozenset({
+    "/plan/trajectory", "/plan/execution", "/plan/replans", "/plan/versions",
+    "/mission/vehicle", "/vehicle/response", "/vehicle/events", "/bridge/events",
+    "/mavlink/out/SET_POSITION_TARGET_LOCAL_NED", "/mavlink/out/COMMAND_LONG",
+    "/mavlink/out/MISSION_ITEM_INT", "/mavlink/in/MISSION_ITEM_INT",
+    "/mavlink/in/MISSION_ITEM_REACHED", "/mavlink/in/HEARTBEAT", "/mavlink/in/STATUSTEXT",
+    "/mavlink/in/EXTENDED_SYS_STATE", "/mavlink/in/COMMAND_ACK",
+    "/mavlink/in/HOME_POSITION", "/mavlink/in/SIM_STATE", "/mavlink/in/LOCAL_POSITION_NED",
+    "/mavlink/in/ATTITUDE", "/mavlink/in/ODOMETRY", "/mavlink/in/POSITION_TARGET_LOCAL_NED",
+    "/mavlink/in/ATTITUDE_TARGET", "/mavlink/in/AUTOPILOT_VERSION"})
 
 
-def _i(v, default: int | None = None) -> int | None:
-    return v if isinstance(v, int) and not isinstance(v, bool) else default
-
-
-def source(d: dict) -> tuple:
-    """The (system, component) a logged MAVLink message came from; (0, 0) if unknown."""
-    src = d.get("_src")
-    return tuple(src) if isinstance(src, list) and len(src) == 2 else (0, 0)
-
-
-def _arr(rows, keys) -> np.ndarray:
-    return np.array([[_f(r.get(k)) for k in keys] for r in rows],
-                    dtype=float).reshape(len(rows), len(keys))
+def _columns(topic, *fields) -> np.ndarray:
+    """``topic.columns``: [N, k] float, NaN where a value is not a number."""
+    return topic.columns(*fields)
 
 
 def load_flight(log: RecoveredLog) -> FlightData:
@@ -258,12 +261,14 @@ def _vehicle(fd: FlightData) -> None:
     autopilot HEARTBEAT's source. Then ``_only_the_vehicle``."""
     addressed: Counter = Counter()
     for name in ("/mavlink/out/SET_POSITION_TARGET_LOCAL_NED", "/mavlink/out/COMMAND_LONG"):
-        for d in fd.log.decoded(name):
-            system = _i(d.get("target_system"))
+        topic = fd.log.topics.get(name)
+        for value in (topic.values("target_system") if topic is not None else ()):
+            system = _i(value)
             if system:
                 addressed[system] += 1
     flown = addressed.most_common(1)[0][0] if addressed else None
-    for d in fd.log.decoded("/mavlink/in/HEARTBEAT"):
+    hb = fd.log.topics.get("/mavlink/in/HEARTBEAT")
+    for d in (hb.rows() if hb is not None else ()):
         src = source(d)
         if _i(d.get("autopilot")) not in (None, _MAV_AUTOPILOT_INVALID) and src != (0, 0) \
                 and (flown is None or src[0] == flown):
@@ -275,10 +280,6 @@ def _vehicle(fd: FlightData) -> None:
     _only_the_vehicle(fd)
 
 
-#: a logged MAVLink message's source, as the bridge writes it (``bridge.flight_log``)
-_SRC = re.compile(rb'"_src":\s*\[\s*(\d+)\s*,')
-
-
 def _only_the_vehicle(fd: FlightData) -> None:
     """Leave out of ``/mavlink/in/*`` what other systems sent: the log keeps every
     message the bridge heard (another vehicle's on the same port, a ground station's),
@@ -286,22 +287,15 @@ def _only_the_vehicle(fd: FlightData) -> None:
     system = fd.log.vehicle[0]
     others: Counter = Counter()
     for name, topic in fd.log.topics.items():
-        if not name.startswith("/mavlink/in/"):
+        if not name.startswith("/mavlink/in/") or topic.sources is None:
             continue
-        keep = []
-        for k, raw in enumerate(topic.raw):
-            found = _SRC.search(raw)
-            if found is None or int(found.group(1)) in (system, 0):   # 0: not known
-                keep.append(k)
-            else:
-                others[int(found.group(1))] += 1
-        if len(keep) == len(topic.raw):
+        sources = topic.sources
+        keep = sources.named_in((system, 0))   # 0: not known; no source named: kept
+        if keep.all():
             continue
-        for attr in ("log_ns", "publish_ns", "sequence", "raw"):
-            values = getattr(topic, attr)
-            if len(values) == len(topic.raw):
-                setattr(topic, attr, [values[k] for k in keep])
-        topic._decoded = None
+        for k in np.flatnonzero(~keep):
+            others[sources.odd_named.get(int(k), int(sources.named[k]))] += 1
+        topic.select(keep)
     if others:
         fd.log.notes.append(
             "left out what other systems sent (the flight is system "
@@ -320,7 +314,7 @@ def _mission(fd: FlightData) -> None:
                 fd.item_commands[seq] = cmd
     reached = fd.log.topic("/mavlink/in/MISSION_ITEM_REACHED")
     if reached is not None:
-        for pub, d in zip(reached.publish_ns, reached.decoded(), strict=True):
+        for pub, d in zip(reached.publish_ns.tolist(), reached.rows(), strict=True):
             seq = _i(d.get("seq"))
             if seq is not None:
                 fd.items_reached.append((pub * _NS, seq))
@@ -355,7 +349,7 @@ def _execution(fd: FlightData) -> None:
     # Older logs: the "flying the plan" event, stamped with the vehicle clock.
     ev = fd.log.topic("/bridge/events")
     if ev is not None:
-        for pub, d in zip(ev.publish_ns, ev.decoded(), strict=True):
+        for pub, d in zip(ev.publish_ns.tolist(), ev.rows(), strict=True):
             if str(d.get("message", "")).startswith("flying the plan"):
                 fd.execution = Execution(pub * _NS, (0.0, 0.0), None, "the 'flying the plan' "
                                          "event (no /plan/execution record)")
@@ -371,13 +365,13 @@ def _events(fd: FlightData) -> None:
     levels = {1: "debug", 2: "info", 3: "warning", 4: "error", 5: "fatal"}
     ev = fd.log.topic("/bridge/events")
     if ev is not None:
-        for pub, d in zip(ev.publish_ns, ev.decoded(), strict=True):
+        for pub, d in zip(ev.publish_ns.tolist(), ev.rows(), strict=True):
             fd.events.append((pub * _NS, levels.get(_i(d.get("level")), "info"),
                               "bridge: " + str(d.get("message", ""))))
     st = fd.log.topic("/mavlink/in/STATUSTEXT")
     said = set()
     if st is not None:
-        for pub, d in zip(st.publish_ns, st.decoded(), strict=True):
+        for pub, d in zip(st.publish_ns.tolist(), st.rows(), strict=True):
             sev = _i(d.get("severity"), 6)
             text = str(d.get("text", ""))
             said.add((round(pub * _NS, 1), text))
@@ -391,7 +385,7 @@ def _events(fd: FlightData) -> None:
     if hb is not None:
         commanded = _commanded(fd)
         last, last_seen, timed = None, -math.inf, 0
-        for pub, d in zip(hb.publish_ns, hb.decoded(), strict=True):
+        for pub, d in zip(hb.publish_ns.tolist(), hb.rows(), strict=True):
             if source(d) != fd.log.vehicle:
                 continue  # another component's heartbeat (a GCS, the bridge's own echo)
             state = (_i(d.get("custom_mode")), bool(_i(d.get("base_mode"), 0) & 128))
@@ -421,7 +415,7 @@ def _events(fd: FlightData) -> None:
     ess = fd.log.topic("/mavlink/in/EXTENDED_SYS_STATE")
     if ess is not None:
         last_seen, timed = -math.inf, 0
-        for pub, d in zip(ess.publish_ns, ess.decoded(), strict=True):
+        for pub, d in zip(ess.publish_ns.tolist(), ess.rows(), strict=True):
             state = _i(d.get("landed_state"))
             if source(d) != fd.log.vehicle or not state:
                 continue  # MAV_LANDED_STATE_UNDEFINED
@@ -440,7 +434,7 @@ def _events(fd: FlightData) -> None:
                 f"{timed} of {len(fd.landed)} changes)")
     ack = fd.log.topic("/mavlink/in/COMMAND_ACK")
     if ack is not None:
-        for pub, d in zip(ack.publish_ns, ack.decoded(), strict=True):
+        for pub, d in zip(ack.publish_ns.tolist(), ack.rows(), strict=True):
             result = _i(d.get("result"))
             fd.events.append((pub * _NS, "command", f"vehicle: command {d.get('command')} "
                               f"{RESULT_NAMES.get(result, result)}"))
@@ -460,7 +454,7 @@ def _vehicle_events(fd: FlightData) -> list[tuple[float, int, str]]:
     if ev is None:
         return []
     return [(pub * _NS, _i(d.get("level"), 2), str(d.get("message", "")))
-            for pub, d in zip(ev.publish_ns, ev.decoded(), strict=True)]
+            for pub, d in zip(ev.publish_ns.tolist(), ev.rows(), strict=True)]
 
 
 def _said(events, prefixes: tuple[str, ...], t_from: float, t_to: float) -> float | None:
@@ -499,10 +493,12 @@ def _commanded(fd: FlightData) -> list[tuple[float, object]]:
                   fd.log.topic("/mavlink/in/COMMAND_ACK"))
     if sent is None or acks is None:
         return []
-    records = sorted([(w, 0, p, d) for w, p, d in zip(sent.log_ns, sent.publish_ns,
-                                                      sent.decoded(), strict=True)]
-                     + [(w, 1, p, d) for w, p, d in zip(acks.log_ns, acks.publish_ns,
-                                                        acks.decoded(), strict=True)
+    records = sorted([(w, 0, p, d) for w, p, d in zip(sent.log_ns.tolist(),
+                                                      sent.publish_ns.tolist(),
+                                                      sent.rows(), strict=True)]
+                     + [(w, 1, p, d) for w, p, d in zip(acks.log_ns.tolist(),
+                                                        acks.publish_ns.tolist(),
+                                                        acks.rows(), strict=True)
                         if source(d) == fd.log.vehicle], key=lambda r: (r[0], r[1]))
     pending: dict[int, dict] = {}
     out = []
@@ -553,31 +549,22 @@ def _truth(fd: FlightData) -> None:
     if fd.home is None:
         fd.missing["truth"] = "SIM_STATE without a HOME_POSITION to put it in local NED"
         return
-    rows = topic.decoded()
+    cols = _columns(topic, "lat_int", "lon_int", "lat", "lon", "alt", "vn", "ve", "vd",
+                    "roll", "pitch", "yaw", "xacc", "yacc", "zacc")
     t = np.array(topic.publish_ns, dtype=float) * _NS
     # Two truths with one inferred stamp: the later one's own stamped messages were lost;
     # keep the first, whose stamp is its own.
     keep = np.concatenate([[True], np.diff(t) > 0]) if len(t) else np.zeros(0, bool)
-    pos, vel, att, acc = [], [], [], []
-    for r, k in zip(rows, keep, strict=True):
-        if not k:
-            continue
-        lat_i, lon_i = _f(r.get("lat_int")), _f(r.get("lon_int"))
-        lat = lat_i * 1e-7 if math.isfinite(lat_i) and lat_i else _f(r.get("lat"))
-        lon = lon_i * 1e-7 if math.isfinite(lon_i) and lon_i else _f(r.get("lon"))
-        pos.append(global_to_ned(lat, lon, _f(r.get("alt")), *fd.home))
-        vel.append(tuple(_num(r, k) for k in ("vn", "ve", "vd")))
-        att.append(tuple(_num(r, k) for k in ("roll", "pitch", "yaw")))
-        acc.append(tuple(_num(r, k) for k in ("xacc", "yacc", "zacc")))
+    cols = cols[keep]
+    pos = []
+    for lat_i, lon_i, lat, lon, alt in cols[:, :5].tolist():
+        lat = lat_i * 1e-7 if math.isfinite(lat_i) and lat_i else lat
+        lon = lon_i * 1e-7 if math.isfinite(lon_i) and lon_i else lon
+        pos.append(global_to_ned(lat, lon, alt, *fd.home))
     fd.sources["truth"] = "SIM_STATE (the simulator's truth) around HOME_POSITION"
     fd.truth = Series.clean(t[keep], {"pos": np.array(pos, float).reshape(-1, 3),
-                                "vel": np.array(vel, float).reshape(-1, 3),
-                                "att": np.array(att, float).reshape(-1, 3),
-                                "specific_force": np.array(acc, float).reshape(-1, 3)})
-
-
-def _num(r: dict, k: str) -> float:
-    return _f(r.get(k))
+                                "vel": cols[:, 5:8], "att": cols[:, 8:11],
+                                "specific_force": cols[:, 11:14]})
 
 
 def _estimate(fd: FlightData) -> None:
@@ -585,25 +572,22 @@ def _estimate(fd: FlightData) -> None:
     if lp is None:
         fd.missing["estimate"] = "no LOCAL_POSITION_NED in the log"
     else:
-        rows = lp.decoded()
-        t = _arr(rows, ["time_boot_ms"])[:, 0] / 1000.0
-        fd.estimate = Series.clean(t, {"pos": _arr(rows, ["x", "y", "z"]),
-                                 "vel": _arr(rows, ["vx", "vy", "vz"])})
+        cols = _columns(lp, "time_boot_ms", "x", "y", "z", "vx", "vy", "vz")
+        fd.estimate = Series.clean(cols[:, 0] / 1000.0, {"pos": cols[:, 1:4],
+                                                          "vel": cols[:, 4:7]})
         fd.sources["estimate"] = "LOCAL_POSITION_NED"
     at = fd.log.topic("/mavlink/in/ATTITUDE")
     if at is not None:
-        rows = at.decoded()
-        fd.attitude = Series.clean(_arr(rows, ["time_boot_ms"])[:, 0] / 1000.0,
-                             {"att": _arr(rows, ["roll", "pitch", "yaw"])})
+        cols = _columns(at, "time_boot_ms", "roll", "pitch", "yaw")
+        fd.attitude = Series.clean(cols[:, 0] / 1000.0, {"att": cols[:, 1:4]})
         fd.sources["attitude"] = "ATTITUDE"
     od = fd.log.topic("/mavlink/in/ODOMETRY")
     if od is None:
         fd.missing["sigma"] = "no ODOMETRY in the log: the EKF's own uncertainty is unknown"
         return
-    rows = od.decoded()
-    t = _arr(rows, ["time_usec"])[:, 0] / 1e6
-    pose = np.array([_cov(r.get("pose_covariance")) for r in rows], float).reshape(-1, 21)
-    velc = np.array([_cov(r.get("velocity_covariance")) for r in rows], float).reshape(-1, 21)
+    cols = _columns(od, "time_usec", ("pose_covariance", 21), ("velocity_covariance", 21))
+    t = cols[:, 0] / 1e6
+    pose, velc = cols[:, 1:22], cols[:, 22:43]
     diag = [0, 6, 11, 15, 18, 20]  # the diagonal of a row-major upper triangle of 6x6
     with np.errstate(invalid="ignore"):
         fd.sigma = Series.clean(t, {"pos": np.sqrt(pose[:, diag[:3]]),
@@ -611,21 +595,15 @@ def _estimate(fd: FlightData) -> None:
                               "vel": np.sqrt(velc[:, diag[:3]])})
 
 
-def _cov(v) -> list[float]:
-    if not isinstance(v, list) or len(v) != 21:
-        return [math.nan] * 21
-    return [_f(x) for x in v]
-
-
 def _setpoints(fd: FlightData) -> None:
     sp = fd.log.topic("/mavlink/out/SET_POSITION_TARGET_LOCAL_NED")
     if sp is None:
         fd.missing["setpoints"] = "no setpoints sent in the log"
         return
-    rows = sp.decoded()
-    fd.setpoints = Series.clean(_arr(rows, ["time_boot_ms"])[:, 0] / 1000.0,
+    cols = _columns(sp, "time_boot_ms", "x", "y", "z")
+    fd.setpoints = Series.clean(cols[:, 0] / 1000.0,
                           {"wall_s": np.array(sp.log_ns, float) * _NS,
-                           "pos": _arr(rows, ["x", "y", "z"])})
+                           "pos": cols[:, 1:4]})
 
 
 #: SET_POSITION_TARGET_LOCAL_NED / POSITION_TARGET_LOCAL_NED type_mask bits
@@ -634,14 +612,16 @@ _IGNORE_X, _IGNORE_Y, _IGNORE_Z, _IGNORE_YAW = 1, 2, 4, 1024
 _IGNORE_ATTITUDE = 128
 
 
-def _masked_positions(rows) -> tuple[np.ndarray, np.ndarray]:
-    pos = _arr(rows, ["x", "y", "z"])
-    yaw = _arr(rows, ["yaw"])[:, 0]
-    mask = np.array([_i(r.get("type_mask"), 0) for r in rows], dtype=np.int64)
+def _masked_positions(topic) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(time s [N], position [N, 3], yaw [N]) of position targets, NaN where the type mask
+    ignores them."""
+    cols = _columns(topic, "time_boot_ms", "x", "y", "z", "yaw")
+    pos, yaw = cols[:, 1:4].copy(), cols[:, 4].copy()
+    mask = np.array([_i(v, 0) for v in topic.values("type_mask")], dtype=np.int64)
     for axis, bit in enumerate((_IGNORE_X, _IGNORE_Y, _IGNORE_Z)):
         pos[(mask & bit) != 0, axis] = math.nan
     yaw[(mask & _IGNORE_YAW) != 0] = math.nan
-    return pos, yaw
+    return cols[:, 0] / 1000.0, pos, yaw
 
 
 #: ``sources["position_setpoints"]`` of the stream sent to the vehicle (which it flies in
@@ -657,20 +637,22 @@ def _targets(fd: FlightData) -> None:
         t = fd.log.topic(topic)
         if t is None:
             continue
-        rows = t.decoded()
-        pos, yaw = _masked_positions(rows)
-        fd.position_targets = Series.clean(_arr(rows, ["time_boot_ms"])[:, 0] / 1000.0,
-                                           {"pos": pos, "yaw": yaw})
+        t_s, pos, yaw = _masked_positions(t)
+        fd.position_targets = Series.clean(t_s, {"pos": pos, "yaw": yaw})
         fd.sources["position_setpoints"] = what
         break
     at = fd.log.topic("/mavlink/in/ATTITUDE_TARGET")
     if at is not None:
-        rows = at.decoded()
-        q = np.array([r.get("q") if isinstance(r.get("q"), list) and len(r["q"]) == 4
-                      else [math.nan] * 4 for r in rows], float).reshape(-1, 4)
-        mask = np.array([_i(r.get("type_mask"), 0) for r in rows], dtype=np.int64)
+        qs, masks, t_ms = [], [], []
+        for r in at.rows():
+            q = r.get("q")
+            qs.append(q if isinstance(q, list) and len(q) == 4 else [math.nan] * 4)
+            masks.append(_i(r.get("type_mask"), 0))
+            t_ms.append(_f(r.get("time_boot_ms")))
+        q = np.array(qs, float).reshape(-1, 4)
+        mask = np.array(masks, dtype=np.int64)
         q[(mask & _IGNORE_ATTITUDE) != 0] = math.nan
-        fd.attitude_targets = Series.clean(_arr(rows, ["time_boot_ms"])[:, 0] / 1000.0,
+        fd.attitude_targets = Series.clean(np.array(t_ms, float) / 1000.0,
                                            {"att": euler_from_quaternion(q)})
         fd.sources["attitude_setpoints"] = "ATTITUDE_TARGET"
 
@@ -690,12 +672,14 @@ _AUTOPILOTS = {12: "PX4", 3: "ArduPilot", 0: "generic"}
 
 def _info(fd: FlightData) -> None:
     """The vehicle (HEARTBEAT) and its software (AUTOPILOT_VERSION), when logged."""
-    for d in fd.log.decoded("/mavlink/in/HEARTBEAT"):
+    hb = fd.log.topics.get("/mavlink/in/HEARTBEAT")
+    for d in (hb.rows() if hb is not None else ()):
         if source(d) == fd.log.vehicle:
             fd.info["vehicle"] = (f"{_AUTOPILOTS.get(_i(d.get('autopilot')), 'autopilot')}"
                                   f" (MAV_TYPE {d.get('type')}), system {fd.log.vehicle[0]}")
             break
-    for d in fd.log.decoded("/mavlink/in/AUTOPILOT_VERSION"):
+    av = fd.log.topics.get("/mavlink/in/AUTOPILOT_VERSION")
+    for d in (av.rows() if av is not None else ()):
         v = _i(d.get("flight_sw_version"))
         if v is not None:
             fd.info["software"] = release_name(v)

@@ -4,60 +4,38 @@ file holds.
 A log written by ``mintime fly`` ends with a summary and an index; a killed bridge leaves
 a file without them whose complete chunks are still readable in order. This reader never
 relies on the summary: it walks the records from the start with
-:class:`mcap.stream_reader.StreamReader` (chunk CRCs checked), keeps every message of
-every complete chunk, and stops at the first record it cannot read, saying why.
+:class:`mcap.stream_reader.StreamReader` (CRCs checked), takes every message of every
+complete chunk, and stops at the first record it cannot read, saying why. A chunk is
+decompressed and checked as mcap's own reader does, and its records are split here
+(``_chunk_records``: the message records without an object each).
 
-Payloads are kept as bytes and decoded (JSON) only for the channels that are asked for,
-so a 400 000-message log costs only what its analysis reads.
+Each channel becomes a :class:`~tools.analysis.topic.Topic`: its times as int64
+arrays, its payloads compressed (``payload_store``), or not kept at all for a channel
+``keep`` leaves out, so a log costs about its file's size and what its analysis reads.
 """
 
 from __future__ import annotations
 
 import struct
+import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from io import BytesIO
 from pathlib import Path
 
-import orjson
-from mcap.exceptions import McapError
-from mcap.records import Channel, DataEnd, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+import zstandard
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile, McapError, UnsupportedCompressionError
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
+from mcap.stream_reader import CRCValidationError, StreamReader
 
 from tools.analysis.log_format import MCAP_MAGIC as MAGIC
 from tools.analysis.log_format import LogFileError
+from tools.analysis.payload_store import LEVEL
+from tools.analysis.topic import PayloadsNotKept, Topic
 
-__all__ = ["LogFileError", "RecoveredLog", "Topic", "read_log"]
-
-
-@dataclass
-class Topic:
-    """One channel's messages in file order: parallel lists of times (ns) and payloads."""
-
-    topic: str
-    schema: str
-    encoding: str
-    log_ns: list[int] = field(default_factory=list)
-    publish_ns: list[int] = field(default_factory=list)
-    #: the MCAP record sequence (the bridge numbers every message it writes: receipt order)
-    sequence: list[int] = field(default_factory=list)
-    raw: list[bytes] = field(default_factory=list)
-    _decoded: list[dict] | None = None
-
-    def __len__(self) -> int:
-        return len(self.raw)
-
-    def decoded(self) -> list[dict]:
-        """The payloads as dicts (JSON channels); a payload that is not JSON becomes {}."""
-        if self._decoded is None:
-            out = []
-            loads = orjson.loads
-            for data in self.raw:
-                try:
-                    value = loads(data)
-                except (ValueError, UnicodeDecodeError):
-                    value = {}
-                out.append(value if isinstance(value, dict) else {"value": value})
-            self._decoded = out
-        return self._decoded
+__all__ = ["LogFileError", "PayloadsNotKept", "RecoveredLog", "Topic", "read_log"]
 
 
 @dataclass
@@ -102,6 +80,26 @@ class RecoveredLog:
         return t.decoded() if t is not None else []
 
 
+class _Skipped:
+    """What :class:`_Reader` yields for a record it skipped (read, not parsed)."""
+
+
+class _Reader(StreamReader):
+    """mcap's StreamReader, skipping the message indexes: a record of two numbers per
+    message that a front-to-back read never uses, read whole (and CRC-summed) instead of
+    parsed. A cut one raises as mcap's own read of it would (EndOfFile)."""
+
+    def _read_record(self, opcode: int, length: int):
+        if opcode == _OP_MESSAGE_INDEX:
+            if len(self._stream.read(length)) != length:
+                raise EndOfFile()
+            return _SKIPPED
+        return super()._read_record(opcode, length)
+
+
+_SKIPPED = _Skipped()
+
+
 class _CountingFile:
     """A read-only file wrapper that knows how many bytes were consumed."""
 
@@ -115,14 +113,32 @@ class _CountingFile:
         return data
 
 
-def read_log(path: str | Path) -> RecoveredLog:
-    """Read ``path``; LogFileError if it is missing, empty or not MCAP at all."""
+def read_log(path: str | Path, keep: Callable[[str], bool] | None = None) -> RecoveredLog:
+    """Read ``path``; LogFileError if it is missing, empty or not MCAP at all.
+
+    ``keep(topic)``: whether a channel's payloads are kept (None: every channel's); a
+    channel left out keeps its times and, for ``/mavlink/in/*``, its sources."""
     path = Path(path)
     try:
         size = path.stat().st_size
         f = open(path, "rb")  # noqa: SIM115 - closed below
     except OSError as exc:
         raise LogFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    compressor = zstandard.ZstdCompressor(level=LEVEL)
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Topic] = {}
+    topics: dict[str, Topic] = {}
+    metadata: dict[str, dict[str, str]] = {}
+
+    def channel(record: Channel) -> None:
+        sch = schemas.get(record.schema_id)
+        t = topics.get(record.topic)
+        if t is None:
+            t = Topic(record.topic, sch.name if sch else "", record.message_encoding,
+                      keep is None or keep(record.topic), compressor)
+            topics[record.topic] = t
+        channels[record.id] = t
+
     with f:
         head = f.read(len(MAGIC))
         if not head:
@@ -132,31 +148,33 @@ def read_log(path: str | Path) -> RecoveredLog:
                                f"MCAP log starts with {MAGIC!r})")
         f.seek(0)
         counter = _CountingFile(f)
-        reader = StreamReader(counter, validate_crcs=True)  # type: ignore[arg-type]
-        schemas: dict[int, Schema] = {}
-        channels: dict[int, Topic] = {}
-        topics: dict[str, Topic] = {}
-        metadata: dict[str, dict[str, str]] = {}
+        reader = _Reader(counter, validate_crcs=True, emit_chunks=True)  # type: ignore[arg-type]
         complete, stopped_at, read_to, n = False, None, 0, 0
         try:
             for record in reader.records:
                 kind = type(record)
-                if kind is Message:
+                if kind is Chunk:
+                    inside = _chunk_records(record)
+                    for item in inside:
+                        if type(item) is tuple:
+                            t = channels.get(item[0])
+                            if t is not None:
+                                t.append(item[2], item[3], item[1], item[4])
+                                n += 1
+                        elif type(item) is Channel:
+                            channel(item)
+                        else:
+                            schemas[item.id] = item
+                    if not inside:
+                        continue   # nothing read from it (as mcap's reader yields nothing)
+                elif kind is Message:
                     t = channels.get(record.channel_id)
                     if t is not None:
-                        t.log_ns.append(record.log_time)
-                        t.publish_ns.append(record.publish_time)
-                        t.sequence.append(record.sequence)
-                        t.raw.append(record.data)
+                        t.append(record.log_time, record.publish_time, record.sequence,
+                                 record.data)
                         n += 1
                 elif kind is Channel:
-                    sch = schemas.get(record.schema_id)
-                    t = topics.get(record.topic)
-                    if t is None:
-                        t = Topic(record.topic, sch.name if sch else "",
-                                  record.message_encoding)
-                        topics[record.topic] = t
-                    channels[record.id] = t
+                    channel(record)
                 elif kind is Schema:
                     schemas[record.id] = record
                 elif kind is Metadata:
@@ -171,9 +189,70 @@ def read_log(path: str | Path) -> RecoveredLog:
             stopped_at = _why(exc, read_to, size)
         except Exception as exc:  # zstandard.ZstdError and friends: a damaged chunk
             stopped_at = _why(exc, read_to, size)
+    for t in topics.values():
+        t.finish()
     if n == 0 and not topics and not complete and read_to <= len(MAGIC):
         raise LogFileError(f"{path}: an MCAP file with no readable records ({stopped_at})")
     return RecoveredLog(path, topics, metadata, complete, stopped_at, size, read_to, n)
+
+
+_U64 = struct.Struct("<Q")
+#: a Message record's fixed part: channel id, sequence, log time, publish time
+_MESSAGE = struct.Struct("<HIQQ")
+_OP_MESSAGE, _OP_CHANNEL, _OP_SCHEMA = int(Opcode.MESSAGE), int(Opcode.CHANNEL), int(Opcode.SCHEMA)
+_OP_MESSAGE_INDEX = int(Opcode.MESSAGE_INDEX)
+
+
+def _chunk_data(chunk: Chunk) -> bytes:
+    """A chunk's records, decompressed and CRC-checked as mcap's reader does."""
+    if chunk.compression == "zstd":
+        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    elif chunk.compression == "lz4":
+        try:
+            import lz4.frame
+        except ImportError:
+            raise UnsupportedCompressionError("lz4") from None
+        data = lz4.frame.decompress(chunk.data)
+    else:
+        data = chunk.data
+    if chunk.uncompressed_crc != 0:
+        crc = zlib.crc32(data)
+        if crc != chunk.uncompressed_crc:
+            raise CRCValidationError(expected=chunk.uncompressed_crc, actual=crc,
+                                     record=chunk)
+    return data
+
+
+def _chunk_records(chunk: Chunk) -> list:
+    """The records of one chunk, all or none (an exception): a message as the tuple
+    (channel id, sequence, log time, publish time, payload), a Channel or Schema as
+    mcap's record; others skipped. Read as mcap's ``breakup_chunk`` reads them (a short
+    field raises, a short payload is what is there)."""
+    data = _chunk_data(chunk)
+    out: list = []
+    pos, end = 0, len(data)
+    head = _MESSAGE.unpack_from
+    while pos < end:
+        op = data[pos]
+        (length,) = _U64.unpack_from(data, pos + 1)
+        pos += 9
+        if op == _OP_MESSAGE:
+            cid, seq, log_ns, pub_ns = head(data, pos)
+            # mcap reads length - 22 payload bytes: none asked (22), or nothing left
+            stop, wanted = (pos + length, length > 22) if length >= 22 else (end, True)
+            if wanted and pos + 22 >= end:
+                raise EndOfFile()
+            out.append((cid, seq, log_ns, pub_ns, data[pos + 22:stop]))
+            pos = min(stop, end)
+        elif op in (_OP_CHANNEL, _OP_SCHEMA):
+            stream = ReadDataStream(BytesIO(data[pos:]))
+            out.append(Channel.read(stream) if op == _OP_CHANNEL else Schema.read(stream))
+            pos += stream.count
+        else:
+            if length and pos >= end:
+                raise EndOfFile()
+            pos += length
+    return out
 
 
 def _why(exc: Exception, read_to: int, size: int) -> str:

@@ -33,7 +33,8 @@ import math
 import numpy as np
 
 from planner.geodetic import EARTH_RADIUS_M
-from tools.analysis.flight_data import FlightData, Series, interpolate, source
+from tools.analysis.flight_data import FlightData, Series, interpolate
+from tools.analysis.topic import NONE
 
 NAV_WAYPOINT = 16   # MAV_CMD_NAV_WAYPOINT
 
@@ -391,54 +392,55 @@ def link(fd: FlightData) -> dict:
             "wall_jitter_ms": float(np.std(dw) * 1e3), "wall_max_gap_s": float(np.max(dw)),
         }
     rates = {}
-    merged = []
+    merged = []   # (record sequence, log time, MAVLink seq or NONE) of the vehicle's
     for name, topic in fd.log.topics.items():
-        if not name.startswith("/mavlink/in/") or not len(topic):
+        if not name.startswith("/mavlink/in/") or not len(topic) or topic.sources is None:
             continue
-        rows = topic.decoded()
-        mine = [i for i, r in enumerate(rows) if source(r) == fd.log.vehicle]
-        if not mine:
+        mine = np.flatnonzero(topic.sources.source_is(fd.log.vehicle))
+        if not len(mine):
             continue
-        pub = np.array([topic.publish_ns[i] for i in mine], float) * 1e-9
-        wall = np.array([topic.log_ns[i] for i in mine], float) * 1e-9
+        pub = topic.publish_ns[mine].astype(float) * 1e-9
+        wall = topic.log_ns[mine].astype(float) * 1e-9
         span = float(pub[-1] - pub[0]) if len(pub) > 1 else 0.0
         rates[name.rsplit("/", 1)[1]] = {
             "count": len(mine), "rate_hz": (len(mine) - 1) / span if span > 0 else math.nan,
             "max_gap_s": float(np.max(np.diff(pub))) if len(pub) > 1 else math.nan,
             "max_gap_wall_s": float(np.max(np.diff(wall))) if len(wall) > 1 else math.nan}
-        merged.extend((topic.sequence[i], topic.log_ns[i], rows[i].get("_seq")) for i in mine)
+        merged.append((topic.sequence[mine], topic.log_ns[mine], topic.sources.seq[mine]))
     out["telemetry"] = dict(sorted(rates.items()))
-    merged.sort(key=lambda x: (x[0], x[1]))  # receipt order: the bridge's write sequence
-    seqs = [s for _, _, s in merged if isinstance(s, int) and 0 <= s <= 255]
+    received = sum(len(m[0]) for m in merged)
+    if merged:
+        sequence, log_ns, mav_seq = (np.concatenate([m[k] for m in merged]) for k in range(3))
+        # receipt order: the bridge's write sequence, then the log time (a stable sort)
+        order = np.argsort(log_ns, kind="stable")
+        order = order[np.argsort(sequence[order], kind="stable")]
+        seqs = mav_seq[order]
+        seqs = seqs[seqs != NONE]
+    else:
+        seqs = np.zeros(0, np.int16)
     if len(seqs) > 1:
         received, lost = packet_loss(seqs)
         out["loss"] = {"received": received, "lost": lost,
                        "fraction": lost / (lost + received) if lost + received else None}
     else:
-        out["loss"] = {"received": len(merged), "lost": None, "fraction": None,
+        out["loss"] = {"received": received, "lost": None, "fraction": None,
                        "note": "no sequence numbers in this log (written before they were)"}
     return out
 
 
-def packet_loss(seqs: list[int]) -> tuple[int, int]:
+def packet_loss(seqs) -> tuple[int, int]:
     """(received, lost) from 8-bit sequence numbers in receipt order.
 
     Each number is unwrapped onto one increasing count (the nearest value to the last
     one, within ±128); lost = the span of the count minus the distinct values seen, so a
     late datagram counts as received, not as a loss after a jump back.
     """
-    ext = last = seqs[0]
-    seen = {ext}
-    lo = hi = ext
-    for s in seqs[1:]:
-        delta = (s - last) % 256
-        if delta >= 128:
-            delta -= 256
-        ext += delta
-        last = s
-        seen.add(ext)
-        lo, hi = min(lo, ext), max(hi, ext)
-    return len(seqs), max(0, (hi - lo + 1) - len(seen))
+    s = np.asarray(seqs, np.int64)
+    delta = np.diff(s) % 256
+    delta[delta >= 128] -= 256
+    ext = np.concatenate([s[:1], s[0] + np.cumsum(delta)])
+    lo, hi = int(ext.min()), int(ext.max())
+    return len(s), max(0, (hi - lo + 1) - len(np.unique(ext)))
 
 
 def recovered_fraction(fd: FlightData) -> float | None:

@@ -49,7 +49,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from tools.analysis import metrics
-from tools.analysis.flight_data import FlightData, load_flight
+from tools.analysis.flight_data import CHANNELS, FlightData, load_flight
 from tools.analysis.flight_summary import flight_summary
 from tools.analysis.flight_summary import text_lines as flight_text_lines
 from tools.analysis.log_format import detect
@@ -62,9 +62,12 @@ class Analysis:
     result: dict
 
 
-def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01) -> Analysis:
-    """Read and analyse one log (LogFileError if it cannot be read at all)."""
-    fd = read_flight(path)
+def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01, *,
+            every_channel: bool = False) -> Analysis:
+    """Read and analyse one log (LogFileError if it cannot be read at all);
+    ``every_channel``: keep every channel's payloads (for ``csv_export``), not only those
+    the figures read (``flight_data.CHANNELS``)."""
+    fd = read_flight(path, every_channel=True) if every_channel else read_flight(path)
     log = fd.log
     failed: dict[str, str] = {}
 
@@ -240,9 +243,11 @@ def lend_plan_window(analyses: list[Analysis], labels: list[str]) -> None:
             break
 
 
-def read_flight(path: str | Path) -> FlightData:
+def read_flight(path: str | Path, every_channel: bool = False) -> FlightData:
     """The series of one log of any kind (``log_format.detect``); LogFileError if it is
-    none, or cannot be read at all."""
+    none, or cannot be read at all. The payloads kept: those the figures read
+    (``flight_data.CHANNELS``), or with ``every_channel`` all of them."""
+    keep = None if every_channel else CHANNELS.__contains__
     kind = detect(path)
     if kind == "ulog":
         from tools.analysis.ulog_flight import load_ulog_flight
@@ -252,10 +257,10 @@ def read_flight(path: str | Path) -> FlightData:
     if kind == "tlog":
         from tools.analysis.tlog_reader import read_tlog
 
-        return load_flight(read_tlog(path))
+        return load_flight(read_tlog(path, keep))
     from tools.analysis.log_reader import read_log
 
-    return load_flight(read_log(path))
+    return load_flight(read_log(path, keep))
 
 
 def _json_safe(v):

@@ -19,6 +19,10 @@ Channels, as the bridge writes them (``bridge.flight_log``):
   one, the last "now" stamp the vehicle sent before it, as the bridge does;
 - the record sequence is the record's index: receipt order, for the loss count.
 
+Channels are built as the file is read (``topic.Topic``), after a first look at its
+start for the vehicle: a long tlog costs its channels' times and the payloads kept, not
+a pymavlink object per message.
+
 What could not be read is counted in ``notes`` (corrupt bytes, messages of a dialect we
 do not know); a file cut inside a frame is a partial log (``complete`` False, the bytes
 after the last whole frame lost).
@@ -27,6 +31,7 @@ after the last whole frame lost).
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 from pymavlink import mavutil
@@ -39,21 +44,16 @@ from tools.analysis.log_format import LogFileError
 from tools.analysis.log_reader import RecoveredLog, Topic
 
 
-def read_tlog(path: str | Path) -> RecoveredLog:
-    """Read ``path`` (LogFileError if no MAVLink message in it can be read)."""
-    path = Path(path)
-    try:
-        size = os.path.getsize(path)
-        conn = mavutil.mavlogfile(str(path), robust_parsing=True)
-    except OSError as exc:
-        raise LogFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
+def _messages(path: Path, counts: dict):
+    """(record stamp s, message) of every message pymavlink reads from ``path``, in
+    order; ``counts`` gathers ``bad_bytes``, ``unknown`` (type -> count) and ``read_to``
+    (the end of the last record read, whole or corrupt)."""
+    conn = mavutil.mavlogfile(str(path), robust_parsing=True)
     # Parse with the one dialect; no switching of pymavlink's global dialect on the
     # first byte (the v2 module reads MAVLink 1 frames too).
     conn.mav = plan_ids_dialect().MAVLink(conn)
     conn.mav.robust_parsing = True
     conn.first_byte = False
-    msgs, bad_bytes, unknown = [], 0, {}
-    read_to = 0   # the end of the last record read, whole or corrupt
     try:
         while True:
             msg = conn.recv_msg()
@@ -61,27 +61,62 @@ def read_tlog(path: str | Path) -> RecoveredLog:
                 break
             # what pymavlink has read, less what it holds unparsed: a cut inside the
             # next record's 8-byte stamp is read (and dropped) before the stamp is whole
-            read_to = conn.f.tell() - (len(conn.mav.buf) - conn.mav.buf_index)
+            counts["read_to"] = conn.f.tell() - (len(conn.mav.buf) - conn.mav.buf_index)
             kind = msg.get_type()
             if kind == "BAD_DATA":
-                bad_bytes += len(msg.get_msgbuf())
+                counts["bad_bytes"] += len(msg.get_msgbuf())
             elif kind.startswith("UNKNOWN_"):
-                unknown[kind] = unknown.get(kind, 0) + 1
+                counts["unknown"][kind] = counts["unknown"].get(kind, 0) + 1
             else:
-                msgs.append((msg._timestamp, msg))
+                yield msg._timestamp, msg
     finally:
         conn.close()
-    if not msgs:
+
+
+def _first_things(path: Path) -> tuple[tuple[int, int] | None, float | None, bool]:
+    """(the vehicle: the first autopilot's (system, component), or None; the first "now"
+    stamp its system sent; any message at all), reading only as far as both are known."""
+    vehicle, first_now, any_message = None, {}, False
+    for _, msg in _messages(path, {"bad_bytes": 0, "unknown": {}, "read_to": 0}):
+        any_message = True
+        system = msg.get_srcSystem()
+        if system not in first_now and (stamp := clock_stamp_s(msg)) is not None:
+            first_now[system] = stamp
+        if vehicle is None and msg.get_type() == "HEARTBEAT" \
+                and msg.autopilot != m.MAV_AUTOPILOT_INVALID:
+            vehicle = (system, msg.get_srcComponent())
+        if vehicle is not None and vehicle[0] in first_now:
+            break
+    now = first_now.get((vehicle or (1, 1))[0])
+    return vehicle, now, any_message
+
+
+def read_tlog(path: str | Path, keep: Callable[[str], bool] | None = None) -> RecoveredLog:
+    """Read ``path`` (LogFileError if no MAVLink message in it can be read); ``keep``
+    as ``log_reader.read_log``'s: the channels whose payloads are kept (None: all).
+
+    Two passes: the first, as far as the vehicle and its first clock stamp are known
+    (the vehicle's first HEARTBEAT, a second or so into a log); the second builds the
+    channels one message at a time."""
+    path = Path(path)
+    try:
+        size = os.path.getsize(path)
+        vehicle, last_now, any_message = _first_things(path)
+    except OSError as exc:
+        raise LogFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    counts = {"bad_bytes": 0, "unknown": {}, "read_to": 0}
+    if not any_message:
+        for _ in _messages(path, counts):
+            pass
         raise LogFileError(f"{path}: no MAVLink message could be read from it "
-                           f"({size} bytes, {bad_bytes} of them corrupt)")
-    vehicle = _vehicle(msgs)
+                           f"({size} bytes, {counts['bad_bytes']} of them corrupt)")
+    vehicle = vehicle or (1, 1)   # PX4's, if no HEARTBEAT says
     topics: dict[str, Topic] = {}
+    n = 0
     # A message without a stamp of its own is put where the bridge puts it: at the last
     # "now" stamp (bridge.stamps) the vehicle sent before it (the first one, for what
     # came before any).
-    last_now = next((stamp for _, msg in msgs if msg.get_srcSystem() == vehicle[0]
-                     and (stamp := clock_stamp_s(msg)) is not None), None)
-    for k, (wall_s, msg) in enumerate(msgs):
+    for k, (wall_s, msg) in enumerate(_messages(path, counts)):
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         own = sample_stamp_s(msg) if src == vehicle else None
         now = clock_stamp_s(msg) if src == vehicle else None
@@ -90,12 +125,16 @@ def read_tlog(path: str | Path) -> RecoveredLog:
         name = f"/mavlink/{'in' if src == vehicle else 'out'}/{msg.get_type()}"
         topic = topics.get(name)
         if topic is None:
-            topic = topics[name] = Topic(name, f"mavlink.{msg.get_type()}", "json")
+            topic = topics[name] = Topic(name, f"mavlink.{msg.get_type()}", "json",
+                                         keep is None or keep(name))
         stamp = own if own is not None else last_now
-        topic.log_ns.append(int(wall_s * 1e9))
-        topic.publish_ns.append(int(stamp * 1e9) if stamp is not None else 0)
-        topic.sequence.append(k)
-        topic.raw.append(mavlink_json(msg))
+        topic.append(int(wall_s * 1e9), int(stamp * 1e9) if stamp is not None else 0, k,
+                     mavlink_json(msg) if topic.payloads is not None else None,
+                     (src[0], src, msg.get_seq()))
+        n = k + 1
+    for topic in topics.values():
+        topic.finish()
+    bad_bytes, unknown, read_to = counts["bad_bytes"], counts["unknown"], counts["read_to"]
     notes = []
     if bad_bytes:
         notes.append(f"{bad_bytes} bytes of corrupt data skipped (frames that failed their "
@@ -107,13 +146,7 @@ def read_tlog(path: str | Path) -> RecoveredLog:
     stopped_at = None if complete else (
         f"the file ends inside a MAVLink frame at byte {read_to} of {size} (a log cut "
         "short; a record is its 8-byte stamp and a frame): the rest is lost")
-    return RecoveredLog(path, topics, {}, complete, stopped_at, size, read_to, len(msgs),
+    return RecoveredLog(path, topics, {}, complete, stopped_at, size, read_to, n,
                         format="tlog", vehicle=vehicle, notes=notes)
 
 
-def _vehicle(msgs) -> tuple[int, int]:
-    """The first autopilot's (system, component); (1, 1), PX4's, if no HEARTBEAT says."""
-    for _, msg in msgs:
-        if msg.get_type() == "HEARTBEAT" and msg.autopilot != m.MAV_AUTOPILOT_INVALID:
-            return msg.get_srcSystem(), msg.get_srcComponent()
-    return 1, 1

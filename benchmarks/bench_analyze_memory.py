@@ -1,0 +1,125 @@
+"""Benchmark: peak resident memory and wall time of ``mintime analyze``, against the log's
+file size, each run in a child process of its own.
+
+Logs (default): a short and a long flight of our vehicle, made by flying if missing
+(``mintime demo --lockstep``: fast_2d, and paper_3d_v02, Table III, a few minutes),
+PX4's ULogs in the test data, and any tlog given with ``--tlog`` (none ships: the tests
+record one through MAVProxy). Each log is analysed as ``--json``, and as ``--json
+--plots --csv --report``. Prints per run: the file size, the peak RSS of the child
+(``os.wait4``'s ``ru_maxrss``), their ratio and the wall time (medians of ``--runs``).
+
+``--baseline REV`` runs the same from a git revision of this repository (``git archive``
+into a temporary folder) in the same session, and prints beside it its peak, the speed
+ratio (baseline time / this time: > 1 is faster) and whether ``--json`` is identical.
+
+    python benchmarks/bench_analyze_memory.py [--runs 3] [--baseline REV] [--tlog F] [LOG...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+#: the flights flown for the benchmark: folder name -> mission
+FLIGHTS = {"short": "fast_2d", "long": "paper_3d_v02"}
+ULOGS = sorted((ROOT / "tests" / "data" / "ulog").glob("*.ulg")) + [
+    ROOT / "tests" / "data" / "px4_sitl" / "px4.ulg"]
+
+
+def flown(folder: Path, name: str) -> Path:
+    """``folder/name/flight.mcap``, flying its mission first (``mintime demo
+    --lockstep``) if it is missing."""
+    path = folder / name / "flight.mcap"
+    if not path.exists():
+        print(f"flying {FLIGHTS[name]} for {path} ...", file=sys.stderr)
+        subprocess.run([sys.executable, "-m", "tools.cli", "demo", "--lockstep", "--mission",
+                        FLIGHTS[name], "--out", str(path.parent)], cwd=ROOT, check=True,
+                       stdout=subprocess.DEVNULL)
+    return path
+
+
+def run_child(cwd: Path, args: list[str]) -> tuple[float, float, bytes]:
+    """(wall s, peak RSS MB, stdout) of ``mintime analyze ARGS`` run from ``cwd``."""
+    t = time.perf_counter()
+    with tempfile.TemporaryFile() as out:
+        proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "analyze", *args],
+                                cwd=cwd, stdout=out, stderr=subprocess.DEVNULL)
+        _, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        wall = time.perf_counter() - t
+        out.seek(0)
+        stdout = out.read()
+    if proc.returncode != 0:
+        raise SystemExit(f"mintime analyze {' '.join(args)} exited {proc.returncode}")
+    return wall, usage.ru_maxrss / 1024, stdout   # ru_maxrss: KiB on Linux
+
+
+def measure(cwd: Path, log: Path, variant: str, runs: int, tmp: Path):
+    """Median wall s, max peak MB and the --json text of ``runs`` runs."""
+    walls, peaks, text = [], [], b""
+    for k in range(runs):
+        args = ["--json", str(log)]
+        if variant == "all":
+            out = tmp / f"out{k}"
+            args += ["--plots", str(out / "plots"), "--csv", str(out / "csv"),
+                     "--report", str(out / "report.html")]
+        wall, peak, text = run_child(cwd, args)
+        walls.append(wall)
+        peaks.append(peak)
+    return statistics.median(walls), max(peaks), text
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("logs", nargs="*", type=Path, help="logs (default: see above)")
+    ap.add_argument("--tlog", type=Path, action="append", default=[],
+                    help="a MAVLink tlog to measure as well")
+    ap.add_argument("--flights", type=Path,
+                    default=Path(tempfile.gettempdir()) / "mintime-bench-flights",
+                    help="where the default flights are (flown there if missing)")
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--baseline", metavar="REV",
+                    help="also run this git revision's analysis, in the same session")
+    ap.add_argument("--variants", default="json,all",
+                    help="json (--json), all (--json --plots --csv --report)")
+    args = ap.parse_args(argv)
+    logs = args.logs or [*(flown(args.flights, name) for name in FLIGHTS),
+                         *(p for p in ULOGS if p.exists())]
+    logs += args.tlog
+    with tempfile.TemporaryDirectory(prefix="mintime-bench-memory-") as tmp_name:
+        tmp = Path(tmp_name)
+        base = None
+        if args.baseline:
+            base = tmp / "baseline"
+            base.mkdir()
+            archive = subprocess.run(["git", "archive", args.baseline], cwd=ROOT,
+                                     capture_output=True, check=True).stdout
+            subprocess.run(["tar", "-x", "-C", str(base)], input=archive, check=True)
+        head = (f"{'log':28s} {'size':>8s} {'variant':>7s} {'peak':>8s} {'x size':>7s} "
+                f"{'wall':>7s}")
+        if base:
+            head += f" {'base peak':>9s} {'base wall':>9s} {'speed':>6s} {'json':>5s}"
+        print(head + f"   (medians of {args.runs}; peak: max)")
+        for log in logs:
+            size = log.stat().st_size / 2**20
+            for variant in args.variants.split(","):
+                wall, peak, text = measure(ROOT, log, variant, args.runs, tmp)
+                line = (f"{log.parent.name + '/' + log.name:28.28s} {size:6.1f}MB "
+                        f"{variant:>7s} {peak:6.0f}MB {peak / size:6.2f}x {wall:6.2f}s")
+                if base:
+                    b_wall, b_peak, b_text = measure(base, log, variant, args.runs, tmp)
+                    line += (f" {b_peak:7.0f}MB {b_wall:8.2f}s {b_wall / wall:5.2f}x "
+                             f"{'same' if b_text == text else 'DIFF':>5s}")
+                print(line, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -392,7 +392,7 @@ def link(fd: FlightData) -> dict:
             "wall_jitter_ms": float(np.std(dw) * 1e3), "wall_max_gap_s": float(np.max(dw)),
         }
     rates = {}
-    merged = []   # (record sequence, log time, MAVLink seq or NONE) of the vehicle's
+    parts = []   # (topic, indices of the vehicle's messages)
     for name, topic in fd.log.topics.items():
         if not name.startswith("/mavlink/in/") or not len(topic) or topic.sources is None:
             continue
@@ -406,18 +406,10 @@ def link(fd: FlightData) -> dict:
             "count": len(mine), "rate_hz": (len(mine) - 1) / span if span > 0 else math.nan,
             "max_gap_s": float(np.max(np.diff(pub))) if len(pub) > 1 else math.nan,
             "max_gap_wall_s": float(np.max(np.diff(wall))) if len(wall) > 1 else math.nan}
-        merged.append((topic.sequence[mine], topic.log_ns[mine], topic.sources.seq[mine]))
+        parts.append((topic, _compact(topic.sequence[mine]), topic.sources.seq[mine]))
     out["telemetry"] = dict(sorted(rates.items()))
-    received = sum(len(m[0]) for m in merged)
-    if merged:
-        sequence, log_ns, mav_seq = (np.concatenate([m[k] for m in merged]) for k in range(3))
-        # receipt order: the bridge's write sequence, then the log time (a stable sort)
-        order = np.argsort(log_ns, kind="stable")
-        order = order[np.argsort(sequence[order], kind="stable")]
-        seqs = mav_seq[order]
-        seqs = seqs[seqs != NONE]
-    else:
-        seqs = np.zeros(0, np.int16)
+    received = sum(len(p[1]) for p in parts)
+    seqs = _receipt_order_seqs(parts, fd.log.vehicle)
     if len(seqs) > 1:
         received, lost = packet_loss(seqs)
         out["loss"] = {"received": received, "lost": lost,
@@ -426,6 +418,29 @@ def link(fd: FlightData) -> dict:
         out["loss"] = {"received": received, "lost": None, "fraction": None,
                        "note": "no sequence numbers in this log (written before they were)"}
     return out
+
+
+def _compact(a: np.ndarray) -> np.ndarray:
+    """Record sequences as uint32 when they fit (MCAP's are): half the memory."""
+    return a.astype(np.uint32) if len(a) and 0 <= a.min() and a.max() < 2**32 else a
+
+
+def _receipt_order_seqs(parts, vehicle) -> np.ndarray:
+    """The MAVLink sequence numbers of the vehicle's messages (``parts``: topic, their
+    record sequences, their MAVLink sequence numbers), in receipt order (the bridge's
+    record sequence, then the log time; a stable sort), those without one left out."""
+    if not parts:
+        return np.zeros(0, np.int16)
+    sequence = np.concatenate([p[1] for p in parts])
+    order = np.argsort(sequence, kind="stable")
+    ordered = sequence[order]
+    if len(ordered) > 1 and np.any(ordered[1:] == ordered[:-1]):   # ties: by log time
+        log_ns = np.concatenate([t.log_ns[t.sources.source_is(vehicle)] for t, _, _ in parts])
+        order = np.argsort(log_ns, kind="stable")
+        order = order[np.argsort(sequence[order], kind="stable")]
+    del ordered, sequence
+    seqs = np.concatenate([p[2] for p in parts])[order]
+    return seqs[seqs != NONE]
 
 
 def packet_loss(seqs) -> tuple[int, int]:

@@ -32,7 +32,8 @@ MAVLINK_IN = "/mavlink/in/"
 #: a logged MAVLink message's source system, as the bridge writes it: the first
 #: ``"_src": [`` in the payload
 SRC_TEXT = re.compile(rb'"_src":\s*\[\s*(\d+)\s*,')
-_INT64_MAX = 2 ** 63 - 1
+#: the largest number ``Sources`` keeps in its arrays (int32); bigger ones are odd
+_SMALL = 2 ** 31 - 1
 #: ``Sources.named`` when the payload names no source; ``Sources.system`` when the
 #: decoded ``_src`` is not a pair of integers (the value is in ``Sources.odd``)
 NONE = -1
@@ -65,15 +66,15 @@ def source_of(d: dict) -> tuple:
     return tuple(src) if isinstance(src, list) and len(src) == 2 else (0, 0)
 
 
-def _int64(v) -> int | None:
-    """``v`` as an int64 if it equals one (an int, a bool, an integral float), else None."""
+def _small(v) -> int | None:
+    """``v`` as an int32 if it equals one (an int, a bool, an integral float), else None."""
     if isinstance(v, float):
         if not v.is_integer():
             return None
         v = int(v)
     elif not isinstance(v, int):
         return None
-    return int(v) if -_INT64_MAX <= v <= _INT64_MAX else None
+    return int(v) if -_SMALL <= v <= _SMALL else None
 
 
 class Sources:
@@ -81,15 +82,15 @@ class Sources:
 
     ``named``: the system the payload's text names first (``SRC_TEXT``), NONE without
     one; ``system``, ``component``: the decoded ``_src`` pair (``source_of``; NONE when
-    it is not a pair of int64 numbers: the pair is then in ``odd``, by message index);
+    it is not a pair of int32 numbers: the pair is then in ``odd``, by message index);
     ``seq``: the decoded ``_seq`` when an int in 0..255, else NONE. Numbers too big for
-    int64 in ``named`` are in ``odd_named``.
+    int32 in ``named`` are in ``odd_named``.
     """
 
     __slots__ = ("named", "system", "component", "seq", "odd", "odd_named")
 
     def __init__(self) -> None:
-        self.named, self.system, self.component = array("q"), array("q"), array("q")
+        self.named, self.system, self.component = array("i"), array("i"), array("i")
         self.seq = array("h")
         self.odd: dict[int, tuple] = {}
         self.odd_named: dict[int, int] = {}
@@ -106,14 +107,14 @@ class Sources:
         """One message: the system its text names (NONE: none), its source pair, its
         MAVLink sequence number (NONE: none)."""
         k = len(self.seq)
-        if named > _INT64_MAX:
+        if named > _SMALL:
             self.odd_named[k] = named
-            named = _INT64_MAX
+            named = _SMALL
         self.named.append(named)
         a, b = src
-        if not (type(a) is int and type(b) is int and -_INT64_MAX <= a <= _INT64_MAX
-                and -_INT64_MAX <= b <= _INT64_MAX):   # the bridge's: two small ints
-            a, b = _int64(a), _int64(b)
+        if not (type(a) is int and type(b) is int and -_SMALL <= a <= _SMALL
+                and -_SMALL <= b <= _SMALL):   # the bridge's: two small ints
+            a, b = _small(a), _small(b)
             if a is None or b is None:
                 self.odd[k] = src
                 a = b = NONE
@@ -124,7 +125,7 @@ class Sources:
     def finish(self) -> None:
         for name in ("named", "system", "component", "seq"):
             setattr(self, name, np.frombuffer(getattr(self, name),
-                                              np.int64 if name != "seq" else np.int16))
+                                              np.int32 if name != "seq" else np.int16))
 
     def select(self, keep: np.ndarray) -> None:
         """Keep the messages where ``keep`` [N] (bool) is set."""
@@ -138,7 +139,7 @@ class Sources:
         """[N] bool: the payload names no system, or one of ``systems``."""
         out = self.named == NONE
         for s in systems:
-            s64 = _int64(s)
+            s64 = _small(s)
             if s64 is not None:
                 out |= self.named == s64
         for k, v in self.odd_named.items():
@@ -147,7 +148,7 @@ class Sources:
 
     def source_is(self, src: tuple) -> np.ndarray:
         """[N] bool: the decoded ``_src`` equals ``src`` (as ``source_of(d) == src``)."""
-        a, b = (_int64(src[0]), _int64(src[1])) if len(src) == 2 else (None, None)
+        a, b = (_small(src[0]), _small(src[1])) if len(src) == 2 else (None, None)
         if a is None or b is None:   # no pair of integers equals it
             out = np.zeros(len(self.system), bool)
         else:

@@ -24,6 +24,8 @@ from tools.analysis.flight_data import FlightData
 from tools.analysis.metrics import in_plan
 
 MAX_SPREAD = 64  # arrays up to this length get one column per element
+#: rows of a ULog topic turned into Python values at a time (bounds what is alive)
+ROWS_AT_ONCE = 4096
 
 
 def _flatten(value, prefix: str, out: dict) -> None:
@@ -83,7 +85,10 @@ def _ulog_csv(ulog, out: Path) -> list[Path]:
         with open(path, "w", newline="", encoding="utf-8") as f:
             w = csv.writer(f)
             w.writerow(names)
-            w.writerows(zip(*(d.data[k].tolist() for k in names), strict=True))
+            n = len(d.data["timestamp"])
+            for at in range(0, n, ROWS_AT_ONCE):   # a topic's columns as Python values
+                w.writerows(zip(*(d.data[k][at:at + ROWS_AT_ONCE].tolist() for k in names),
+                                strict=True))
         written.append(path)
     return written
 

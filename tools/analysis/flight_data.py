@@ -592,14 +592,13 @@ def _estimate(fd: FlightData) -> None:
     if od is None:
         fd.missing["sigma"] = "no ODOMETRY in the log: the EKF's own uncertainty is unknown"
         return
-    cols = _columns(od, "time_usec", ("pose_covariance", 21), ("velocity_covariance", 21))
+    diag = (0, 6, 11, 15, 18, 20)  # the diagonal of a row-major upper triangle of 6x6
+    cols = _columns(od, "time_usec", ("pose_covariance", 21, diag),
+                    ("velocity_covariance", 21, diag[:3]))
     t = cols[:, 0] / 1e6
-    pose, velc = cols[:, 1:22], cols[:, 22:43]
-    diag = [0, 6, 11, 15, 18, 20]  # the diagonal of a row-major upper triangle of 6x6
     with np.errstate(invalid="ignore"):
-        fd.sigma = Series.clean(t, {"pos": np.sqrt(pose[:, diag[:3]]),
-                              "att": np.sqrt(pose[:, diag[3:]]),
-                              "vel": np.sqrt(velc[:, diag[:3]])})
+        fd.sigma = Series.clean(t, {"pos": np.sqrt(cols[:, 1:4]), "att": np.sqrt(cols[:, 4:7]),
+                              "vel": np.sqrt(cols[:, 7:10])})
 
 
 def _setpoints(fd: FlightData) -> None:

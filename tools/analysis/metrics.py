@@ -450,12 +450,20 @@ def packet_loss(seqs) -> tuple[int, int]:
     one, within ±128); lost = the span of the count minus the distinct values seen, so a
     late datagram counts as received, not as a loss after a jump back.
     """
-    s = np.asarray(seqs, np.int64)
-    delta = np.diff(s) % 256
+    s = np.asarray(seqs, np.int64 if len(seqs) > 1 << 24 else np.int32)   # no overflow
+    ext = np.empty(len(s), s.dtype)
+    ext[0] = s[0]
+    delta = np.diff(s)
+    delta %= 256
     delta[delta >= 128] -= 256
-    ext = np.concatenate([s[:1], s[0] + np.cumsum(delta)])
+    np.cumsum(delta, out=ext[1:])
+    del delta
+    ext[1:] += s[0]
     lo, hi = int(ext.min()), int(ext.max())
-    return len(s), max(0, (hi - lo + 1) - len(np.unique(ext)))
+    ext -= lo
+    seen = np.zeros(hi - lo + 1, bool)   # the distinct values, as a bitmap of the span
+    seen[ext] = True
+    return len(s), max(0, (hi - lo + 1) - int(np.count_nonzero(seen)))
 
 
 def recovered_fraction(fd: FlightData) -> float | None:

@@ -27,7 +27,6 @@ PX4's ULog of one flight on one time axis). Agg canvas only: no display, no pypl
 
 from __future__ import annotations
 
-import gc
 from pathlib import Path
 
 import numpy as np
@@ -69,13 +68,12 @@ def _ref_style(fd: FlightData) -> dict:
 
 
 def _save(fig: Figure, path: Path) -> Path:
-    """Write ``fig`` and let go of it now: a figure of a long flight holds its lines'
-    data, and its reference cycles would keep them until the next collection."""
+    """Write ``fig`` and let go of its artists now: a figure of a long flight holds its
+    lines' data, and its reference cycles would keep them until a collection."""
     FigureCanvasAgg(fig)
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     fig.clear()
-    gc.collect()
     return path
 
 

@@ -249,24 +249,26 @@ class Topic:
     def columns(self, *fields) -> np.ndarray:
         """[N, k] float: a field name gives one column (``number``: NaN unless an int or
         float), a pair (name, n) gives n: a list of exactly n values, each a ``number``,
-        else n NaN."""
-        spec = [(f, 0) if isinstance(f, str) else (f[0], int(f[1])) for f in fields]
-        width = sum(max(1, n) for _, n in spec)
+        else n NaN; a triple (name, n, picks) only the elements ``picks`` of such a list."""
+        spec = [(f, 0, ()) if isinstance(f, str) else
+                (f[0], int(f[1]), tuple(f[2]) if len(f) > 2 else tuple(range(int(f[1]))))
+                for f in fields]
+        width = sum(len(picks) if n else 1 for _, n, picks in spec)
         out = np.empty((len(self), width))
         nan = math.nan
         block: list[list[float]] = []
         at = 0
         for d in self.rows():
             row = []
-            for name, n in spec:
+            for name, n, picks in spec:
                 v = d.get(name)
                 if not n:
                     row.append(float(v) if isinstance(v, (int, float))
                                and not isinstance(v, bool) else nan)
                 elif isinstance(v, list) and len(v) == n:
-                    row += [number(x) for x in v]
+                    row += [number(v[k]) for k in picks]
                 else:
-                    row += [nan] * n
+                    row += [nan] * len(picks)
             block.append(row)
             if len(block) == _BLOCK_ROWS:
                 out[at:at + len(block)] = block

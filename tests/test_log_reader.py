@@ -138,3 +138,21 @@ def test_other_systems_are_left_out_by_source(tmp_path):
     s.select(np.array([False, True, True, True, True, True]))
     assert s.source_is((10 ** 30, 1)).tolist() == [False, False, False, False, True]
     assert s.named_in((10 ** 30,)).tolist() == [False, True, False, False, True]
+
+
+def test_a_channel_whose_rows_grow_a_field_gets_every_column_in_its_csv(tmp_path):
+    """The CSV is written as the rows are decoded; a row with a field the first lacked
+    has the channel written again, with the column, empty where a row has none."""
+    from tools.analysis.csv_export import write_csv
+    from tools.analysis.flight_data import FlightData
+
+    path = tmp_path / "flight.mcap"
+    _write(path, {"/bridge/events": [b'{"level": 2}', b'{"level": 3, "text": "a,b"}',
+                                     b'{"level": 4}'],
+                  "/plan/execution": [b'{"t0_vehicle_s": 1.5, "offset_ne_m": [0, 1]}']})
+    write_csv(FlightData(read_log(path)), tmp_path / "csv")
+    assert (tmp_path / "csv" / "bridge_events.csv").read_text().splitlines() == [
+        "log_time_ns,publish_time_ns,level,text", "0,7,2,", '2000,2007,3,"a,b"', "3000,3007,4,"]
+    assert (tmp_path / "csv" / "plan_execution.csv").read_text().splitlines() == [
+        "log_time_ns,publish_time_ns,t0_vehicle_s,offset_ne_m[0],offset_ne_m[1]",
+        "1000,1007,1.5,0,1"]

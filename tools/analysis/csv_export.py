@@ -53,28 +53,50 @@ def write_csv(fd: FlightData, out_dir) -> list[Path]:
     if fd.log.format == "ulog" and fd.log.native is not None:
         return _ulog_csv(fd.log.native, out)
     for name, topic in sorted(fd.log.topics.items()):
-        # Two passes over the channel, none of it held: its columns, then its rows.
-        columns: dict[str, None] = {}
-        for row in topic.rows():
-            flat: dict = {}
-            _flatten(row, "", flat)
-            for k in flat:
-                columns.setdefault(k, None)
         path = out / file_name(name)
-        with open(path, "w", newline="", encoding="utf-8") as f:
-            w = csv.writer(f)
-            w.writerow(["log_time_ns", "publish_time_ns", *columns])
-            for log_ns, pub_ns, row in zip(topic.log_ns.tolist(), topic.publish_ns.tolist(),
-                                           topic.rows(), strict=True):
-                flat = {}
-                _flatten(row, "", flat)
-                w.writerow([log_ns, pub_ns, *("" if flat.get(c) is None else flat[c]
-                                              for c in columns)])
+        if not _channel_csv(topic, path, one_pass=True):
+            _channel_csv(topic, path, one_pass=False)
         written.append(path)
     tracking = _tracking_csv(fd, out / "tracking.csv")
     if tracking is not None:
         written.append(tracking)
     return written
+
+
+def _channel_csv(topic, path: Path, one_pass: bool) -> bool:
+    """Write one channel's CSV, none of it held. ``one_pass``: the columns are the first
+    row's (a channel's rows have one shape), rows written as they are decoded; False
+    (nothing written that counts) when a later row has a field the first had not.
+    Else two passes over the channel: its columns, then its rows."""
+    columns: dict[str, None] = {}
+    if not one_pass:
+        for row in topic.rows():
+            flat: dict = {}
+            _flatten(row, "", flat)
+            for k in flat:
+                columns.setdefault(k, None)
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        if not one_pass:
+            w.writerow(["log_time_ns", "publish_time_ns", *columns])
+        for k, (log_ns, pub_ns, row) in enumerate(zip(topic.log_ns.tolist(),
+                                                      topic.publish_ns.tolist(),
+                                                      topic.rows(), strict=True)):
+            flat = {}
+            _flatten(row, "", flat)
+            if one_pass:
+                known = len(columns)
+                for c in flat:
+                    columns.setdefault(c, None)
+                if k == 0:
+                    w.writerow(["log_time_ns", "publish_time_ns", *columns])
+                elif len(columns) != known:
+                    return False   # the rows above lack a column: written again
+            w.writerow([log_ns, pub_ns, *("" if flat.get(c) is None else flat[c]
+                                          for c in columns)])
+        if one_pass and not len(topic):
+            w.writerow(["log_time_ns", "publish_time_ns"])
+    return True
 
 
 def _ulog_csv(ulog, out: Path) -> list[Path]:

@@ -157,6 +157,7 @@ def _locations(log: Path) -> list[dict]:
                 make_reader(f).iter_messages(topics=["/vehicle/location"])]
 
 
+@pytest.mark.slow   # a process of its own
 def test_lockstep_demo_served_live(mission, tmp_path):
     """``mintime demo --lockstep --live 0``: watched while it flies; its log's
     ``/vehicle/location`` validates against Foxglove's published LocationFix."""
@@ -204,6 +205,7 @@ def _port_in_use():
         yield sock.getsockname()[1]
 
 
+@pytest.mark.slow   # a process of its own
 @pytest.mark.parametrize("command", ["demo", "fly"])
 def test_live_port_in_use_refuses_before_arming(command, mission, tmp_path):
     """A port in use: one line naming it, exit 2, and nothing armed: the flight never
@@ -239,6 +241,7 @@ def test_live_address_argument():
             live_address(bad)
 
 
+@pytest.mark.slow
 @pytest.mark.realtime   # the vehicle runs on the wall clock
 def test_sim_served_live(tmp_path):
     """``mintime sim --live 0``: a viewer gets the vehicle's truth pose and estimate."""

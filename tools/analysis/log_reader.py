@@ -4,10 +4,9 @@ file holds.
 A log written by ``mintime fly`` ends with a summary and an index; a killed bridge leaves
 a file without them whose complete chunks are still readable in order. This reader never
 relies on the summary: it walks the records from the start with
-:class:`mcap.stream_reader.StreamReader` (CRCs checked), takes every message of every
-complete chunk, and stops at the first record it cannot read, saying why. A chunk is
-decompressed and checked as mcap's own reader does, and its records are split here
-(``_chunk_records``: the message records without an object each).
+:class:`mcap.stream_reader.StreamReader` (chunk CRCs checked), takes every message of
+every complete chunk, and stops at the first record it cannot read, saying why. The
+records are mcap's: this module parses none itself.
 
 Each channel becomes a :class:`~tools.analysis.topic.Topic`: its times as int64
 arrays, its payloads compressed (``payload_store``), or not kept at all for a channel
@@ -17,18 +16,14 @@ arrays, its payloads compressed (``payload_store``), or not kept at all for a ch
 from __future__ import annotations
 
 import struct
-import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from io import BytesIO
 from pathlib import Path
 
 import zstandard
-from mcap.data_stream import ReadDataStream
-from mcap.exceptions import EndOfFile, McapError, UnsupportedCompressionError
-from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
-from mcap.stream_reader import CRCValidationError, StreamReader
+from mcap.exceptions import McapError
+from mcap.records import Channel, DataEnd, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
 
 from tools.analysis.log_format import MCAP_MAGIC as MAGIC
 from tools.analysis.log_format import LogFileError
@@ -80,26 +75,6 @@ class RecoveredLog:
         return t.decoded() if t is not None else []
 
 
-class _Skipped:
-    """What :class:`_Reader` yields for a record it skipped (read, not parsed)."""
-
-
-class _Reader(StreamReader):
-    """mcap's StreamReader, skipping the message indexes: a record of two numbers per
-    message that a front-to-back read never uses, read whole (and CRC-summed) instead of
-    parsed. A cut one raises as mcap's own read of it would (EndOfFile)."""
-
-    def _read_record(self, opcode: int, length: int):
-        if opcode == _OP_MESSAGE_INDEX:
-            if len(self._stream.read(length)) != length:
-                raise EndOfFile()
-            return _SKIPPED
-        return super()._read_record(opcode, length)
-
-
-_SKIPPED = _Skipped()
-
-
 class _CountingFile:
     """A read-only file wrapper that knows how many bytes were consumed."""
 
@@ -148,26 +123,12 @@ def read_log(path: str | Path, keep: Callable[[str], bool] | None = None) -> Rec
                                f"MCAP log starts with {MAGIC!r})")
         f.seek(0)
         counter = _CountingFile(f)
-        reader = _Reader(counter, validate_crcs=True, emit_chunks=True)  # type: ignore[arg-type]
+        reader = StreamReader(counter, validate_crcs=True)  # type: ignore[arg-type]
         complete, stopped_at, read_to, n = False, None, 0, 0
         try:
             for record in reader.records:
                 kind = type(record)
-                if kind is Chunk:
-                    inside = _chunk_records(record)
-                    for item in inside:
-                        if type(item) is tuple:
-                            t = channels.get(item[0])
-                            if t is not None:
-                                t.append(item[2], item[3], item[1], item[4])
-                                n += 1
-                        elif type(item) is Channel:
-                            channel(item)
-                        else:
-                            schemas[item.id] = item
-                    if not inside:
-                        continue   # nothing read from it (as mcap's reader yields nothing)
-                elif kind is Message:
+                if kind is Message:
                     t = channels.get(record.channel_id)
                     if t is not None:
                         t.append(record.log_time, record.publish_time, record.sequence,
@@ -194,65 +155,6 @@ def read_log(path: str | Path, keep: Callable[[str], bool] | None = None) -> Rec
     if n == 0 and not topics and not complete and read_to <= len(MAGIC):
         raise LogFileError(f"{path}: an MCAP file with no readable records ({stopped_at})")
     return RecoveredLog(path, topics, metadata, complete, stopped_at, size, read_to, n)
-
-
-_U64 = struct.Struct("<Q")
-#: a Message record's fixed part: channel id, sequence, log time, publish time
-_MESSAGE = struct.Struct("<HIQQ")
-_OP_MESSAGE, _OP_CHANNEL, _OP_SCHEMA = int(Opcode.MESSAGE), int(Opcode.CHANNEL), int(Opcode.SCHEMA)
-_OP_MESSAGE_INDEX = int(Opcode.MESSAGE_INDEX)
-
-
-def _chunk_data(chunk: Chunk) -> bytes:
-    """A chunk's records, decompressed and CRC-checked as mcap's reader does."""
-    if chunk.compression == "zstd":
-        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
-    elif chunk.compression == "lz4":
-        try:
-            import lz4.frame
-        except ImportError:
-            raise UnsupportedCompressionError("lz4") from None
-        data = lz4.frame.decompress(chunk.data)
-    else:
-        data = chunk.data
-    if chunk.uncompressed_crc != 0:
-        crc = zlib.crc32(data)
-        if crc != chunk.uncompressed_crc:
-            raise CRCValidationError(expected=chunk.uncompressed_crc, actual=crc,
-                                     record=chunk)
-    return data
-
-
-def _chunk_records(chunk: Chunk) -> list:
-    """The records of one chunk, all or none (an exception): a message as the tuple
-    (channel id, sequence, log time, publish time, payload), a Channel or Schema as
-    mcap's record; others skipped. Read as mcap's ``breakup_chunk`` reads them (a short
-    field raises, a short payload is what is there)."""
-    data = _chunk_data(chunk)
-    out: list = []
-    pos, end = 0, len(data)
-    head = _MESSAGE.unpack_from
-    while pos < end:
-        op = data[pos]
-        (length,) = _U64.unpack_from(data, pos + 1)
-        pos += 9
-        if op == _OP_MESSAGE:
-            cid, seq, log_ns, pub_ns = head(data, pos)
-            # mcap reads length - 22 payload bytes: none asked (22), or nothing left
-            stop, wanted = (pos + length, length > 22) if length >= 22 else (end, True)
-            if wanted and pos + 22 >= end:
-                raise EndOfFile()
-            out.append((cid, seq, log_ns, pub_ns, data[pos + 22:stop]))
-            pos = min(stop, end)
-        elif op in (_OP_CHANNEL, _OP_SCHEMA):
-            stream = ReadDataStream(BytesIO(data[pos:]))
-            out.append(Channel.read(stream) if op == _OP_CHANNEL else Schema.read(stream))
-            pos += stream.count
-        else:
-            if length and pos >= end:
-                raise EndOfFile()
-            pos += length
-    return out
 
 
 def _why(exc: Exception, read_to: int, size: int) -> str:

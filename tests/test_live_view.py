@@ -187,7 +187,7 @@ def test_late_viewer_gets_the_plan_and_the_track_so_far(view):
         try:
             late.subscribe("/plan/path", TRACK_TOPIC, "/tf")
             late.until(lambda: late.on("/plan/path") and late.on(TRACK_TOPIC)
-                       and late.on("/tf"), "the plan, the track and /tf")
+                       and late.on("/tf") and late.times, "the plan, the track, /tf, the time")
             (t_plan, got_plan), = late.on("/plan/path")
             assert got_plan == plan and t_plan == 4 * NS
             (t_track, track), = late.on(TRACK_TOPIC)

@@ -20,12 +20,12 @@ from collections.abc import Callable
 import numpy as np
 from pymavlink.dialects.v20 import common as m
 
+from bridge.command_results import RESULT_NAMES
 from bridge.exit_codes import ExitCode
 from bridge.flight_errors import FlightError
 from bridge.link_errors import LinkError
 from bridge.px4_modes import HOLD, OFFBOARD, set_mode_params
 from bridge.setpoints import setpoint_message
-from bridge.vehicle_link import RESULT_NAMES
 
 
 def at_rest(sample):

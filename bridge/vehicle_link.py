@@ -36,10 +36,6 @@ from bridge.vehicle_clock import VehicleClock
 from planner.geodetic import global_to_ned
 
 AUTOPILOT_COMPONENT = 1
-RESULT_NAMES = {m.MAV_RESULT_ACCEPTED: "ACCEPTED",
-                m.MAV_RESULT_TEMPORARILY_REJECTED: "TEMPORARILY_REJECTED",
-                m.MAV_RESULT_DENIED: "DENIED", m.MAV_RESULT_UNSUPPORTED: "UNSUPPORTED",
-                m.MAV_RESULT_FAILED: "FAILED", m.MAV_RESULT_IN_PROGRESS: "IN_PROGRESS"}
 
 
 @dataclass

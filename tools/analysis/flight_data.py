@@ -38,8 +38,8 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
-from pymavlink.dialects.v20 import common as m
 
+from bridge.command_results import RESULT_NAMES
 from bridge.px4_modes import LAND, MISSION, RTL, TAKEOFF, mode_name
 from planner.geodetic import global_to_ned
 from planner.trajectory import Trajectory, TrajectoryFileError
@@ -440,13 +440,6 @@ def _events(fd: FlightData) -> None:
                               f"{RESULT_NAMES.get(result, result)}"))
     fd.events.sort(key=lambda e: e[0])
 
-
-#: a COMMAND_ACK's result as the bridge names it (``bridge.vehicle_link``'s, without
-#: importing the bridge's link and its log writer: memory the analysis does not need)
-RESULT_NAMES = {m.MAV_RESULT_ACCEPTED: "ACCEPTED",
-                m.MAV_RESULT_TEMPORARILY_REJECTED: "TEMPORARILY_REJECTED",
-                m.MAV_RESULT_DENIED: "DENIED", m.MAV_RESULT_UNSUPPORTED: "UNSUPPORTED",
-                m.MAV_RESULT_FAILED: "FAILED", m.MAV_RESULT_IN_PROGRESS: "IN_PROGRESS"}
 
 #: PX4's events (commander) that say the vehicle was armed / disarmed, and that it took
 #: off / landed, as their text begins (PX4's event definitions, in English)

@@ -42,10 +42,10 @@ from bridge.sitl_process import free_udp_port
 from planner.missions import MISSIONS_DIR
 from tools.px4_sitl import Px4Sitl
 
-# Against PX4's wall clock, in the realtime lane (tests/conftest.py). Not alone: PX4 SITL
-# runs in lockstep with its simulator (a busy host slows its clock, which the bridge
-# follows), and the cpu lane beside it runs at nice 19.
-pytestmark = [pytest.mark.slow, pytest.mark.realtime]
+# Against PX4's wall clock, alone in the realtime lane (tests/conftest.py): PX4 at 5x on a
+# 2-core machine with a cpu-lane test beside it can stall its clock for most of a second,
+# which the bridge's start-up check rightly refuses (exit 7) before arming.
+pytestmark = [pytest.mark.slow, pytest.mark.realtime, pytest.mark.alone]
 
 REPO = Path(__file__).resolve().parents[1]
 WAYPOINTS_PLAN = MISSIONS_DIR / "table_ii_waypoints.plan"

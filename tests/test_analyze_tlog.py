@@ -127,6 +127,20 @@ def test_a_mavproxy_tlog_gives_the_figures_of_our_mcap(recorded):
         "a MAVLink telemetry log has no minimum-time plan")
 
 
+def _record_after(data: bytes, pos: int) -> int:
+    """The offset of the first tlog record (8-byte stamp, then a MAVLink frame) at or
+    after ``pos``, walking the records from the file's start."""
+    at = 0
+    while at < pos:
+        magic, length = data[at + 8], data[at + 9]
+        if magic == 0xFD:
+            at += 8 + 12 + length + (13 if data[at + 10] & 1 else 0)
+        else:
+            assert magic == 0xFE, f"no frame at record {at}"
+            at += 8 + 8 + length
+    return at
+
+
 @pytest.mark.slow
 def test_a_damaged_or_cut_tlog_is_read_as_far_as_it_goes(recorded, tmp_path):
     tlog, _ = recorded
@@ -141,6 +155,19 @@ def test_a_damaged_or_cut_tlog_is_read_as_far_as_it_goes(recorded, tmp_path):
     assert r["complete"] and any("corrupt" in n for n in r["reader_notes"])
     assert clean["messages"] - 20 < r["messages"] < clean["messages"]
     assert r["tracking_rms_m"] == pytest.approx(clean["tracking_rms_m"], rel=0.02)
+
+    # The same damage over a frame from its message id on: the frame reads as one of an
+    # id no dialect here defines, whose checksum cannot be checked; it is still reported
+    # as possibly corrupt, and the reader resyncs after it.
+    start = _record_after(data, mid)
+    data_u = data[:]
+    data_u[start + 8 + 7:start + 8 + 207] = b"\xa5" * 200  # from the message id on
+    unknown = tmp_path / "unknown_id.tlog"
+    unknown.write_bytes(bytes(data_u))
+    r = analyze(unknown).result
+    assert r["complete"] and any("UNKNOWN_10855845" in n and "corrupt" in n
+                                 for n in r["reader_notes"]), r["reader_notes"]
+    assert clean["messages"] - 20 < r["messages"] < clean["messages"]
 
     cut = tmp_path / "cut.tlog"
     cut.write_bytes(bytes(data[:mid + 5]))  # inside a frame

@@ -23,7 +23,7 @@ Channels are built as the file is read (``topic.Topic``), after a first look at 
 start for the vehicle: a long tlog costs its channels' times and the payloads kept, not
 a pymavlink object per message.
 
-What could not be read is counted in ``notes`` (corrupt bytes, messages of a dialect we
+What could not be read is counted in ``notes`` (corrupt bytes, frames of a message id we
 do not know); a file cut inside a frame is a partial log (``complete`` False, the bytes
 after the last whole frame lost).
 """
@@ -140,8 +140,12 @@ def read_tlog(path: str | Path, keep: Callable[[str], bool] | None = None) -> Re
         notes.append(f"{bad_bytes} bytes of corrupt data skipped (frames that failed their "
                      "checksum, or garbage between records)")
     if unknown:
-        notes.append(f"{sum(unknown.values())} messages of a dialect pymavlink's common "
-                     f"does not define skipped ({', '.join(sorted(unknown)[:5])})")
+        # Without its dialect's CRC_EXTRA a frame of an unknown id cannot be checked: it is
+        # another dialect's message or damaged bytes that happen to start like a frame.
+        notes.append(f"{sum(unknown.values())} frames of a message id pymavlink's common "
+                     f"does not define skipped ({', '.join(sorted(unknown)[:5])}): another "
+                     "dialect's messages, or corrupt bytes read as a frame (their checksum "
+                     "cannot be checked without the dialect)")
     complete = read_to == size
     stopped_at = None if complete else (
         f"the file ends inside a MAVLink frame at byte {read_to} of {size} (a log cut "

@@ -113,6 +113,16 @@ def open_live_view(address: tuple[str, int] | None, prog: str):
     return view
 
 
+def stream_rates_argument(text: str) -> dict[str, float]:
+    """``--stream-rates``: ``bridge.stream_rates.parse_stream_rates``, for argparse."""
+    from bridge.stream_rates import parse_stream_rates
+
+    try:
+        return parse_stream_rates(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def add_monitor_arguments(parser: argparse.ArgumentParser) -> None:
     """The live checks' limits (``bridge.flight_monitor``), shared by fly and demo."""
     from bridge.exit_codes import describe
@@ -130,6 +140,13 @@ def add_monitor_arguments(parser: argparse.ArgumentParser) -> None:
                         "setpoint gaps stay above S vehicle seconds for "
                         f"{d.sustain_s:g} s (default: the time in which the plan moves the "
                         "--max-tracking-error, within 0.1..5 s; warns at a quarter of it)")
+    parser.add_argument("--stream-rates", type=stream_rates_argument, default={},
+                        metavar="SPEC",
+                        help="ask the vehicle for these telemetry rates once it is found "
+                             "(MAV_CMD_SET_MESSAGE_INTERVAL): NAME=HZ,... (0 stops a "
+                             "stream) or 'lean' (stops the streams neither the bridge nor "
+                             "the analysis reads); the log says what was asked "
+                             "(default: the vehicle's own rates)")
     parser.add_argument("--no-startup-check", action="store_true",
                         help="fly even when the start-up check finds this machine cannot "
                              "hold the pace (it then only warns)")
@@ -342,7 +359,7 @@ def run(args: argparse.Namespace) -> int:
                        connect_timeout_wall_s=args.connect_timeout, limits=limits,
                        startup_check=not args.no_startup_check,
                        replan=ReplanConfig(rate_hz=args.replan),
-                       response=response_options(args))
+                       response=response_options(args), stream_rates=args.stream_rates)
     if args.system_id is not None and not 1 <= args.system_id <= 255:
         print("mintime fly: error: --system-id must be in 1..255", file=sys.stderr)
         return 2

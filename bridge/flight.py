@@ -50,6 +50,7 @@ from bridge.response_manoeuvres import ResponseManoeuvres
 from bridge.setpoint_corrections import plan_setpoint
 from bridge.setpoint_stream import SetpointStream, at_rest
 from bridge.startup_pace import StartupCheck
+from bridge.stream_rates import request_stream_rates
 from bridge.tracking_loop import tracking_loop
 from bridge.vehicle_link import VehicleLink
 from bridge.vehicle_response import RESPONSE_SCHEMA, drag_compensation
@@ -203,6 +204,8 @@ class Flight:
         self.phase = "connecting"
         try:
             find_vehicle(link, cfg.connect_timeout_wall_s, self.event)
+            if cfg.stream_rates:
+                request_stream_rates(link, cfg.stream_rates, self.event)
             self.phase = "pre-flight checks"
             wait_ready(link, cfg.ready_timeout_wall_s)
         except LinkError as exc:

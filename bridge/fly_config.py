@@ -84,6 +84,9 @@ class FlyConfig:
     #: flying (another client uploaded a mission) ends the flight in HOLD
     mission_id: int | None = None
     on_interrupt: str = "hold"
+    #: telemetry rates to ask the vehicle for once it is found (``bridge.stream_rates``:
+    #: message name -> Hz, 0 stops the stream); empty: the vehicle's own
+    stream_rates: dict[str, float] = field(default_factory=dict)
     replan: ReplanConfig = field(default_factory=ReplanConfig)
     response: ResponseConfig = field(default_factory=ResponseConfig)
     progress: Callable[[str], None] | None = None

@@ -79,6 +79,26 @@ def test_the_help_example_is_a_valid_spec():
     assert (cases[0].replan_hz, cases[-1].replan_hz) == (0.0, 10.0)
     assert (cases[0].airframe, cases[0].drag_ff) == ("iris", "off")
     assert (cases[-1].airframe, cases[-1].drag_ff) == ("px4_sih", "auto")
+    assert dict(spec.stream_rates)["HIGHRES_IMU"] == 0.0   # "lean"
+
+
+def test_stream_rates_are_asked_for_by_every_flight(tmp_path):
+    """A spec as ``fly --stream-rates`` takes it, or a table; it changes the campaign's
+    fingerprint (not its flight ids), and the reproduction command carries it."""
+    from tools.campaign.report import repro_command
+
+    text = 'mission = "fast_2d"\nseeds = [1, 2]\n'
+    spec = load_spec(_spec(tmp_path, text + 'stream_rates = "lean,ATTITUDE=10"'))
+    table = load_spec(_spec(tmp_path, text + 'stream_rates = { HIGHRES_IMU = 0, ATTITUDE = 10 }'))
+    plain = load_spec(_spec(tmp_path, text))
+    assert dict(spec.stream_rates)["ATTITUDE"] == 10.0 and len(spec.stream_rates) == 11
+    assert table.stream_rates == (("HIGHRES_IMU", 0.0), ("ATTITUDE", 10.0))
+    assert plain.stream_rates == () and len({plain.fingerprint(), spec.fingerprint(),
+                                             table.fingerprint()}) == 3
+    assert [c.flight_id for c in spec.cases()] == [c.flight_id for c in plain.cases()]
+    row = spec.cases()[0].as_row()
+    assert "--stream-rates HIGHRES_IMU=0,ALTITUDE=0," in repro_command(spec, row)
+    assert "--stream-rates" not in repro_command(plain, row)
 
 
 def test_airframes_and_drag_ff_choose_the_vehicle_and_the_compensation(tmp_path):
@@ -141,6 +161,11 @@ def test_weather_lists_wind_and_gust_pairs(tmp_path):
     ('mission = "fast_2d"\ndrag_ff = [true]', "drag_ff: each entry"),
     ('mission = "fast_2d"\ndrag_ff = "auto"', "drag_ff: must be a list"),
     ('mission = "fast_2d"\ndrag_ff = ["auto", "Auto"]', "drag_ff: an entry is listed twice"),
+    ('mission = "fast_2d"\nstream_rates = "HIGHRES_IMU=fast"',
+     "stream_rates: stream rate 'HIGHRES_IMU=fast'"),
+    ('mission = "fast_2d"\nstream_rates = { NOPE = 1 }', "stream_rates: stream rate 'NOPE=1'"),
+    ('mission = "fast_2d"\nstream_rates = { ATTITUDE = "10" }', "stream_rates: each rate"),
+    ('mission = "fast_2d"\nstream_rates = 5', "stream_rates: a spec such as"),
     ('mission = "fast_2d"\nseeds = [1', "not valid TOML"),
     ('mission = "no_such_mission"', "mission: "),
     ('mission = "missing.toml"', "mission: "),

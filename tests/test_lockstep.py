@@ -1,4 +1,4 @@
-"""Lockstep flights (issue #11, tools/lockstep.py): the bridge's flight code and the
+"""Lockstep flights (tools/lockstep.py): the bridge's flight code and the
 vehicle in one process, real MAVLink 2 bytes between them, on the vehicle's clock.
 
 In-process flights need no process and no socket, so they run in the quick loop; the
@@ -19,6 +19,8 @@ from bridge.fly_config import FlyConfig
 from bridge.session import fly_session
 from tools.analysis.summary import analyze
 from tools.lockstep import EPOCH_US, LockstepTransport, LockstepVehicle, fly_lockstep
+
+from record_lockstep_reference import REFERENCE, fly_reference
 
 
 @pytest.fixture(scope="module")
@@ -61,6 +63,38 @@ def test_a_lockstep_flight_repeats_exactly(fast_plan, tmp_path):
     other, _ = _fly(fast_plan, tmp_path / "seed5.mcap", seed=5)
     assert other.code == ExitCode.OK
     assert analyze(tmp_path / "seed5.mcap").result["tracking_rms_m"] != a0["tracking_rms_m"]
+
+
+def _same_figures(got, want, path: str = "") -> None:
+    """Nested figures equal: floats to 1e-12 relative (another machine's floating point
+    may differ in the last bits), everything else exactly."""
+    if isinstance(want, dict):
+        assert isinstance(got, dict) and got.keys() == want.keys(), path
+        for key in want:
+            _same_figures(got[key], want[key], f"{path}/{key}")
+    elif isinstance(want, list):
+        assert isinstance(got, list) and len(got) == len(want), path
+        for k, (g, w) in enumerate(zip(got, want, strict=True)):
+            _same_figures(g, w, f"{path}[{k}]")
+    elif isinstance(want, float):
+        assert got == pytest.approx(want, rel=1e-12, abs=1e-12), path
+    else:
+        assert got == want, path
+
+
+def test_the_reference_lockstep_flight_is_unchanged(tmp_path):
+    """The reference flight (fast_2d, gnss, seed 4) logs the messages it logged when
+    ``tests/data/lockstep_fast_2d.json`` was recorded, channel by channel, and its
+    analysis gives the same figures: what keeps work on the flight's speed honest. (On
+    the machine that recorded it, every message's bytes and times are equal too: the
+    sha256, which ``benchmarks/bench_lockstep.py --baseline`` compares.)"""
+    want = json.loads(REFERENCE.read_text())
+    got = fly_reference(tmp_path / "flight.mcap")
+    assert got["exit_code"] == ExitCode.OK and got["flight"] == want["flight"]
+    assert got["vehicle_s"] == want["vehicle_s"]
+    assert got["messages"] == want["messages"] > 10_000
+    assert got["messages_per_channel"] == want["messages_per_channel"]
+    _same_figures(got["analysis"], want["analysis"])
 
 
 def test_lockstep_carries_the_udp_frames_and_signs_them(fast_plan, tmp_path):

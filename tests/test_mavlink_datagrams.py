@@ -1,5 +1,5 @@
 """How the vehicle packs its frames into datagrams, and when its loop sleeps
-(sim/mavlink/server.py, issue #4).
+(sim/mavlink/server.py).
 
 Frames made close together in wall time share a datagram (``OUTPUT_HOLD_WALL_S``), which
 is what lets the vehicle serve its streams at high speed-ups; at real time a tick takes

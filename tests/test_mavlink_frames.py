@@ -1,5 +1,5 @@
 """The vehicle's own MAVLink 2 framing (``sim.mavlink.link.frame_v2``) is byte for byte
-pymavlink's, and pymavlink parses it back (issue #4: the encoder behind the UDP speed)."""
+pymavlink's, and pymavlink parses it back (the encoder behind the UDP speed)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Thousands of malformed datagrams of every kind: the vehicle drops and counts them,
-and still answers and flies (issue #4). Real UDP on 127.0.0.1, real MAVLink bytes."""
+and still answers and flies. Real UDP on 127.0.0.1, real MAVLink bytes."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""`mintime sim` over real UDP on 127.0.0.1, driven by a pymavlink client (issue #4)."""
+"""`mintime sim` over real UDP on 127.0.0.1, driven by a pymavlink client."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The vehicle's MAVLink mission protocol (issue 12): mission and fence upload, download,
+"""The vehicle's MAVLink mission protocol: mission and fence upload, download,
 clear, current item, progress; the plan-id dialect; real clients (MAVSDK, MAVProxy).
 
 The fast tests drive a ``VehicleServer`` over real MAVLink 2 bytes on in-memory links, a

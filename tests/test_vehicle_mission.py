@@ -1,4 +1,4 @@
-"""The companion flies a minimum-time plan through a ground-station mission (issue #12):
+"""The companion flies a minimum-time plan through a ground-station mission:
 a QGroundControl .plan placed around the vehicle's home and flown in lockstep, the
 mission and fence in the log, the analysis of waypoints and fence margins; a plan that
 leaves the fence is refused before arming, naming the segment and the time.

@@ -252,7 +252,7 @@ def _fly(args, traj, name, source, text, speedup: float, limits, progress, live=
         config = FlyConfig(rate_hz=args.rate, progress=progress, limits=limits,
                            startup_check=not args.no_startup_check,
                            replan=ReplanConfig(rate_hz=args.replan),
-                           response=response_options(args))
+                           response=response_options(args), stream_rates=args.stream_rates)
         return fly_session(traj, vehicle.url, args.out / "flight.mcap", config, name, source,
                            text, extra_metadata={"seed": args.seed, "profile": args.profile,
                                                  "speedup": speedup,
@@ -280,6 +280,6 @@ def _fly_lockstep(args, traj, name, source, text, limits, progress, live=None):
              "in this process, on its own clock")
     config = FlyConfig(rate_hz=args.rate, progress=progress, limits=limits,
                        replan=ReplanConfig(rate_hz=args.replan, latency_s=args.replan_latency),
-                       response=response_options(args))
+                       response=response_options(args), stream_rates=args.stream_rates)
     return fly_lockstep(traj, args.out / "flight.mcap", vehicle, config, name, source, text,
                         live=live)

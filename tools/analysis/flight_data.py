@@ -213,6 +213,7 @@ source = source_of
 CHANNELS = frozenset({
     "/plan/trajectory", "/plan/execution", "/plan/replans", "/plan/versions",
     "/mission/vehicle", "/vehicle/response", "/vehicle/events", "/bridge/events",
+    "/bridge/stream_rates",
     "/mavlink/out/SET_POSITION_TARGET_LOCAL_NED", "/mavlink/out/COMMAND_LONG",
     "/mavlink/out/MISSION_ITEM_INT", "/mavlink/in/MISSION_ITEM_INT",
     "/mavlink/in/MISSION_ITEM_REACHED", "/mavlink/in/HEARTBEAT", "/mavlink/in/STATUSTEXT",

@@ -377,7 +377,9 @@ def _moving(tg, rate, t, speed, threshold, window_s):
 
 
 def link(fd: FlightData) -> dict:
-    """Setpoint stream, telemetry rates and gaps, loss from sequence numbers."""
+    """Setpoint stream, telemetry rates and gaps, loss from sequence numbers; the rates
+    the bridge asked the vehicle for (``stream_rates_asked``, ``bridge.stream_rates``), if
+    it did."""
     out: dict = {}
     sp = in_plan(fd, fd.setpoints) if fd.plan_window else fd.setpoints
     if sp is not None and len(sp) > 2:
@@ -408,6 +410,11 @@ def link(fd: FlightData) -> dict:
             "max_gap_wall_s": float(np.max(np.diff(wall))) if len(wall) > 1 else math.nan}
         parts.append((topic, _compact(topic.sequence[mine]), topic.sources.seq[mine]))
     out["telemetry"] = dict(sorted(rates.items()))
+    asked = fd.log.topic("/bridge/stream_rates")   # only where the bridge asked for rates
+    if asked is not None and len(asked):
+        doc = asked.decoded()[-1]
+        out["stream_rates_asked"] = {"asked_hz": doc.get("asked_hz"),
+                                     "results": doc.get("results")}
     received = sum(len(p[1]) for p in parts)
     seqs = _receipt_order_seqs(parts, fd.log.vehicle)
     if len(seqs) > 1:

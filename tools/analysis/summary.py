@@ -376,6 +376,13 @@ def text_summary(r: dict) -> str:
             lines.append(f"    {when:>12s}  {e['kind']:7s} {e['text']}")
         if len(shown) > MAX_TIMELINE_LINES:
             lines.append(f"    ... {len(shown) - MAX_TIMELINE_LINES} more in --json / --report")
+    asked = (r.get("link") or {}).get("stream_rates_asked")
+    if asked:
+        results = asked.get("results") or {}
+        lines.append("  stream rates the bridge asked for (Hz; 0: stopped): " + ", ".join(
+            f"{name}={hz:g}" + ("" if results.get(name) == "ACCEPTED"
+                                else f" ({results.get(name, 'no answer')})")
+            for name, hz in (asked.get("asked_hz") or {}).items()))
     for note in r.get("reader_notes") or []:
         lines.append(f"  reader: {note}")
     for what, why in r["missing"].items():

@@ -32,7 +32,8 @@ def default_time_limit_s(planned_s: float) -> float:
 
 
 def fly_case(case, trajectory, mission_name: str, time_limit_s: float | None,
-             keep_log: bool, replan_latency_s: float | None = None) -> dict:
+             keep_log: bool, replan_latency_s: float | None = None,
+             stream_rates: tuple[tuple[str, float], ...] = ()) -> dict:
     """The row of one flight (``FlightCase``), with ``log_bytes`` when kept."""
     from bridge.fly_config import FlyConfig, ReplanConfig, ResponseConfig
     from tools.analysis.summary import analyze
@@ -56,7 +57,8 @@ def fly_case(case, trajectory, mission_name: str, time_limit_s: float | None,
             hz = getattr(case, "replan_hz", 0.0) or None
             config = FlyConfig(
                 replan=ReplanConfig(rate_hz=hz, latency_s=replan_latency_s if hz else None),
-                response=ResponseConfig(drag_ff=case.drag_ff))
+                response=ResponseConfig(drag_ff=case.drag_ff),
+                stream_rates=dict(stream_rates))
             result = fly_lockstep(trajectory, log, vehicle, config, mission_name=mission_name,
                                   extra_metadata={"campaign_flight": case.flight_id},
                                   argv=["mintime", "campaign"])

@@ -44,6 +44,10 @@ def repro_command(spec, row: dict) -> str:
         args += ["--airframe", row["airframe"]]
     if row.get("drag_ff", "off") != "off":
         args += ["--drag-ff", row["drag_ff"]]
+    if spec.stream_rates:
+        from bridge.stream_rates import format_rates
+
+        args += ["--stream-rates", format_rates(dict(spec.stream_rates))]
     return shlex.join(args)
 
 

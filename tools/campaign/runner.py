@@ -152,7 +152,7 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int, scheduler: str | N
         [shipped] = client.scatter([traj], broadcast=True)
         fp = spec.fingerprint()
         futures = [client.submit(fly_case, case, shipped, name, spec.vehicle_time_limit_s,
-                                 keep_logs, spec.replan_latency_s,
+                                 keep_logs, spec.replan_latency_s, spec.stream_rates,
                                  key=f"flight-{fp}-{case.flight_id}", pure=False)
                    for case in todo]
         by_key = {f.key: case for f, case in zip(futures, todo, strict=True)}

@@ -15,6 +15,8 @@ Example (``mintime campaign --help`` prints it)::
     drag_ff = ["off", "auto"]         # the bridge's drag feed-forward (fly --drag-ff):
                                       # off, auto, or a drag in 1/s such as 0.9
     replan_latency_s = 0.02           # optional: charged per replan, for exact reruns
+    stream_rates = "lean"             # optional: telemetry rates every flight asks for
+                                      # (fly --stream-rates: NAME=HZ,... or lean)
     vehicle_time_limit_s = 900        # optional: a flight still going then has failed
 
 Instead of the product of ``wind_ned_m_s`` and ``gust_std_m_s``, ``weather`` lists the
@@ -42,7 +44,7 @@ EXAMPLE = __doc__[__doc__.index("    mission ="):__doc__.index("\n\nInstead of")
 
 KEYS = {"mission", "method", "seeds", "profiles", "wind_ned_m_s", "gust_std_m_s", "weather",
         "params", "replan_hz", "replan_latency_s", "vehicle_time_limit_s", "airframes",
-        "drag_ff"}
+        "drag_ff", "stream_rates"}
 MAX_REPLAN_HZ = 100.0
 METHODS = ("accurate", "paper")
 MAX_FLIGHTS = 1_000_000
@@ -95,6 +97,9 @@ class CampaignSpec:
     replan_latency_s: float | None = None
     airframes: tuple[str, ...] = ("iris",)
     drag_ff: tuple[str, ...] = ("off",)
+    #: telemetry rates every flight asks the vehicle for (``bridge.stream_rates``):
+    #: (message name, Hz) pairs; empty: the vehicle's own
+    stream_rates: tuple[tuple[str, float], ...] = ()
 
     def cases(self) -> list[FlightCase]:
         """The Cartesian product, in a fixed order: flight ids are stable across runs."""
@@ -118,6 +123,8 @@ class CampaignSpec:
             doc["replan_latency_s"] = self.replan_latency_s
         if self.airframes != ("iris",) or self.drag_ff != ("off",):   # likewise
             doc["airframes"], doc["drag_ff"] = self.airframes, self.drag_ff
+        if self.stream_rates:   # likewise
+            doc["stream_rates"] = self.stream_rates
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -164,10 +171,11 @@ def parse_spec(doc: dict, path: Path) -> CampaignSpec:
         limit = _number(limit, "vehicle_time_limit_s", 1.0, 1e6, fail)
     airframes = _airframes(_nonempty_list(doc, "airframes", ["iris"], fail), fail)
     drag_ff = _drag_ff(_nonempty_list(doc, "drag_ff", ["off"], fail), fail)
+    rates = _stream_rates(doc.get("stream_rates"), fail)
     ref = _mission_ref(mission, path)
     _check_mission(ref, fail)
     spec = CampaignSpec(path, mission, ref, method, seeds, profiles, weather, params, limit,
-                        replan, fixed, airframes, drag_ff)
+                        replan, fixed, airframes, drag_ff, rates)
     if spec.size > MAX_FLIGHTS:
         fail("seeds", f"the campaign has {spec.size} flights; at most {MAX_FLIGHTS}")
     return spec
@@ -298,6 +306,27 @@ def _drag_ff(value: list, fail) -> tuple[str, ...]:
     if len(set(out)) != len(out):
         fail("drag_ff", "an entry is listed twice")
     return tuple(out)
+
+
+def _stream_rates(value, fail) -> tuple[tuple[str, float], ...]:
+    """``stream_rates``: a spec as ``mintime fly --stream-rates`` takes it (a string), or
+    a table of NAME = Hz; absent, none."""
+    from bridge.stream_rates import format_rates, parse_stream_rates
+
+    if value is None:
+        return ()
+    if isinstance(value, dict):
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                   for v in value.values()):
+            fail("stream_rates", f"each rate is a number of Hz, got {value!r}")
+        value = format_rates({str(k): float(v) for k, v in value.items()})
+    if not isinstance(value, str):
+        fail("stream_rates", f"a spec such as \"lean\" or \"HIGHRES_IMU=0\", or a table of "
+                             f"NAME = Hz, got {value!r}")
+    try:
+        return tuple(parse_stream_rates(value).items())
+    except ValueError as exc:
+        fail("stream_rates", str(exc))
 
 
 def _wind(value, fail) -> tuple[float, float, float]:

@@ -13,14 +13,13 @@ import sys
 
 import pytest
 from mcap.reader import make_reader
+from record_lockstep_reference import REFERENCE, fly_reference
 
 from bridge.exit_codes import ExitCode
 from bridge.fly_config import FlyConfig
 from bridge.session import fly_session
 from tools.analysis.summary import analyze
 from tools.lockstep import EPOCH_US, LockstepTransport, LockstepVehicle, fly_lockstep
-
-from record_lockstep_reference import REFERENCE, fly_reference
 
 
 @pytest.fixture(scope="module")

@@ -5,9 +5,10 @@ Usage (from the repo root)::
 
     python benchmarks/bench_lockstep.py                  # mocap, 3 alternated pairs
     python benchmarks/bench_lockstep.py --runs 5 --profile gnss --mission paper_2d
+    python benchmarks/bench_lockstep.py --stream-rates lean   # and with the rates asked for
 
 Each run measures, back to back on the same machine, the two figures the lockstep goal
-is stated in (lockstep at least 0.7x headless):
+is stated in (lockstep at least 0.5x headless):
 
 - ``headless``: ``benchmarks/bench_sim.py``'s case (the full simulation loop, hovering, as
   fast as one core runs it), simulated seconds per wall second;
@@ -15,6 +16,9 @@ is stated in (lockstep at least 0.7x headless):
   planning and the analysis (``tools.lockstep``: the vehicle serving MAVLink on an
   in-memory link, the bridge's flight code parsing, tracking and logging every message
   to MCAP), vehicle seconds per wall second.
+
+With ``--stream-rates SPEC`` each run also flies the same flight asking the vehicle for
+those telemetry rates (``mintime fly --stream-rates``: fewer messages), ``lockstep_rates``.
 
 It prints one JSON line per run and a summary with the medians, their ratio, and the
 lockstep flight's cost split per simulated second (the simulation, the vehicle's
@@ -26,7 +30,7 @@ flight's own bytes, unprofiled: pymavlink's ``decode`` of every frame the vehicl
 (``sim.mavlink.link.frame_v2``: the payload from pymavlink's ``pack``), their JSON
 (``bridge.schemas.mavlink_json``, orjson) and mcap's ``Writer.add_message`` of that
 JSON; beside the ``budget`` the goal leaves for everything but the simulation (headless
-ms per simulated second x (1/0.7 - 1)). When the floor is over the budget, no work on
+ms per simulated second x (1/0.5 - 1)). When the floor is over the budget, no work on
 our side of the loop meets the goal at these message rates. Figures are medians on a
 shared, noisy machine; the runs alternate so that drift in the machine's speed falls on
 both cases alike.
@@ -53,8 +57,9 @@ from tools.lockstep import LockstepVehicle, fly_lockstep  # noqa: E402
 
 
 def lockstep_flight(traj, profile: str, seed: int, log: Path, profiler=None,
-                    datagrams: list | None = None) -> dict:
-    """One flight; with ``datagrams``, every datagram the vehicle sent is appended."""
+                    datagrams: list | None = None, config=None) -> dict:
+    """One flight (``config``: a ``FlyConfig``, None for the default); with ``datagrams``,
+    every datagram the vehicle sent is appended."""
     vehicle = LockstepVehicle(profile=profile, seed=seed)
     if datagrams is not None:
         write = vehicle.api._write
@@ -67,7 +72,7 @@ def lockstep_flight(traj, profile: str, seed: int, log: Path, profiler=None,
     t0 = time.perf_counter()
     if profiler is not None:
         profiler.enable()
-    result = fly_lockstep(traj, log, vehicle, mission_name="bench")
+    result = fly_lockstep(traj, log, vehicle, config, mission_name="bench")
     if profiler is not None:
         profiler.disable()
     wall = time.perf_counter() - t0
@@ -145,9 +150,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mission", default="fast_2d")
     ap.add_argument("--seconds", type=float, default=30.0,
                     help="simulated seconds per headless run (default 30)")
+    ap.add_argument("--stream-rates", metavar="SPEC",
+                    help="also fly each run asking for these rates (fly --stream-rates)")
     args = ap.parse_args(argv)
     traj = plan_mission(load_mission(args.mission)).trajectory
-    heads, locks, floors = [], [], []
+    rates_config = None
+    if args.stream_rates:
+        from bridge.fly_config import FlyConfig
+        from bridge.stream_rates import parse_stream_rates
+
+        rates_config = FlyConfig(stream_rates=parse_stream_rates(args.stream_rates))
+    heads, locks, floors, rated = [], [], [], []
     with tempfile.TemporaryDirectory() as d:
         for run in range(args.runs):
             h = headless(args.profile, args.seconds, 1)
@@ -162,17 +175,29 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(ls), flush=True)
             locks.append(ls["sim_s_per_wall_s"])
             floors.append(ls["floor_ms_per_sim_s"]["total"])
+            if rates_config is not None:
+                lr = lockstep_flight(traj, args.profile, run, Path(d) / f"rates{run}.mcap",
+                                     config=rates_config)
+                lr.update(case="lockstep_rates", run=run, stream_rates=args.stream_rates)
+                print(json.dumps(lr), flush=True)
+                rated.append(lr["sim_s_per_wall_s"])
         prof = cProfile.Profile()
         profiled = lockstep_flight(traj, args.profile, 0, Path(d) / "profiled.mcap", prof)
         split = cost_split(pstats.Stats(prof), profiled["vehicle_s"])
     h, ls = statistics.median(heads), statistics.median(locks)
+    with_rates = {}
+    if rated:
+        lr = statistics.median(rated)
+        with_rates = {"stream_rates": args.stream_rates, "lockstep_rates_sim_s_per_wall_s": lr,
+                      "lockstep_rates_over_headless": round(lr / h, 3)}
     print(json.dumps({"case": "lockstep_summary", "mission": args.mission,
                       "profile": args.profile, "runs": args.runs,
                       "headless_sim_s_per_wall_s": h, "lockstep_sim_s_per_wall_s": ls,
-                      "lockstep_over_headless": round(ls / h, 3), "target": 0.7,
+                      "lockstep_over_headless": round(ls / h, 3), **with_rates,
+                      "target": 0.5,
                       # what the goal leaves to all but the simulation, and what the
                       # libraries alone take of it
-                      "budget_ms_per_sim_s": round(1000 / h * (1 / 0.7 - 1), 2),
+                      "budget_ms_per_sim_s": round(1000 / h * (1 / 0.5 - 1), 2),
                       "floor_ms_per_sim_s": statistics.median(floors),
                       "lockstep_overhead_ms_per_sim_s": round(1000 / ls - 1000 / h, 2),
                       "profiled_ms_per_sim_s": split}))

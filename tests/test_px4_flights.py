@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from lanes import alone
 from mcap.reader import make_reader
 from px4 import AUTOPILOT_PX4, MAV_TYPE_QUADROTOR, OFFBOARD_MODE
 
@@ -42,10 +43,12 @@ from bridge.sitl_process import free_udp_port
 from planner.missions import MISSIONS_DIR
 from tools.px4_sitl import Px4Sitl
 
-# Against PX4's wall clock, alone in the realtime lane (tests/conftest.py): PX4 at 5x on a
-# 2-core machine with a cpu-lane test beside it can stall its clock for most of a second,
-# which the bridge's start-up check rightly refuses (exit 7) before arming.
-pytestmark = [pytest.mark.slow, pytest.mark.realtime, pytest.mark.alone]
+# Against PX4's wall clock, in the realtime lane (tests/conftest.py), each flight alone
+# (``fly``: tests/lanes.py): PX4 at 5x on a 2-core machine with a cpu-lane test beside it
+# can stall its clock for most of a second, which the bridge's start-up check rightly
+# refuses (exit 7) before arming. PX4's boot, the refusals before arming and the reading
+# of the logs after the flight run beside the cpu lane.
+pytestmark = [pytest.mark.slow, pytest.mark.realtime]
 
 REPO = Path(__file__).resolve().parents[1]
 WAYPOINTS_PLAN = MISSIONS_DIR / "table_ii_waypoints.plan"
@@ -103,11 +106,13 @@ def run_cli(args: list[str], timeout_s: float) -> tuple[int, str, str]:
 
 def fly(px4: Px4Sitl, tmp_path: Path, *args: str, timeout_s: float = 120.0,
         abort: tuple[str, ...] = ("--max-tracking-error", f"{TRACKING_ABORT_M:g}")) -> Flight:
-    """``mintime fly ARGS --instance N --log X.mcap --json``, with the live tracking abort
-    at ``TRACKING_ABORT_M`` unless ``abort`` says otherwise (module docstring)."""
+    """``mintime fly ARGS --instance N --log X.mcap --json``, alone (nothing of the cpu
+    lane beside it), with the live tracking abort at ``TRACKING_ABORT_M`` unless ``abort``
+    says otherwise (module docstring)."""
     log = tmp_path / "flight.mcap"
-    code, out, err = run_cli(["fly", *args, "--instance", str(px4.instance), "--log", str(log),
-                              *abort, "--json"], timeout_s)
+    with alone():
+        code, out, err = run_cli(["fly", *args, "--instance", str(px4.instance), "--log",
+                                  str(log), *abort, "--json"], timeout_s)
     return Flight(px4, code, out, err, log)
 
 

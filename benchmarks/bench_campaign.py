@@ -5,6 +5,7 @@ Usage (from the repo root)::
 
     python benchmarks/bench_campaign.py                   # 8 flights of fast_2d, 2 rounds
     python benchmarks/bench_campaign.py --flights 16 --rounds 3 --mission paper_2d
+    python benchmarks/bench_campaign.py --stream-rates lean   # 2 workers, without and with
 
 Each round runs the same campaign (``--flights`` seeds of ``--mission``, mocap, calm)
 on an embedded cluster of 1 worker and of 2 workers, alternating which goes first, each
@@ -13,6 +14,10 @@ submission to the last result (``run_campaign`` less the planning and the cluste
 start-up, which are printed apart). The goal: 2 workers give at least 1.7x
 the flights per hour of 1 on 2 cores. Prints one JSON line per run and a summary of the
 medians and their ratio.
+
+With ``--stream-rates SPEC`` each round instead runs the campaign on 2 workers as it is
+and with ``stream_rates = SPEC`` (``mintime fly --stream-rates``), alternating which goes
+first: the flights per hour the rates buy.
 """
 
 from __future__ import annotations
@@ -66,17 +71,50 @@ def one_run(spec_path: Path, out: Path, workers: int) -> dict:
             "mean_flight_wall_s": round(flight_wall / len(rows), 2)}
 
 
+def _write_spec(path: Path, args, stream_rates: str | None = None) -> Path:
+    text = f'mission = "{args.mission}"\nseeds = {{ from = 1, count = {args.flights} }}\n'
+    if stream_rates:
+        text += f"stream_rates = {json.dumps(stream_rates)}\n"
+    path.write_text(text)
+    return path
+
+
+def compare_rates(args) -> int:
+    """Flights per hour on 2 workers, the campaign as it is against with the rates."""
+    rates: dict[str, list[float]] = {"as_is": [], "with_rates": []}
+    with tempfile.TemporaryDirectory() as d:
+        specs = {"as_is": _write_spec(Path(d) / "as_is.toml", args),
+                 "with_rates": _write_spec(Path(d) / "rates.toml", args, args.stream_rates)}
+        for rnd in range(args.rounds):
+            order = ("as_is", "with_rates") if rnd % 2 == 0 else ("with_rates", "as_is")
+            for case in order:
+                r = one_run(specs[case], Path(d) / f"r{rnd}{case}", 2)
+                r.update(round=rnd, spec=case)
+                print(json.dumps(r), flush=True)
+                rates[case].append(r["flights_per_hour"])
+    as_is, with_rates = (statistics.median(rates[k]) for k in ("as_is", "with_rates"))
+    print(json.dumps({"case": "campaign_rates_summary", "mission": args.mission,
+                      "flights": args.flights, "rounds": args.rounds, "workers": 2,
+                      "stream_rates": args.stream_rates,
+                      "flights_per_hour_as_is": as_is,
+                      "flights_per_hour_with_rates": with_rates,
+                      "ratio": round(with_rates / as_is, 2)}))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--flights", type=int, default=8)
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--mission", default="fast_2d")
+    ap.add_argument("--stream-rates", metavar="SPEC",
+                    help="compare 2 workers without and with these rates asked for")
     args = ap.parse_args(argv)
+    if args.stream_rates:
+        return compare_rates(args)
     rates: dict[int, list[float]] = {1: [], 2: []}
     with tempfile.TemporaryDirectory() as d:
-        spec = Path(d) / "spec.toml"
-        spec.write_text(f'mission = "{args.mission}"\n'
-                        f'seeds = {{ from = 1, count = {args.flights} }}\n')
+        spec = _write_spec(Path(d) / "spec.toml", args)
         for rnd in range(args.rounds):
             for workers in ((1, 2) if rnd % 2 == 0 else (2, 1)):
                 r = one_run(spec, Path(d) / f"r{rnd}w{workers}", workers)

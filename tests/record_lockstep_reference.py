@@ -1,6 +1,7 @@
 """Record ``tests/data/lockstep_fast_2d.json``: what the reference lockstep flight (fast_2d,
 gnss profile, seed 4) logs, message by message counted per channel, and the analysis of
-its log, for ``tests/test_lockstep.py::test_the_reference_lockstep_flight_is_unchanged``.
+its log, for ``tests/test_lockstep.py``
+(``test_a_lockstep_flight_repeats_exactly_and_is_the_reference_flight``).
 
 Run it (``python tests/record_lockstep_reference.py``) only when a change is meant to
 change what a flight does or logs, and say so in the commit: the file is what keeps work
@@ -37,9 +38,12 @@ def fly_reference(log: Path) -> dict:
     result = fly_lockstep(traj, log, vehicle, mission_name=FLIGHT["mission"])
     counts: collections.Counter = collections.Counter()
     digest = hashlib.sha256()
+    first_log_ns = None
     with open(log, "rb") as f:
         for _, channel, msg in make_reader(f).iter_messages(log_time_order=False):
             counts[channel.topic] += 1
+            first_log_ns = msg.log_time if first_log_ns is None else min(first_log_ns,
+                                                                         msg.log_time)
             digest.update(f"{channel.topic}\0{msg.log_time}\0{msg.publish_time}\0".encode())
             digest.update(msg.data)
     analysis = analyze(log).result
@@ -47,6 +51,7 @@ def fly_reference(log: Path) -> dict:
         analysis.pop(key)
     return {"flight": FLIGHT, "exit_code": int(result.code), "vehicle_s": vehicle.t_s,
             "messages": sum(counts.values()), "messages_per_channel": dict(sorted(counts.items())),
+            "first_log_time_ns": first_log_ns,
             # every message's channel, times and bytes: equal on one machine; another
             # machine's floating point may differ in the last bits
             "messages_sha256": digest.hexdigest(), "analysis": analysis}

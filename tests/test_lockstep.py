@@ -34,36 +34,6 @@ def _fly(traj, log, seed: int = 4, profile: str = "gnss", **vehicle):
     return fly_lockstep(traj, log, v, mission_name="fast_2d"), v
 
 
-def _messages(path) -> list[tuple]:
-    """Every message of the log: (topic, log time, publish time, payload bytes)."""
-    with open(path, "rb") as f:
-        return [(ch.topic, msg.log_time, msg.publish_time, msg.data)
-                for _, ch, msg in make_reader(f).iter_messages(log_time_order=False)]
-
-
-def test_a_lockstep_flight_repeats_exactly(fast_plan, tmp_path):
-    """Same mission, seed and options: the same messages (payloads and times) and the
-    same analysis to the last digit; another seed differs."""
-    runs = []
-    for k in range(2):
-        result, vehicle = _fly(fast_plan, tmp_path / f"run{k}.mcap")
-        assert result.code == ExitCode.OK, result.message
-        assert result.message == "flight complete"
-        runs.append((_messages(tmp_path / f"run{k}.mcap"),
-                     analyze(tmp_path / f"run{k}.mcap").result, vehicle.t_s))
-    (m0, a0, t0), (m1, a1, t1) = runs
-    assert len(m0) > 10_000 and m0 == m1 and t0 == t1
-    for key in ("log", "bytes_read", "bytes_total"):   # the file's chunking is wall-timed
-        a0.pop(key), a1.pop(key)
-    assert a0 == a1
-    assert a0["complete"] and a0["tracking_rms_m"] < 0.25
-    # log times are the vehicle's clock from the fixed epoch
-    assert min(t for _, t, _, _ in m0) == EPOCH_US * 1000
-    other, _ = _fly(fast_plan, tmp_path / "seed5.mcap", seed=5)
-    assert other.code == ExitCode.OK
-    assert analyze(tmp_path / "seed5.mcap").result["tracking_rms_m"] != a0["tracking_rms_m"]
-
-
 def _same_figures(got, want, path: str = "") -> None:
     """Nested figures equal: floats to 1e-12 relative (another machine's floating point
     may differ in the last bits), everything else exactly."""
@@ -81,19 +51,42 @@ def _same_figures(got, want, path: str = "") -> None:
         assert got == want, path
 
 
-def test_the_reference_lockstep_flight_is_unchanged(tmp_path):
-    """The reference flight (fast_2d, gnss, seed 4) logs the messages it logged when
-    ``tests/data/lockstep_fast_2d.json`` was recorded, channel by channel, and its
-    analysis gives the same figures: what keeps work on the flight's speed honest. (On
-    the machine that recorded it, every message's bytes and times are equal too: the
-    sha256, which ``benchmarks/bench_lockstep.py --baseline`` compares.)"""
+def test_a_lockstep_flight_repeats_exactly_and_is_the_reference_flight(tmp_path):
+    """Same mission, seed and options: the same messages (every channel, payload and
+    time: the sha256) and the same analysis to the last digit. And it is the flight
+    ``tests/data/lockstep_fast_2d.json`` recorded, channel by channel, and its analysis
+    gives the same figures: what keeps work on the flight's speed honest. (Against the
+    recording the figures are compared to 1e-12 and the sha256 is not: another machine's
+    floating point may differ in the last bits; ``benchmarks/bench_lockstep.py`` compares
+    it on one machine.)"""
     want = json.loads(REFERENCE.read_text())
-    got = fly_reference(tmp_path / "flight.mcap")
-    assert got["exit_code"] == ExitCode.OK and got["flight"] == want["flight"]
-    assert got["vehicle_s"] == want["vehicle_s"]
-    assert got["messages"] == want["messages"] > 10_000
-    assert got["messages_per_channel"] == want["messages_per_channel"]
-    _same_figures(got["analysis"], want["analysis"])
+    first, again = (fly_reference(tmp_path / f"run{k}.mcap") for k in range(2))
+    assert first == again
+    assert first["exit_code"] == ExitCode.OK and first["flight"] == want["flight"]
+    assert first["analysis"]["complete"] and first["analysis"]["tracking_rms_m"] < 0.25
+    # log times are the vehicle's clock from the fixed epoch
+    assert first["first_log_time_ns"] == want["first_log_time_ns"] == EPOCH_US * 1000
+    assert first["vehicle_s"] == want["vehicle_s"]
+    assert first["messages"] == want["messages"] > 10_000
+    assert first["messages_per_channel"] == want["messages_per_channel"]
+    _same_figures(first["analysis"], want["analysis"])
+
+
+def test_another_seed_is_another_flight():
+    """The seed reaches the vehicle's sensors: the bytes two vehicles send in their first
+    simulated second (HIGHRES_IMU's noisy samples among them) differ for seeds 4 and 5,
+    and are the same for the same seed."""
+    sent = []
+    for seed in (4, 5, 4):
+        vehicle = LockstepVehicle(profile="gnss", seed=seed)
+        out = []
+        while vehicle.t_s < 1.0:
+            vehicle.advance(1.0 - vehicle.t_s)
+            out.extend(vehicle.api.outbox)
+            vehicle.api.outbox.clear()
+        vehicle.close()
+        sent.append(b"".join(out))
+    assert len(sent[0]) > 1000 and sent[0] != sent[1] and sent[0] == sent[2]
 
 
 def test_lockstep_carries_the_udp_frames_and_signs_them(fast_plan, tmp_path):

@@ -66,10 +66,13 @@ def measure(cwd: Path, log: Path, variant: str, runs: int, tmp: Path):
     walls, peaks, text = [], [], b""
     for k in range(runs):
         args = ["--json", str(log)]
+        out = tmp / f"out{k}"
+        options = {"plots": ["--plots", str(out / "plots")], "csv": ["--csv", str(out / "csv")],
+                   "report": ["--report", str(out / "report.html")]}
         if variant == "all":
-            out = tmp / f"out{k}"
-            args += ["--plots", str(out / "plots"), "--csv", str(out / "csv"),
-                     "--report", str(out / "report.html")]
+            args += [a for option in options.values() for a in option]
+        elif variant != "json":
+            args += options[variant]
         wall, peak, text = run_child(cwd, args)
         walls.append(wall)
         peaks.append(peak)
@@ -88,7 +91,8 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline", metavar="REV",
                     help="also run this git revision's analysis, in the same session")
     ap.add_argument("--variants", default="json,all",
-                    help="json (--json), all (--json --plots --csv --report)")
+                    help="json (--json), plots, csv, report (--json and that one), "
+                         "all (--json --plots --csv --report); comma-separated")
     args = ap.parse_args(argv)
     logs = args.logs or [*(flown(args.flights, name) for name in FLIGHTS),
                          *(p for p in ULOGS if p.exists())]

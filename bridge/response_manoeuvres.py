@@ -95,7 +95,7 @@ class ResponseManoeuvres:
                               f"the vehicle's heading is known to +-{math.degrees(std):.1f} "
                               f"deg (the plan waits for +-{cfg.max_heading_std_deg:g})")
             if self.response.mode == "auto":
-                self.take_drag_fit()   # more samples: identified now, before the plan
+                self.take_drag_fit()   # not identified yet: more samples, before the plan
             self.back_to_start()
             std = link.state.heading_std_rad
             if std <= limit:

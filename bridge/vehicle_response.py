@@ -183,15 +183,17 @@ class DragCompensation:
         return False
 
     def update(self, t_s: float) -> bool:
-        """Refit; True when the drag was identified just now (once)."""
+        """Refit; True when the drag was identified just now (once). Once identified the
+        feed-forward stays as it was said and checked against the plan's limits
+        (``bridge.response_manoeuvres``): a later refit (more manoeuvres) is logged in
+        ``summary``'s fit, and does not step the setpoints unannounced."""
         self.fit = self.identifier.fit()
-        if self.fixed_per_s is not None or not self.fit.usable:
+        if self.fixed_per_s is not None or not self.fit.usable or \
+                self.identified_at_s is not None:
             return False
         self.gain_per_s = max(0.0, self.fit.c_per_s)
-        if self.identified_at_s is None:
-            self.identified_at_s = t_s
-            return True
-        return False
+        self.identified_at_s = t_s
+        return True
 
     def acceleration(self, t_s: float, acc, vel) -> tuple[float, float, float] | None:
         """The acceleration setpoint with the feed-forward at ``t_s`` (horizontal axes 0

@@ -2,7 +2,7 @@
 is flown once (its log feeds the bridge tests and the analysis's figure checks), and one
 lockstep flight gives the analysis tests a smaller complete log.
 
-Two lanes on two pytest-xdist workers (``-n 2 --dist loadgroup`` in pyproject.toml). The
+Two lanes on three pytest-xdist workers (``-n 3 --dist loadgroup`` in pyproject.toml). The
 realtime lane holds every test that runs against the wall clock (marked ``realtime`` or
 ``alone``, or using the demo's flight): one xdist group, so one worker runs them one at
 a time, at normal priority. The cpu lane holds the rest (planner, headless and lockstep
@@ -11,8 +11,12 @@ CPU they get: each goes to whichever worker is free, which then runs at nice 19
 (inherited by the processes it starts). So cpu tests run beside the realtime lane's
 light tests (fake vehicles, protocol checks, the analysis of the demo's log), never
 beside a vehicle flying at a speed-up against the wall clock (those run ``alone()``,
-tests/lanes.py, as in a serial suite), and once the realtime lane is done, two at a
-time. (Beside a nice-19 cpu lane and no lock, the demo at 10x fell 0.2 s behind and
+tests/lanes.py, as in a serial suite), and once the realtime lane is done, on every
+worker. Two cpu workers beside the realtime one on a 2-core machine: the realtime lane's
+tests mostly wait on the processes they start, and the second cpu worker takes that
+share of the cores (the suite ran in 566 s against 652 s with two workers, on one
+machine the same hour); at nice 19 the cpu workers take next to nothing from a
+normal-priority process that wants the CPU. (Beside a nice-19 cpu lane and no lock, the demo at 10x fell 0.2 s behind and
 tracked 25 cm at worst against its 15 cm bound: priority alone did not protect it.)
 ``-n 0`` runs everything in one process.
 """

@@ -74,6 +74,13 @@ class RecoveredLog:
         t = self.topics.get(name)
         return t.decoded() if t is not None else []
 
+    def release_payloads(self) -> None:
+        """Let go of every channel's payloads (the times and sources stay): once the
+        figures are computed only an export of every channel (``csv_export``) reads them,
+        and the figures drawn next (``plots``) take the memory they held."""
+        for t in self.topics.values():
+            t.payloads = None
+
 
 class _CountingFile:
     """A read-only file wrapper that knows how many bytes were consumed."""

@@ -23,6 +23,10 @@ several logs on common axes (``compare_path.png``, ``compare_tracking.png``: aga
 reference flown, the truth's or else the estimate's), and ``compare_setpoints.png``: each
 log's estimate against its own setpoints in OFFBOARD on the vehicle clock (our MCAP and
 PX4's ULog of one flight on one time axis). Agg canvas only: no display, no pyplot state.
+
+A time series longer than the figure has pixels is drawn thinned to them (``thin``: per
+pixel column the smallest and the largest sample), so an hour's flight costs what a
+minute's does and no peak is lost at the figure's size.
 """
 
 from __future__ import annotations
@@ -52,6 +56,34 @@ REF = {"color": "k", "linestyle": "--", "linewidth": 1.0, "label": "reference"}
 SETPOINT = {**REF, "label": "setpoint"}
 TRUTH = {"color": "tab:blue", "linewidth": 1.3, "label": "flown (truth)"}
 EST = {"color": "tab:orange", "linewidth": 0.8, "label": "estimate"}
+#: the samples a time series keeps: the smallest and the largest of each pixel column
+#: of the widest figure (11 in at ``DPI``)
+MAX_POINTS = 2 * 11 * DPI
+
+
+def thin(x, y, max_points: int = MAX_POINTS):
+    """``(x, y)`` [N] as at most about ``max_points`` samples, in order: of each of
+    ``max_points / 2`` runs of consecutive samples the smallest and the largest ``y`` (a
+    run of NaN keeps one, so a gap stays a gap). Shorter series come back as they are."""
+    x, y = np.asarray(x), np.asarray(y)
+    n = len(y)
+    if n <= max_points:
+        return x, y
+    run = -(-n // (max_points // 2))
+    runs = -(-n // run)
+    padded = np.concatenate([y.astype(float), np.full(runs * run - n, np.nan)])
+    padded = padded.reshape(runs, run)
+    nan = np.isnan(padded)
+    base = np.arange(runs) * run
+    keep = np.concatenate([base + np.where(nan, np.inf, padded).argmin(axis=1),
+                           base + np.where(nan, -np.inf, padded).argmax(axis=1)])
+    keep = np.unique(keep[keep < n])
+    return x[keep], y[keep]
+
+
+def _line(ax, x, y, *fmt, **style):
+    """``ax.plot`` of a time series, thinned to the figure's pixels (``thin``)."""
+    return ax.plot(*thin(x, y), *fmt, **style)
 
 
 def _style_row(ax, ylabel: str, legend: bool) -> None:
@@ -170,10 +202,10 @@ def _position(fd, truth, est, path: Path) -> Path:
             if series is None:
                 continue
             t = fd.plan_t(series.t_s)
-            ax.plot(t, sign[i] * series["pos"][:, i], **style)
+            _line(ax, t, sign[i] * series["pos"][:, i], **style)
             ref_pos, _ = flown_reference(fd, series.t_s)
-            err_ax.plot(t, sign[i] * (series["pos"][:, i] - ref_pos[:, i]) * 100.0,
-                        **{**style, "label": f"{style['label']} - reference"})
+            _line(err_ax, t, sign[i] * (series["pos"][:, i] - ref_pos[:, i]) * 100.0,
+                  **{**style, "label": f"{style['label']} - reference"})
         ax.set_ylabel(names[i])
         err_ax.set_ylabel("error (cm)")
         for a in (ax, err_ax):
@@ -199,14 +231,14 @@ def _setpoint_position(fd, truth, est, path: Path) -> Path:
     for i in range(3):
         ax = fig.add_subplot(3, 2, 2 * i + 1)
         err_ax = fig.add_subplot(3, 2, 2 * i + 2)
-        ax.plot(sp.t_s, sign[i] * sp["pos"][:, i], **SETPOINT)
+        _line(ax, sp.t_s, sign[i] * sp["pos"][:, i], **SETPOINT)
         for series, style in ((truth, TRUTH), (est, EST)):
             if series is None:
                 continue
-            ax.plot(series.t_s, sign[i] * series["pos"][:, i], **style)
+            _line(ax, series.t_s, sign[i] * series["pos"][:, i], **style)
             ref = interpolate(sp, "pos", series.t_s)
-            err_ax.plot(series.t_s, sign[i] * (series["pos"][:, i] - ref[:, i]) * 100.0,
-                        **{**style, "label": f"{style['label']} - setpoint"})
+            _line(err_ax, series.t_s, sign[i] * (series["pos"][:, i] - ref[:, i]) * 100.0,
+                  **{**style, "label": f"{style['label']} - setpoint"})
         for a in (ax, err_ax):
             for lo, hi in spans:
                 a.axvspan(lo, hi, color="tab:green", alpha=0.08, linewidth=0)
@@ -230,8 +262,8 @@ def _heading(fd, truth, path: Path) -> Path:
     t = fd.plan_t(truth.t_s)
     _, ref_yaw = flown_reference(fd, truth.t_s)
     yaw = ref_yaw + wrap(truth["att"][:, 2] - ref_yaw)  # unwrapped onto the reference's
-    ax.plot(t, np.degrees(yaw), **TRUTH)
-    ax2.plot(t, np.degrees(wrap(truth["att"][:, 2] - ref_yaw)), **TRUTH)
+    _line(ax, t, np.degrees(yaw), **TRUTH)
+    _line(ax2, t, np.degrees(wrap(truth["att"][:, 2] - ref_yaw)), **TRUTH)
     ax.set_ylabel("heading ψ (deg)")
     ax2.set_ylabel("heading error (deg)")
     ax2.set_xlabel("plan time (s)")
@@ -246,17 +278,17 @@ def _attitude(fd, truth, t_of, path: Path) -> Path:
     for i, (k, name) in enumerate(((1, "pitch θ (deg)"), (0, "roll φ (deg)"))):
         ax = fig.add_subplot(2, 1, i + 1)
         if truth is not None:
-            ax.plot(t_of(truth.t_s), np.degrees(truth["att"][:, k]), **TRUTH)
+            _line(ax, t_of(truth.t_s), np.degrees(truth["att"][:, k]), **TRUTH)
         if fd.attitude is not None:
             att = fd.attitude
             if fd.plan_window:
                 att = att.window(*fd.plan_window)
-            ax.plot(t_of(att.t_s), np.degrees(att["att"][:, k]), **EST)
+            _line(ax, t_of(att.t_s), np.degrees(att["att"][:, k]), **EST)
         if fd.attitude_targets is not None and len(fd.attitude_targets):
             at = fd.attitude_targets
             if fd.plan_window:
                 at = at.window(*fd.plan_window)
-            ax.plot(t_of(at.t_s), np.degrees(at["att"][:, k]), **SETPOINT)
+            _line(ax, t_of(at.t_s), np.degrees(at["att"][:, k]), **SETPOINT)
         _style_row(ax, name, legend=i == 0)
     ax.set_xlabel(_time_label(fd))
     return _save(fig, path)
@@ -288,14 +320,14 @@ def _controls(fd, truth, path: Path) -> Path:
                 **({**REF, "label": "first plan"} if fd.versions else REF))
         tg, d = _slope(t, flown, 1.0)
         if len(tg):
-            ax.plot(fd.plan_t(tg), k(d), **{**TRUTH, "label": "flown (1 s mean slope)"})
+            _line(ax, fd.plan_t(tg), k(d), **{**TRUTH, "label": "flown (1 s mean slope)"})
         b = bounds.get(name)
         if b:
             for sgn in (1, -1):
                 ax.axhline(sgn * b, color="tab:red", linewidth=0.8, linestyle=":")
         _style_row(ax, name, legend=i == 0)
     ax = fig.add_subplot(rows, 1, rows)
-    ax.plot(fd.plan_t(t), -truth["specific_force"][:, 2], **{**TRUTH, "label": "u/m"})
+    _line(ax, fd.plan_t(t), -truth["specific_force"][:, 2], **{**TRUTH, "label": "u/m"})
     ax.axhline(9.80665, color="0.5", linewidth=0.8, linestyle=":", label="g")
     ax.set_ylabel("thrust u/m (m/s²)")
     ax.set_xlabel("plan time (s)")
@@ -314,17 +346,18 @@ def _estimation(fd, t_of, path: Path) -> Path:
         ax = fig.add_subplot(3, 1, i + 1)
         if len(t):
             truth = np.interp(t, fd.truth.t_s, fd.truth["pos"][:, i])
-            ax.plot(t_of(t), (est["pos"][:, i] - truth) * 100.0,
-                    **{**EST, "linewidth": 0.5, "alpha": 0.7, "label": "estimate - truth"})
+            _line(ax, t_of(t), (est["pos"][:, i] - truth) * 100.0,
+                  **{**EST, "linewidth": 0.5, "alpha": 0.7, "label": "estimate - truth"})
             if fd.sigma is not None and len(fd.sigma) > 1:
                 s = np.interp(t, fd.sigma.t_s, fd.sigma["pos"][:, i]) * 100.0
                 floor = truth_resolution_std_m(fd)[i] * 100.0
                 if floor:
-                    s_eff = np.sqrt(s * s + floor * floor)
-                    ax.fill_between(t_of(t), -2 * s_eff, 2 * s_eff, color="tab:green",
+                    tb, sb = thin(t_of(t), np.sqrt(s * s + floor * floor))
+                    ax.fill_between(tb, -2 * sb, 2 * sb, color="tab:green",
                                     alpha=0.15, zorder=3,
                                     label="±2σ with the truth's 1e-7° rounding")
-                ax.fill_between(t_of(t), -2 * s, 2 * s, color="tab:green", alpha=0.35,
+                tb, sb = thin(t_of(t), s)
+                ax.fill_between(tb, -2 * sb, 2 * sb, color="tab:green", alpha=0.35,
                                 zorder=3, label="EKF ±2σ")
         _style_row(ax, f"{name} (cm)", legend=i == 0)
     ax.set_xlabel(_time_label(fd))
@@ -335,8 +368,8 @@ def _link(fd, t_of, path: Path) -> Path:
     fig = Figure(figsize=(10, 4))
     ax = fig.add_subplot()
     sp = fd.setpoints
-    ax.plot(t_of(sp.t_s[1:]), np.diff(sp.t_s) * 1000.0, ".", ms=2, color="tab:blue",
-            label="setpoint interval (vehicle ms)")
+    _line(ax, t_of(sp.t_s[1:]), np.diff(sp.t_s) * 1000.0, ".", ms=2, color="tab:blue",
+          label="setpoint interval (vehicle ms)")
     top = max(1.0, float(np.percentile(np.diff(sp.t_s) * 1000.0, 99.9)) * 1.3)
     for t, kind, text in fd.events:
         if kind == "mode":
@@ -382,8 +415,8 @@ def write_comparison_plots(datas: list[FlightData], labels: list[str], out_dir) 
                 label=label if what == "truth" else f"{label} (estimate)")
         ref_pos, _ = flown_reference(fd, flown.t_s)
         err = np.hypot(*(flown["pos"][:, :2] - ref_pos[:, :2]).T) * 100.0
-        ax2.plot(fd.plan_t(flown.t_s), err, linewidth=1.0,
-                 label=label if what == "truth" else f"{label} (estimate)")
+        _line(ax2, fd.plan_t(flown.t_s), err, linewidth=1.0,
+              label=label if what == "truth" else f"{label} (estimate)")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.set_aspect("equal", adjustable="datalim")
@@ -420,5 +453,5 @@ def _setpoint_error(fd: FlightData, label: str, ax) -> None:
         return
     t = est.t_s[keep]
     err = est["pos"][keep, :2] - interpolate(sp, "pos", t)[:, :2]
-    ax.plot(t, np.hypot(err[:, 0], err[:, 1]) * 100.0, linewidth=0.8,
-            label=f"{label} ({str(fd.sources.get('position_setpoints')).split(' (')[0]})")
+    _line(ax, t, np.hypot(err[:, 0], err[:, 1]) * 100.0, linewidth=0.8,
+          label=f"{label} ({str(fd.sources.get('position_setpoints')).split(' (')[0]})")

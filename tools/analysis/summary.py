@@ -65,8 +65,9 @@ class Analysis:
 def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01, *,
             every_channel: bool = False) -> Analysis:
     """Read and analyse one log (LogFileError if it cannot be read at all);
-    ``every_channel``: keep every channel's payloads (for ``csv_export``), not only those
-    the figures read (``flight_data.CHANNELS``)."""
+    ``every_channel``: keep every channel's payloads (for ``csv_export``); without it no
+    payload is kept once the figures are computed (``RecoveredLog.release_payloads``):
+    the series in ``data`` are what plots and reports draw."""
     fd = read_flight(path, every_channel=True) if every_channel else read_flight(path)
     log = fd.log
     failed: dict[str, str] = {}
@@ -179,6 +180,8 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01, *,
         "reader_notes": log.notes,
         "missing": missing,
     }
+    if not every_channel:
+        log.release_payloads()
     return Analysis(fd, _json_safe(result))
 
 

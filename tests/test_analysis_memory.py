@@ -1,0 +1,61 @@
+"""What keeps ``mintime analyze``'s memory from growing with the log: time series drawn
+thinned to the figure's pixels (``plots.thin``), and no payload kept once the figures are
+computed unless every channel is exported (``RecoveredLog.release_payloads``)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tools.analysis.plots import MAX_POINTS, thin
+from tools.analysis.summary import analyze
+from tools.analysis.topic import PayloadsNotKept
+
+
+def test_a_short_series_is_drawn_as_it_is():
+    x = np.arange(100.0)
+    y = np.sin(x)
+    tx, ty = thin(x, y)
+    assert np.array_equal(tx, x) and np.array_equal(ty, y)
+
+
+def test_a_long_series_keeps_every_run_s_extremes_in_order():
+    rng = np.random.default_rng(3)
+    n = 100_003
+    x = np.linspace(0.0, 1000.0, n)
+    y = rng.normal(size=n)
+    y[54_321] = 40.0    # a spike
+    y[7] = -40.0        # and a dip
+    tx, ty = thin(x, y)
+    assert len(tx) <= MAX_POINTS and np.all(np.diff(tx) > 0)
+    assert 40.0 in ty and -40.0 in ty
+    assert ty.max() == y.max() and ty.min() == y.min()
+    # every kept sample is one of the series' own
+    idx = np.searchsorted(x, tx)
+    assert np.array_equal(x[idx], tx) and np.array_equal(y[idx], ty)
+
+
+def test_a_gap_stays_a_gap():
+    n = 50_000
+    x = np.arange(float(n))
+    y = np.ones(n)
+    y[20_000:30_000] = np.nan   # many runs of nothing but NaN
+    tx, ty = thin(x, y)
+    gap = np.isnan(ty)
+    assert gap.any() and tx[gap].min() >= 20_000 and tx[gap].max() < 30_000
+    assert not math.isnan(ty[0]) and not math.isnan(ty[-1])
+
+
+def test_payloads_are_let_go_once_the_figures_are_computed(lockstep_log):
+    """The series stay (what plots and reports draw); a payload read afterwards says it
+    was not kept. Asked to keep every channel (``--csv``), they are all there."""
+    a = analyze(lockstep_log)
+    topic = a.data.log.topic("/mavlink/in/SIM_STATE")
+    assert len(topic) > 100 and a.data.truth is not None and len(a.data.truth) > 100
+    with pytest.raises(PayloadsNotKept):
+        next(topic.rows())
+    kept = analyze(lockstep_log, every_channel=True)
+    assert next(kept.data.log.topic("/mavlink/in/SIM_STATE").rows())["_src"] == [1, 1]
+    assert kept.result["tracking_rms_m"] == a.result["tracking_rms_m"]

@@ -14,10 +14,10 @@ beside a vehicle flying at a speed-up against the wall clock (those run ``alone(
 tests/lanes.py, as in a serial suite), and once the realtime lane is done, on every
 worker. Two cpu workers beside the realtime one on a 2-core machine: the realtime lane's
 tests mostly wait on the processes they start, and the second cpu worker takes that
-share of the cores (the suite ran in 566 s against 652 s with two workers, on one
-machine the same hour); at nice 19 the cpu workers take next to nothing from a
-normal-priority process that wants the CPU. (Beside a nice-19 cpu lane and no lock, the demo at 10x fell 0.2 s behind and
-tracked 25 cm at worst against its 15 cm bound: priority alone did not protect it.)
+share of the cores; at nice 19 the cpu workers take next to nothing from a
+normal-priority process that wants the CPU. (Beside a nice-19 cpu lane and no lock, the
+demo at 10x fell 0.2 s behind and tracked 25 cm at worst against its 15 cm bound:
+priority alone did not protect it.)
 ``-n 0`` runs everything in one process.
 """
 

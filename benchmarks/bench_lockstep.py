@@ -160,30 +160,32 @@ def main(argv: list[str] | None = None) -> int:
         from bridge.stream_rates import parse_stream_rates
 
         rates_config = FlyConfig(stream_rates=parse_stream_rates(args.stream_rates))
-    heads, locks, floors, rated = [], [], [], []
+    heads, locks, rated = [], [], []
     with tempfile.TemporaryDirectory() as d:
         for run in range(args.runs):
             h = headless(args.profile, args.seconds, 1)
             h["run"] = run
             print(json.dumps(h), flush=True)
             heads.append(h["real_time_factor"])
-            datagrams: list[bytes] = []
-            ls = lockstep_flight(traj, args.profile, run, Path(d) / f"run{run}.mcap",
-                                 datagrams=datagrams)
+            ls = lockstep_flight(traj, args.profile, run, Path(d) / f"run{run}.mcap")
             ls["run"] = run
-            ls["floor_ms_per_sim_s"] = floor(datagrams, ls["vehicle_s"])
             print(json.dumps(ls), flush=True)
             locks.append(ls["sim_s_per_wall_s"])
-            floors.append(ls["floor_ms_per_sim_s"]["total"])
             if rates_config is not None:
                 lr = lockstep_flight(traj, args.profile, run, Path(d) / f"rates{run}.mcap",
                                      config=rates_config)
                 lr.update(case="lockstep_rates", run=run, stream_rates=args.stream_rates)
                 print(json.dumps(lr), flush=True)
                 rated.append(lr["sim_s_per_wall_s"])
+        # One more flight, profiled, its datagrams kept: where the time goes, and the
+        # libraries' floor on its bytes (measured unprofiled). Kept out of the timed runs,
+        # which fly alike with and without the rates.
         prof = cProfile.Profile()
-        profiled = lockstep_flight(traj, args.profile, 0, Path(d) / "profiled.mcap", prof)
+        datagrams: list[bytes] = []
+        profiled = lockstep_flight(traj, args.profile, 0, Path(d) / "profiled.mcap", prof,
+                                   datagrams=datagrams)
         split = cost_split(pstats.Stats(prof), profiled["vehicle_s"])
+        lib_floor = floor(datagrams, profiled["vehicle_s"])
     h, ls = statistics.median(heads), statistics.median(locks)
     with_rates = {}
     if rated:
@@ -198,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
                       # what the goal leaves to all but the simulation, and what the
                       # libraries alone take of it
                       "budget_ms_per_sim_s": round(1000 / h * (1 / 0.5 - 1), 2),
-                      "floor_ms_per_sim_s": statistics.median(floors),
+                      "floor_ms_per_sim_s": lib_floor,
                       "lockstep_overhead_ms_per_sim_s": round(1000 / ls - 1000 / h, 2),
                       "profiled_ms_per_sim_s": split}))
     return 0

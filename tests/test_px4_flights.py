@@ -232,9 +232,19 @@ def test_fast_2d_flies_on_px4_at_5x_within_its_plan(px4_start, tmp_path):
 
 
 def test_a_qgc_plan_file_flies_on_px4_at_5x(px4_start, tmp_path):
+    """A QGroundControl .plan, flown asking PX4 for ``--stream-rates lean``: PX4 takes
+    every rate, and none of those streams comes after the answers."""
+    from bridge.stream_rates import LEAN
+
     px4 = px4_start(speed_factor=5.0)
-    flight = fly(px4, tmp_path, str(WAYPOINTS_PLAN))
+    flight = fly(px4, tmp_path, str(WAYPOINTS_PLAN), "--stream-rates", "lean")
     _, msgs, a = check_flight(flight)
+    [(asked_at, asked)] = [(p, d) for topic, _, p, d in msgs if topic == "/bridge/stream_rates"]
+    assert asked["asked_hz"] == LEAN and set(asked["results"].values()) == {"ACCEPTED"}, asked
+    late = [topic for topic, _, p, _ in msgs if p > asked_at
+            and topic.removeprefix("/mavlink/in/") in LEAN]
+    assert not late, sorted(set(late))
+    assert a["link"]["stream_rates_asked"]["results"] == asked["results"]
     assert sum(topic == "/plan/mission" for topic, *_ in msgs) == 1
     mission = a["vehicle_mission"]
     assert (mission["source"], mission["items"], mission["end"]) == (str(WAYPOINTS_PLAN), 7,

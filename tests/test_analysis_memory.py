@@ -1,6 +1,6 @@
 """What keeps ``mintime analyze``'s memory from growing with the log: time series drawn
-thinned to the figure's pixels (``plots.thin``), and no payload kept once the figures are
-computed unless every channel is exported (``RecoveredLog.release_payloads``)."""
+thinned to the figure's pixels (``plots.thin``), and no channel kept once the figures are
+computed unless every channel is exported (``RecoveredLog.release``)."""
 
 from __future__ import annotations
 
@@ -48,14 +48,16 @@ def test_a_gap_stays_a_gap():
     assert not math.isnan(ty[0]) and not math.isnan(ty[-1])
 
 
-def test_payloads_are_let_go_once_the_figures_are_computed(lockstep_log):
-    """The series stay (what plots and reports draw); a payload read afterwards says it
-    was not kept. Asked to keep every channel (``--csv``), they are all there."""
+def test_the_channels_are_let_go_once_the_figures_are_computed(lockstep_log):
+    """The series stay (what plots and reports draw); a channel read afterwards says it
+    was let go. Asked to keep every channel (``--csv``), they are all there."""
     a = analyze(lockstep_log)
-    topic = a.data.log.topic("/mavlink/in/SIM_STATE")
-    assert len(topic) > 100 and a.data.truth is not None and len(a.data.truth) > 100
-    with pytest.raises(PayloadsNotKept):
-        next(topic.rows())
+    assert a.data.truth is not None and len(a.data.truth) > 100
+    topic = a.data.log.topics["/mavlink/in/SIM_STATE"]
+    for read in (len, lambda t: next(t.rows())):
+        with pytest.raises(PayloadsNotKept, match="SIM_STATE"):
+            read(topic)
     kept = analyze(lockstep_log, every_channel=True)
-    assert next(kept.data.log.topic("/mavlink/in/SIM_STATE").rows())["_src"] == [1, 1]
+    sim_state = kept.data.log.topic("/mavlink/in/SIM_STATE")
+    assert len(sim_state) > 100 and next(sim_state.rows())["_src"] == [1, 1]
     assert kept.result["tracking_rms_m"] == a.result["tracking_rms_m"]

@@ -74,12 +74,13 @@ class RecoveredLog:
         t = self.topics.get(name)
         return t.decoded() if t is not None else []
 
-    def release_payloads(self) -> None:
-        """Let go of every channel's payloads (the times and sources stay): once the
-        figures are computed only an export of every channel (``csv_export``) reads them,
-        and the figures drawn next (``plots``) take the memory they held."""
+    def release(self) -> None:
+        """Let go of every channel's payloads, times and sources (``Topic.release``): once
+        the figures are computed only an export of every channel (``csv_export``) reads
+        them, and the plots and the report draw ``FlightData``'s series, into the memory
+        the channels held. A channel read afterwards raises PayloadsNotKept."""
         for t in self.topics.values():
-            t.payloads = None
+            t.release()
 
 
 class _CountingFile:

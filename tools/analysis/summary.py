@@ -65,9 +65,9 @@ class Analysis:
 def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01, *,
             every_channel: bool = False) -> Analysis:
     """Read and analyse one log (LogFileError if it cannot be read at all);
-    ``every_channel``: keep every channel's payloads (for ``csv_export``); without it no
-    payload is kept once the figures are computed (``RecoveredLog.release_payloads``):
-    the series in ``data`` are what plots and reports draw."""
+    ``every_channel``: keep every channel's payloads (for ``csv_export``); without it the
+    channels are let go once the figures are computed (``RecoveredLog.release``): the
+    series in ``data`` are what plots and reports draw."""
     fd = read_flight(path, every_channel=True) if every_channel else read_flight(path)
     log = fd.log
     failed: dict[str, str] = {}
@@ -181,7 +181,7 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01, *,
         "missing": missing,
     }
     if not every_channel:
-        log.release_payloads()
+        log.release()
     return Analysis(fd, _json_safe(result))
 
 

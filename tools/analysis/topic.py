@@ -209,7 +209,18 @@ class Topic:
         return self
 
     def __len__(self) -> int:
+        if self.log_ns is None:
+            raise PayloadsNotKept(f"{self.topic}: released once the figures were computed "
+                                  "(RecoveredLog.release)")
         return len(self.log_ns) if self._finished else len(self._log)
+
+    def release(self) -> None:
+        """Let go of the payloads, the times and the sources: the channel is done with
+        (``RecoveredLog.release``). Its payloads then raise PayloadsNotKept, its times
+        are None."""
+        self.payloads = self.sources = self._visible = None
+        self.log_ns = self.publish_ns = self.sequence = None
+        self._log = self._pub = self._seq = None
 
     def select(self, keep: np.ndarray) -> None:
         """Keep only the messages where ``keep`` [N] (bool) is set."""

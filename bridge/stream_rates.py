@@ -32,6 +32,11 @@ LEAN: dict[str, float] = dict.fromkeys(
     ("HIGHRES_IMU", "ALTITUDE", "GPS_RAW_INT", "SCALED_PRESSURE", "BATTERY_STATUS",
      "SYSTEM_TIME", "VFR_HUD", "VIBRATION", "SERVO_OUTPUT_RAW", "DISTANCE_SENSOR"), 0.0)
 PRESETS = {"lean": LEAN}
+#: the streams the bridge's flight cannot do without (``bridge.vehicle_link``: the
+#: vehicle's liveness and mode, its estimate and attitude, landed state, pre-arm checks,
+#: home): a spec may slow them, never stop them
+NEEDED = frozenset(("HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION",
+                    "EXTENDED_SYS_STATE", "SYS_STATUS", "HOME_POSITION"))
 
 #: the log's record of the requests
 SCHEMA = {"type": "object", "title": "mintime.stream_rates",
@@ -45,7 +50,8 @@ SCHEMA = {"type": "object", "title": "mintime.stream_rates",
 
 def parse_stream_rates(spec: str) -> dict[str, float]:
     """``spec`` as a mapping message name -> Hz (0: stop); ValueError naming what is
-    wrong (an unknown message, a rate that is not a finite number >= 0)."""
+    wrong (an unknown message, a rate that is not a finite number >= 0, a stream the
+    bridge needs stopped: ``NEEDED``)."""
     rates: dict[str, float] = {}
     for item in (part.strip() for part in spec.split(",")):
         if not item:
@@ -68,6 +74,9 @@ def parse_stream_rates(spec: str) -> dict[str, float]:
         if not (math.isfinite(hz) and hz >= 0.0):
             raise ValueError(f"stream rate {item!r}: the rate must be a finite number of "
                              "Hz, 0 or more (0 stops the stream)")
+        if hz == 0.0 and name in NEEDED:
+            raise ValueError(f"stream rate {item!r}: the bridge cannot fly without "
+                             f"{name} (it may be slowed, not stopped)")
         rates[name] = hz
     if not rates:
         raise ValueError(f"stream rates {spec!r}: no stream named")

@@ -32,6 +32,7 @@ def test_a_spec_names_messages_and_rates():
     assert later["GPS_RAW_INT"] == 1.0 and later["HIGHRES_IMU"] == 0.0
     assert parse_stream_rates(format_rates(later)) == later
     assert interval_us(0.0) == -1.0 and interval_us(50.0) == 20_000.0
+    assert parse_stream_rates("HEARTBEAT=0.5") == {"HEARTBEAT": 0.5}   # slowed, not stopped
 
 
 @pytest.mark.parametrize("spec, says", [
@@ -41,6 +42,8 @@ def test_a_spec_names_messages_and_rates():
     ("ATTITUDE=nan", "finite"),
     ("ATTITUDE=fast", "'fast' is not a rate"),
     ("ATTITUDE", "expected NAME=HZ"),
+    ("lean,HEARTBEAT=0", "cannot fly without HEARTBEAT"),
+    ("LOCAL_POSITION_NED=0", "cannot fly without LOCAL_POSITION_NED"),
     (" , ", "no stream named"),
 ])
 def test_a_bad_spec_is_refused_with_what_is_wrong(spec, says):

@@ -78,9 +78,11 @@ class RecoveredLog:
         """Let go of every channel's payloads, times and sources (``Topic.release``): once
         the figures are computed only an export of every channel (``csv_export``) reads
         them, and the plots and the report draw ``FlightData``'s series, into the memory
-        the channels held. A channel read afterwards raises PayloadsNotKept."""
+        the channels held. A channel read afterwards raises PayloadsNotKept. A ULog's
+        ``native`` object goes too."""
         for t in self.topics.values():
             t.release()
+        self.native = None
 
 
 class _CountingFile:

@@ -60,27 +60,37 @@ def parse_stream_rates(spec: str) -> dict[str, float]:
             rates.update(PRESETS[item.lower()])
             continue
         name, sep, value = item.partition("=")
-        name = name.strip().upper()
         if not sep:
             raise ValueError(f"stream rate {item!r}: expected NAME=HZ or one of "
                              f"{', '.join(PRESETS)}")
-        if message_id(name) is None:
-            raise ValueError(f"stream rate {item!r}: {name} is not a MAVLink message")
         try:
             hz = float(value)
         except ValueError:
-            raise ValueError(f"stream rate {item!r}: {value.strip()!r} is not a rate in "
-                             "Hz") from None
-        if not (math.isfinite(hz) and hz >= 0.0):
-            raise ValueError(f"stream rate {item!r}: the rate must be a finite number of "
-                             "Hz, 0 or more (0 stops the stream)")
-        if hz == 0.0 and name in NEEDED:
-            raise ValueError(f"stream rate {item!r}: the bridge cannot fly without "
-                             f"{name} (it may be slowed, not stopped)")
+            hz = None
+        name, hz = checked_rate(item, name, hz, value)
         rates[name] = hz
     if not rates:
         raise ValueError(f"stream rates {spec!r}: no stream named")
     return rates
+
+
+def checked_rate(item: str, name: str, hz: float | None, value: str = "") -> tuple[str, float]:
+    """One stream's rate, as a spec's ``item`` (``NAME=HZ``, for the message) gives it:
+    (the message name in capitals, Hz); ValueError naming what is wrong: a name that is
+    no MAVLink message, a rate (``hz``, None when ``value`` is not a number) that is not a
+    finite number >= 0, a stream the bridge needs stopped (``NEEDED``)."""
+    name = name.strip().upper()
+    if message_id(name) is None:
+        raise ValueError(f"stream rate {item!r}: {name} is not a MAVLink message")
+    if hz is None:
+        raise ValueError(f"stream rate {item!r}: {value.strip()!r} is not a rate in Hz")
+    if not (math.isfinite(hz) and hz >= 0.0):
+        raise ValueError(f"stream rate {item!r}: the rate must be a finite number of "
+                         "Hz, 0 or more (0 stops the stream)")
+    if hz == 0.0 and name in NEEDED:
+        raise ValueError(f"stream rate {item!r}: the bridge cannot fly without "
+                         f"{name} (it may be slowed, not stopped)")
+    return name, hz
 
 
 def message_id(name: str) -> int | None:
@@ -95,8 +105,15 @@ def interval_us(hz: float) -> float:
 
 
 def format_rates(rates: dict[str, float]) -> str:
-    """``NAME=HZ,...`` (the spec's own syntax), for the log's metadata and for messages."""
-    return ",".join(f"{name}={hz:g}" for name, hz in rates.items())
+    """``NAME=HZ,...`` (the spec's own syntax, which reads back to the same rates), for
+    messages and for the command that flies a campaign's flight again."""
+    return ",".join(f"{name}={_hz_text(hz)}" for name, hz in rates.items())
+
+
+def _hz_text(hz: float) -> str:
+    """``hz`` short (``10``, ``0.5``) where that is exact, else every digit."""
+    text = f"{hz:g}"
+    return text if float(text) == hz else repr(hz)
 
 
 def request_stream_rates(link, rates: dict[str, float], say) -> dict[str, str]:

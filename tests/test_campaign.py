@@ -90,6 +90,8 @@ def test_stream_rates_are_asked_for_by_every_flight(tmp_path):
     text = 'mission = "fast_2d"\nseeds = [1, 2]\n'
     spec = load_spec(_spec(tmp_path, text + 'stream_rates = "lean,ATTITUDE=10"'))
     table = load_spec(_spec(tmp_path, text + 'stream_rates = { HIGHRES_IMU = 0, ATTITUDE = 10 }'))
+    exact = load_spec(_spec(tmp_path, text + 'stream_rates = { ATTITUDE = 33.333333333333336 }'))
+    assert exact.stream_rates == (("ATTITUDE", 100.0 / 3.0),)
     plain = load_spec(_spec(tmp_path, text))
     assert dict(spec.stream_rates)["ATTITUDE"] == 10.0 and len(spec.stream_rates) == 11
     assert table.stream_rates == (("HIGHRES_IMU", 0.0), ("ATTITUDE", 10.0))

@@ -31,6 +31,8 @@ def test_a_spec_names_messages_and_rates():
     later = parse_stream_rates("lean,GPS_RAW_INT=1")   # later items win
     assert later["GPS_RAW_INT"] == 1.0 and later["HIGHRES_IMU"] == 0.0
     assert parse_stream_rates(format_rates(later)) == later
+    third = {"ATTITUDE": 100.0 / 3.0}   # every digit, where the short form is not exact
+    assert parse_stream_rates(format_rates(third)) == third
     assert interval_us(0.0) == -1.0 and interval_us(50.0) == 20_000.0
     assert parse_stream_rates("HEARTBEAT=0.5") == {"HEARTBEAT": 0.5}   # slowed, not stopped
 

@@ -311,7 +311,7 @@ def _drag_ff(value: list, fail) -> tuple[str, ...]:
 def _stream_rates(value, fail) -> tuple[tuple[str, float], ...]:
     """``stream_rates``: a spec as ``mintime fly --stream-rates`` takes it (a string), or
     a table of NAME = Hz; absent, none."""
-    from bridge.stream_rates import format_rates, parse_stream_rates
+    from bridge.stream_rates import checked_rate, parse_stream_rates
 
     if value is None:
         return ()
@@ -319,7 +319,13 @@ def _stream_rates(value, fail) -> tuple[tuple[str, float], ...]:
         if not all(isinstance(v, (int, float)) and not isinstance(v, bool)
                    for v in value.values()):
             fail("stream_rates", f"each rate is a number of Hz, got {value!r}")
-        value = format_rates({str(k): float(v) for k, v in value.items()})
+        if not value:
+            fail("stream_rates", "the table names no stream")
+        try:
+            return tuple(dict(checked_rate(f"{k}={v}", str(k), float(v))
+                              for k, v in value.items()).items())
+        except ValueError as exc:
+            fail("stream_rates", str(exc))
     if not isinstance(value, str):
         fail("stream_rates", f"a spec such as \"lean\" or \"HIGHRES_IMU=0\", or a table of "
                              f"NAME = Hz, got {value!r}")

@@ -411,7 +411,7 @@ def link(fd: FlightData) -> dict:
         parts.append((topic, _compact(topic.sequence[mine]), topic.sources.seq[mine]))
     out["telemetry"] = dict(sorted(rates.items()))
     asked = fd.log.topic("/bridge/stream_rates")   # only where the bridge asked for rates
-    if asked is not None and len(asked):
+    if asked is not None:
         doc = asked.decoded()[-1]
         out["stream_rates_asked"] = {"asked_hz": doc.get("asked_hz"),
                                      "results": doc.get("results")}

@@ -68,7 +68,7 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01, *,
     ``every_channel``: keep every channel's payloads (for ``csv_export``); without it the
     channels are let go once the figures are computed (``RecoveredLog.release``): the
     series in ``data`` are what plots and reports draw."""
-    fd = read_flight(path, every_channel=True) if every_channel else read_flight(path)
+    fd = read_flight(path, every_channel=every_channel)
     log = fd.log
     failed: dict[str, str] = {}
 

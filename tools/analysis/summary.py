@@ -68,7 +68,8 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01, *,
     ``every_channel``: keep every channel's payloads (for ``csv_export``); without it the
     channels are let go once the figures are computed (``RecoveredLog.release``): the
     series in ``data`` are what plots and reports draw."""
-    fd = read_flight(path, every_channel=every_channel)
+    # read_flight(path) unless asked: the one-argument call is what a test's stand-in takes
+    fd = read_flight(path, every_channel=True) if every_channel else read_flight(path)
     log = fd.log
     failed: dict[str, str] = {}
 

@@ -170,7 +170,9 @@ def test_a_damaged_or_cut_tlog_is_read_as_far_as_it_goes(recorded, tmp_path):
     assert clean["messages"] - 20 < r["messages"] < clean["messages"]
 
     cut = tmp_path / "cut.tlog"
-    cut.write_bytes(bytes(data[:mid + 5]))  # inside a frame
+    # inside a frame's header: at mid + 5, one cut in a record's length lands on a record's
+    # end, and the shorter file is a whole log
+    cut.write_bytes(bytes(data[:_record_after(data, mid) + 8 + 5]))
     proc = _cli(str(cut), "--json")
     assert proc.returncode == 0 and "partial log" in proc.stderr, proc.stderr
     r = json.loads(proc.stdout)

@@ -80,6 +80,14 @@ def run(args) -> int:
 
         lend_plan_window(analyses, labels)
     written: list[Path] = []
+    if args.csv:   # first: it reads every channel, which then goes before any figure
+        from tools.analysis.csv_export import write_csv
+        from tools.analysis.heap import give_back
+
+        for a, name in zip(analyses, out_names(args.logs), strict=True):
+            written += write_csv(a.data, args.csv / name if multi else args.csv)
+            a.data.log.release()
+        give_back()
     if args.plots:
         from tools.analysis.plots import write_comparison_plots, write_flight_plots
 
@@ -87,11 +95,6 @@ def run(args) -> int:
             written += write_flight_plots(a.data, args.plots / name if multi else args.plots)
         if multi:
             written += write_comparison_plots([a.data for a in analyses], labels, args.plots)
-    if args.csv:
-        from tools.analysis.csv_export import write_csv
-
-        for a, name in zip(analyses, out_names(args.logs), strict=True):
-            written += write_csv(a.data, args.csv / name if multi else args.csv)
     if args.report:
         from tools.analysis.html_report import write_report
 

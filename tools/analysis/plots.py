@@ -39,6 +39,7 @@ from matplotlib.figure import Figure
 
 from tools.analysis import flight_modes
 from tools.analysis.flight_data import FlightData
+from tools.analysis.heap import give_back
 from tools.analysis.metrics import (
     _slope,
     duration_end_s,
@@ -101,11 +102,13 @@ def _ref_style(fd: FlightData) -> dict:
 
 def _save(fig: Figure, path: Path) -> Path:
     """Write ``fig`` and let go of its artists now: a figure of a long flight holds its
-    lines' data, and its reference cycles would keep them until a collection."""
+    lines' data, and its reference cycles would keep them until a collection; the
+    next figure then grows into the pages this one had (``heap.give_back``)."""
     FigureCanvasAgg(fig)
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     fig.clear()
+    give_back()
     return path
 
 

@@ -52,6 +52,7 @@ from tools.analysis import metrics
 from tools.analysis.flight_data import CHANNELS, FlightData, load_flight
 from tools.analysis.flight_summary import flight_summary
 from tools.analysis.flight_summary import text_lines as flight_text_lines
+from tools.analysis.heap import give_back
 from tools.analysis.log_format import detect
 from tools.analysis.setpoint_tracking import setpoint_tracking
 
@@ -183,6 +184,7 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01, *,
     }
     if not every_channel:
         log.release()
+        give_back()   # what follows (figures) grows into the channels' pages
     return Analysis(fd, _json_safe(result))
 
 

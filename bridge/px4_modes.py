@@ -2,28 +2,39 @@
 
 PX4 packs its mode into HEARTBEAT's ``custom_mode`` as ``main << 16 | sub << 24`` and
 takes a new one from ``MAV_CMD_DO_SET_MODE`` (param1 ``MAV_MODE_FLAG_CUSTOM_MODE_ENABLED``,
-param2 the main mode, param3 the sub mode). The numbers are pymavlink's ``px4_map``; the
-names shown to people are QGroundControl's (``LOITER`` is "HOLD").
+param2 the main mode, param3 the sub mode). The numbers are PX4's
+(``src/modules/commander/px4_custom_mode.h``), under the names pymavlink's ``px4_map``
+gives them (kept here so that reading a mode does not import ``mavutil``, whose default
+dialect is pymavlink's every dialect at once); the names shown to people are
+QGroundControl's (``LOITER`` is "HOLD").
 """
 
 from __future__ import annotations
 
-from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as m
 
-#: QGroundControl's names for pymavlink's px4_map entries
+_MAIN_AUTO = 4   # PX4_CUSTOM_MAIN_MODE_AUTO
+#: PX4's modes: name -> (main mode, sub mode)
+PX4_MODES = {
+    "MANUAL": (1, 0), "ALTCTL": (2, 0), "POSCTL": (3, 0), "ACRO": (5, 0),
+    "OFFBOARD": (6, 0), "STABILIZED": (7, 0), "RATTITUDE": (8, 0),
+    "TAKEOFF": (_MAIN_AUTO, 2), "LOITER": (_MAIN_AUTO, 3), "MISSION": (_MAIN_AUTO, 4),
+    "RTL": (_MAIN_AUTO, 5), "LAND": (_MAIN_AUTO, 6), "RTGS": (_MAIN_AUTO, 7),
+    "FOLLOWME": (_MAIN_AUTO, 8),
+}
+#: QGroundControl's names for PX4_MODES's entries
 _SHOWN = {"LOITER": "HOLD"}
 
 
 def custom_mode(name: str) -> int:
-    """HEARTBEAT.custom_mode of PX4 mode ``name`` (a pymavlink px4_map key)."""
-    _, main, sub = mavutil.px4_map[name]
+    """HEARTBEAT.custom_mode of PX4 mode ``name`` (a ``PX4_MODES`` key)."""
+    main, sub = PX4_MODES[name]
     return main << 16 | sub << 24
 
 
 def set_mode_params(name: str) -> tuple[float, float, float]:
     """MAV_CMD_DO_SET_MODE's param1..3 that switch a PX4 vehicle to ``name``."""
-    _, main, sub = mavutil.px4_map[name]
+    main, sub = PX4_MODES[name]
     return m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub
 
 
@@ -34,9 +45,8 @@ TAKEOFF = custom_mode("TAKEOFF")
 MISSION = custom_mode("MISSION")
 RTL = custom_mode("RTL")
 
-MODE_NAMES = {custom_mode(name): _SHOWN.get(name, name) for name in mavutil.px4_map}
-MODE_NAMES[mavutil.PX4_CUSTOM_MAIN_MODE_AUTO << 16
-           | mavutil.PX4_CUSTOM_SUB_MODE_AUTO_READY << 24] = "READY"  # not in px4_map
+MODE_NAMES = {custom_mode(name): _SHOWN.get(name, name) for name in PX4_MODES}
+MODE_NAMES[_MAIN_AUTO << 16 | 1 << 24] = "READY"   # PX4_CUSTOM_SUB_MODE_AUTO_READY
 
 
 def mode_name(mode: int) -> str:

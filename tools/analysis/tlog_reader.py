@@ -34,7 +34,6 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as m
 
 from bridge.schemas import mavlink_json
@@ -48,6 +47,8 @@ def _messages(path: Path, counts: dict):
     """(record stamp s, message) of every message pymavlink reads from ``path``, in
     order; ``counts`` gathers ``bad_bytes``, ``unknown`` (type -> count) and ``read_to``
     (the end of the last record read, whole or corrupt)."""
+    from pymavlink import mavutil   # here: its import loads every dialect pymavlink has
+
     conn = mavutil.mavlogfile(str(path), robust_parsing=True)
     # Parse with the one dialect; no switching of pymavlink's global dialect on the
     # first byte (the v2 module reads MAVLink 1 frames too).

@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from tools.analysis import heap
 from tools.analysis.plots import MAX_POINTS, thin
 from tools.analysis.summary import analyze
 from tools.analysis.topic import PayloadsNotKept
@@ -61,3 +62,23 @@ def test_the_channels_are_let_go_once_the_figures_are_computed(lockstep_log):
     sim_state = kept.data.log.topic("/mavlink/in/SIM_STATE")
     assert len(sim_state) > 100 and next(sim_state.rows())["_src"] == [1, 1]
     assert kept.result["tracking_rms_m"] == a.result["tracking_rms_m"]
+
+
+def _rss_kb() -> int:
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
+
+
+@pytest.mark.skipif(not heap._malloc_trim(), reason="the C library has no malloc_trim")
+def test_what_was_let_go_goes_back_to_the_system():
+    """Freed blocks (each too big for Python's own small-object arenas) between blocks
+    still alive, as a read log's leave them, stay in the process until ``give_back``
+    returns their pages: what the figures after the analysis grow into instead of on
+    top of."""
+    blocks = [bytes(1024) + bytes([k % 256]) for k in range(60_000)]   # ~60 MB
+    alive = blocks[::64] + [blocks[-1]]   # one in 64 KB, and the heap's top: no page trims
+    del blocks
+    freed = _rss_kb()
+    assert heap.give_back()
+    assert _rss_kb() < freed - 30_000, (freed, _rss_kb())
+    assert len(alive) > 900

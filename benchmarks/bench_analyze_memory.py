@@ -3,16 +3,20 @@ file size, each run in a child process of its own.
 
 Logs (default): a short and a long flight of our vehicle, made by flying if missing
 (``mintime demo --lockstep``: fast_2d, and paper_3d_v02, Table III, a few minutes),
-PX4's ULogs in the test data, and any tlog given with ``--tlog`` (none ships: the tests
-record one through MAVProxy). Each log is analysed as ``--json``, and as ``--json
---plots --csv --report``. Prints per run: the file size, the peak RSS of the child
-(``os.wait4``'s ``ru_maxrss``), their ratio and the wall time (medians of ``--runs``).
+PX4's ULogs in the test data, a long tlog (``--long-tlog``: the Table III flight again,
+every frame each way recorded as a ground station's tlog would have it, stamped with the
+vehicle's clock) and any tlog given with ``--tlog``. Each log is analysed as
+``--json``, and as ``--json --plots --csv --report``. Prints per run: the file size,
+the peak RSS of the child (``os.wait4``'s ``ru_maxrss``), their ratio and the wall
+time (medians of ``--runs``).
 
 ``--baseline REV`` runs the same from a git revision of this repository (``git archive``
-into a temporary folder) in the same session, and prints beside it its peak, the speed
-ratio (baseline time / this time: > 1 is faster) and whether ``--json`` is identical.
+into a temporary folder) in the same session, the two taking turns run by run, and prints
+beside it its peak, the speed ratio (baseline time / this time: > 1 is faster) and
+whether ``--json`` is identical.
 
-    python benchmarks/bench_analyze_memory.py [--runs 3] [--baseline REV] [--tlog F] [LOG...]
+    python benchmarks/bench_analyze_memory.py [--runs 3] [--baseline REV] [--long-tlog]
+        [--tlog F] [--variants json,plots,csv,report,all] [LOG...]
 """
 
 from __future__ import annotations
@@ -45,6 +49,51 @@ def flown(folder: Path, name: str) -> Path:
     return path
 
 
+def flown_tlog(folder: Path) -> Path:
+    """``folder/long_tlog/flight.tlog``: the Table III flight (lockstep) recorded as a tlog,
+    flown first (``record_tlog``, in a child: the children measured after it would count
+    this process's memory in their peak) if it is missing."""
+    path = folder / "long_tlog" / "flight.tlog"
+    if not path.exists():
+        print(f"flying {FLIGHTS['long']} for {path} ...", file=sys.stderr)
+        subprocess.run([sys.executable, "-c", "import sys; from benchmarks.bench_analyze_memory "
+                        "import record_tlog; record_tlog(sys.argv[1])", str(path)],
+                       cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
+    return path
+
+
+def record_tlog(path: str) -> None:
+    """Fly the Table III mission in lockstep and write ``path`` as a ground station's tlog
+    of it: each frame, both ways, after its 8-byte big-endian µs stamp (the vehicle's
+    clock on the lockstep epoch); the flight's own MCAP beside it."""
+    import struct
+
+    from planner import load_mission, plan_mission
+    from planner.mavlink_dialect import plan_ids_dialect
+    from tools.lockstep import EPOCH_US, LockstepVehicle, fly_lockstep
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    vehicle = LockstepVehicle()
+    splitter = plan_ids_dialect().MAVLink(None)
+    splitter.robust_parsing = True
+    tmp = path.with_suffix(".part")
+    with open(tmp, "wb") as out:
+        def recorder(write):
+            def record(data: bytes) -> None:
+                stamp = struct.pack(">Q", EPOCH_US + vehicle.sim.time_us)
+                for msg in splitter.parse_buffer(data) or ():
+                    out.write(stamp + bytes(msg.get_msgbuf()))
+                write(data)
+            return record
+
+        vehicle.api._write = recorder(vehicle.api._write)
+        vehicle.api.deliver = recorder(vehicle.api.deliver)
+        traj = plan_mission(load_mission(FLIGHTS["long"])).trajectory
+        fly_lockstep(traj, path.parent / "flight.mcap", vehicle, mission_name=FLIGHTS["long"])
+    tmp.rename(path)
+
+
 def run_child(cwd: Path, args: list[str]) -> tuple[float, float, bytes]:
     """(wall s, peak RSS MB, stdout) of ``mintime analyze ARGS`` run from ``cwd``."""
     t = time.perf_counter()
@@ -61,9 +110,13 @@ def run_child(cwd: Path, args: list[str]) -> tuple[float, float, bytes]:
     return wall, usage.ru_maxrss / 1024, stdout   # ru_maxrss: KiB on Linux
 
 
-def measure(cwd: Path, log: Path, variant: str, runs: int, tmp: Path):
-    """Median wall s, max peak MB and the --json text of ``runs`` runs."""
-    walls, peaks, text = [], [], b""
+def measure(cwds: list[Path], log: Path, variant: str, runs: int, tmp: Path):
+    """Per folder of ``cwds``: (median wall s, max peak MB, the --json text) of ``runs``
+    runs, the folders taking turns run by run, so that drift in the machine's speed falls
+    on each alike."""
+    walls = [[] for _ in cwds]
+    peaks = [[] for _ in cwds]
+    texts = [b""] * len(cwds)
     for k in range(runs):
         args = ["--json", str(log)]
         out = tmp / f"out{k}"
@@ -73,10 +126,12 @@ def measure(cwd: Path, log: Path, variant: str, runs: int, tmp: Path):
             args += [a for option in options.values() for a in option]
         elif variant != "json":
             args += options[variant]
-        wall, peak, text = run_child(cwd, args)
-        walls.append(wall)
-        peaks.append(peak)
-    return statistics.median(walls), max(peaks), text
+        for c, cwd in enumerate(cwds):
+            wall, peak, texts[c] = run_child(cwd, args)
+            walls[c].append(wall)
+            peaks[c].append(peak)
+    return [(statistics.median(w), max(p), t) for w, p, t in zip(walls, peaks, texts,
+                                                                  strict=True)]
 
 
 def main(argv=None) -> int:
@@ -84,6 +139,8 @@ def main(argv=None) -> int:
     ap.add_argument("logs", nargs="*", type=Path, help="logs (default: see above)")
     ap.add_argument("--tlog", type=Path, action="append", default=[],
                     help="a MAVLink tlog to measure as well")
+    ap.add_argument("--long-tlog", action="store_true",
+                    help="also the Table III flight as a tlog (flown if missing)")
     ap.add_argument("--flights", type=Path,
                     default=Path(tempfile.gettempdir()) / "mintime-bench-flights",
                     help="where the default flights are (flown there if missing)")
@@ -97,6 +154,8 @@ def main(argv=None) -> int:
     logs = args.logs or [*(flown(args.flights, name) for name in FLIGHTS),
                          *(p for p in ULOGS if p.exists())]
     logs += args.tlog
+    if args.long_tlog:
+        logs.append(flown_tlog(args.flights))
     with tempfile.TemporaryDirectory(prefix="mintime-bench-memory-") as tmp_name:
         tmp = Path(tmp_name)
         base = None
@@ -114,11 +173,13 @@ def main(argv=None) -> int:
         for log in logs:
             size = log.stat().st_size / 2**20
             for variant in args.variants.split(","):
-                wall, peak, text = measure(ROOT, log, variant, args.runs, tmp)
+                measured = measure([ROOT, *([base] if base else [])], log, variant,
+                                   args.runs, tmp)
+                wall, peak, text = measured[0]
                 line = (f"{log.parent.name + '/' + log.name:28.28s} {size:6.1f}MB "
                         f"{variant:>7s} {peak:6.0f}MB {peak / size:6.2f}x {wall:6.2f}s")
                 if base:
-                    b_wall, b_peak, b_text = measure(base, log, variant, args.runs, tmp)
+                    b_wall, b_peak, b_text = measured[1]
                     line += (f" {b_peak:7.0f}MB {b_wall:8.2f}s {b_wall / wall:5.2f}x "
                              f"{'same' if b_text == text else 'DIFF':>5s}")
                 print(line, flush=True)

@@ -67,6 +67,16 @@ def test_flight_summary_is_what_pyulog_reads():
                                  "attitude_setpoints", "modes", "events"}
 
 
+def test_the_topics_read_alone_give_the_whole_logs_figures():
+    """The analysis loads only the topics it reads (``ulog_flight.TOPICS``: 9 of this
+    log's 69); every figure is what loading them all (``--csv``) gives."""
+    from tools.analysis.summary import read_flight
+
+    assert len(read_flight(EVENTS).log.native.data_list) == 9
+    assert len(read_flight(EVENTS, every_channel=True).log.native.data_list) == 69
+    assert analyze(EVENTS).result == analyze(EVENTS, every_channel=True).result
+
+
 def test_position_tracking_against_trajectory_setpoint():
     ulog = ULog(str(EVENTS))
     t, est = uf.estimate(ulog)

@@ -141,6 +141,56 @@ def test_flipped_bytes(log, tmp_path, region):
     assert analysed > 100
 
 
+def _figures(path: Path, topics) -> tuple | None:
+    """What a read of ``path`` says of the whole file (None: refused)."""
+    try:
+        ulog, rec = read_ulog(path, topics)
+    except LogFileError as exc:
+        return ("refused", str(exc))
+    return (rec.messages, rec.complete, rec.stopped_at, rec.bytes_read, rec.notes,
+            ulog.last_timestamp, ulog.file_corruption)
+
+
+@pytest.mark.slow
+def test_a_filtered_read_says_what_a_whole_read_says(tmp_path):
+    """Loading only the topics the analysis reads (``ulog_flight.TOPICS``), the file's
+    figures (messages, duration, where it is cut, corruption) are a whole read's, on the
+    log as written, cut anywhere and with bits flipped anywhere: the topics left out are
+    counted as pyulog would have read them."""
+    import numpy as np
+    from ulog_writer import Topic
+
+    from tools.analysis.ulog_flight import TOPICS
+
+    spec = flight("v1.14")
+    t = spec.topics[0].columns["timestamp"]
+    stamps = np.linspace(int(t[0]), int(t[-1]), 600).astype(np.uint64)
+    spec.topics.append(Topic("sensor_combined", "uint64_t timestamp;float gyro_rad[3];",
+                             {"timestamp": stamps, **{f"gyro_rad[{i}]": np.full(600, 0.1 * i,
+                                                                                 np.float32)
+                                                      for i in range(3)}}))
+    spec.topics.append(Topic("parameter_update", "uint64_t timestamp;uint32_t instance;",
+                             {"timestamp": np.array([int(t[-1]) + 5_000_000], np.uint64)}))
+    assert {tp.name for tp in spec.topics} - TOPICS == {"sensor_combined", "parameter_update"}
+    data = write_ulog(tmp_path / "with_more.ulg", spec).read_bytes()
+    rng = random.Random(31)
+    path = tmp_path / "damaged.ulg"
+    cases = [bytes(data)] + [data[:cut] for cut in rng.sample(range(1, len(data)), 40)]
+    for _ in range(120):
+        damaged = bytearray(data)
+        for at in rng.sample(range(7, len(data)), rng.randint(1, 4)):
+            damaged[at] ^= 1 << rng.randrange(8)
+        cases.append(bytes(damaged))
+    refused = 0
+    with deadline():
+        for k, case in enumerate(cases):
+            path.write_bytes(case)
+            whole = _figures(path, None)
+            assert _figures(path, TOPICS) == whole, k
+            refused += whole[0] == "refused"
+    assert refused < len(cases) // 2
+
+
 def test_a_flipped_bit_in_a_formats_size(log, tmp_path):
     """The first format's size 32 bytes off: pyulog reads on misframed, through the data
     as if it were definitions, to a corrupt message cut by the file's end (which it

@@ -256,10 +256,10 @@ def read_flight(path: str | Path, every_channel: bool = False) -> FlightData:
     keep = None if every_channel else CHANNELS.__contains__
     kind = detect(path)
     if kind == "ulog":
-        from tools.analysis.ulog_flight import load_ulog_flight
+        from tools.analysis.ulog_flight import TOPICS, load_ulog_flight
         from tools.analysis.ulog_reader import read_ulog
 
-        return load_ulog_flight(*read_ulog(path))
+        return load_ulog_flight(*read_ulog(path, None if every_channel else TOPICS))
     if kind == "tlog":
         from tools.analysis.tlog_reader import read_tlog
 

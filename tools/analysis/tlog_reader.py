@@ -47,7 +47,7 @@ def _messages(path: Path, counts: dict):
     """(record stamp s, message) of every message pymavlink reads from ``path``, in
     order; ``counts`` gathers ``bad_bytes``, ``unknown`` (type -> count) and ``read_to``
     (the end of the last record read, whole or corrupt)."""
-    from pymavlink import mavutil   # here: its import loads every dialect pymavlink has
+    from pymavlink import mavutil  # here: its import loads every dialect pymavlink has
 
     conn = mavutil.mavlogfile(str(path), robust_parsing=True)
     # Parse with the one dialect; no switching of pymavlink's global dialect on the

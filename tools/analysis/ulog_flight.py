@@ -31,7 +31,8 @@ Positions are PX4's local NED (m) around the EKF's origin. Where each series com
 
 A topic the log lacks leaves its series None with the reason in ``missing``; a field it
 lacks (another PX4 release's topic, ``ulog_fields``) drops the figures it feeds, named
-there too.
+there too. ``TOPICS`` are all the topics read: the reader need load no other
+(``ulog_reader.read_ulog``), and reading one not listed is a programming error.
 """
 
 from __future__ import annotations
@@ -64,8 +65,18 @@ _LEVELS = {0: "fatal", 1: "fatal", 2: "fatal", 3: "error", 4: "warning", 5: "inf
            6: "info", 7: "debug"}
 
 
+#: every topic this module reads
+TOPICS = frozenset({
+    "vehicle_local_position", "vehicle_attitude", "vehicle_local_position_groundtruth",
+    "vehicle_attitude_groundtruth", *(name for name, _ in SETPOINT_FIELDS),
+    "vehicle_attitude_setpoint", "vehicle_status", "vehicle_land_detected",
+    "failsafe_flags", "event"})
+
+
 def _dataset(ulog, name: str):
     """The first instance of topic ``name``'s columns, or None."""
+    if name not in TOPICS:
+        raise KeyError(f"{name} is read but not in TOPICS: a filtered read lacks it")
     for d in ulog.data_list:
         if d.name == name and d.multi_id == 0:
             return d.data

@@ -18,6 +18,13 @@ kinds of damage stop it instead, or hold it:
 message, or the subscription and with it its topic, is counted as corruption
 (``file_corruption``) and the rest of the file is read.
 
+Read with a topic filter (pyulog's ``message_name_filter_list``: the topics the analysis
+reads), pyulog drops the other topics' data messages unlooked-at: its last timestamp and
+the count of data messages would then be the kept topics' only. :class:`KeepReadingULog`
+takes each such message as pyulog takes a kept one (the same size checks, the same
+corruption, its timestamp into ``last_timestamp``) and counts it in ``skipped_messages``,
+keeping none of its data: the figures are those of an unfiltered read.
+
 And one loop: in the definitions, pyulog steps through a corrupt message one byte at a
 time (it seeks back over the body it read, less one byte), even when that body was cut
 short by the file's end: it then seeks back before the message and reads it again,
@@ -80,13 +87,50 @@ class _Subscription(ULog._MessageAddLogged):
 class _Data(ULog._MessageData):
     def initialize(self, data, header, subscriptions, ulog_object) -> bool:
         try:
+            msg_id, = ULog._unpack_ushort(data[:2])
+            latest = ulog_object.latest_subscriptions.get(msg_id)
+            if latest is not None and subscriptions.get(msg_id) is not latest:
+                # the id's latest subscription is one the filter left out (pyulog keeps
+                # an earlier one it kept, or none): unfiltered, pyulog would read it
+                return self._skip(data, latest, ulog_object)
             return super().initialize(data, header, subscriptions, ulog_object)
         except struct.error as exc:
             raise ValueError(f"a data message too short ({exc})") from None
 
+    def _skip(self, data, subscription, ulog_object) -> bool:
+        """A data message of a topic the filter leaves out, taken as pyulog takes a kept
+        one (its size against the format, its timestamp) and only counted; True if
+        corrupt."""
+        size = len(data) - 2
+        if size < subscription.dtype.itemsize or size > subscription.max_data_size:
+            self.timestamp = 0
+            return True
+        at = subscription.timestamp_offset + 2
+        self.timestamp, = ULog._unpack_uint64(data[at:at + 8])
+        ulog_object.skipped_messages += 1
+        return False
+
 
 class KeepReadingULog(ULog):
-    """pyulog's ``ULog``, reading on past the damage the module docstring lists."""
+    """pyulog's ``ULog``, reading on past the damage the module docstring lists; with
+    ``message_name_filter_list``, the other topics' data messages counted in
+    ``skipped_messages`` (module docstring)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        #: data messages of the topics the filter left out, taken as pyulog would have
+        self.skipped_messages = 0
+        #: msg_id -> its latest subscription, while the file is read (kept or not)
+        self.latest_subscriptions: dict[int, _Subscription] = {}
+        latest = self.latest_subscriptions
+
+        class Noted(_Subscription):
+            def __init__(sub, data, header, message_formats) -> None:  # noqa: N805
+                super().__init__(data, header, message_formats)
+                latest[sub.msg_id] = sub
+
+        self._MessageAddLogged = Noted
+        super().__init__(*args, **kwargs)
+        latest.clear()   # read; the kept topics' data is pyulog's
 
     def _check_packet_corruption(self, header) -> bool:
         corrupt = super()._check_packet_corruption(header)

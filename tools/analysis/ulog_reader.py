@@ -21,6 +21,7 @@ import contextlib
 import io
 import os
 import struct
+from collections.abc import Collection
 from pathlib import Path
 
 from tools.analysis.log_format import LogFileError
@@ -73,9 +74,11 @@ class _ReadTracker(io.RawIOBase):
         super().close()
 
 
-def read_ulog(path: str | Path):
+def read_ulog(path: str | Path, topics: Collection[str] | None = None):
     """(pyulog ``ULog``, ``RecoveredLog`` with the file's figures); LogFileError when not
-    even the header and definitions can be read, or no data message was."""
+    even the header and definitions can be read, or no data message was. ``topics``:
+    the only topics whose data is loaded (None: all); the figures (messages, duration,
+    corruption) are the whole file's all the same (``ulog_parser``)."""
     path = Path(path)
     try:
         size = os.path.getsize(path)
@@ -85,7 +88,8 @@ def read_ulog(path: str | Path):
     said = io.StringIO()
     try:
         with contextlib.redirect_stdout(said):
-            ulog = KeepReadingULog(tracker)
+            ulog = KeepReadingULog(tracker, message_name_filter_list=None if topics is None
+                                   else list(topics))
     except Exception as exc:  # noqa: BLE001 - any failure in the header is one line
         raise LogFileError(f"{path}: a ULog whose header or definitions cannot be read "
                            f"({type(exc).__name__}: {exc})") from None
@@ -98,7 +102,7 @@ def read_ulog(path: str | Path):
         + ("(a log cut short, or a damaged message's size read past it: pyulog found "
            "corrupt data before it)" if ulog.file_corruption else "(a log cut short)")
         + ": the rest is lost")
-    messages = sum(len(d.data["timestamp"]) for d in ulog.data_list)
+    messages = sum(len(d.data["timestamp"]) for d in ulog.data_list) + ulog.skipped_messages
     if not messages:
         raise LogFileError(f"{path}: a ULog with no data messages (its header, "
                            f"{len(ulog.message_formats)} message formats, "

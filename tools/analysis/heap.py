@@ -25,11 +25,13 @@ def _malloc_trim():
         return None
 
 
-def give_back() -> bool:
-    """Collect unreachable cycles, then return the heap's free pages to the system; True
-    if the C library could (glibc). Costs milliseconds: call it after letting go of
-    something large, not per record."""
-    gc.collect()
+def give_back(collect: bool = True) -> bool:
+    """Collect unreachable cycles (unless ``collect`` is False: what was let go is known
+    to be free already), then return the heap's free pages to the system; True if the C
+    library could (glibc). Costs milliseconds: call it after letting go of something
+    large, not per record."""
+    if collect:
+        gc.collect()
     trim = _malloc_trim()
     if trim is None:
         return False

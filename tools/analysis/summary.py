@@ -184,7 +184,7 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01, *,
     }
     if not every_channel:
         log.release()
-        give_back()   # what follows (figures) grows into the channels' pages
+        give_back(collect=False)   # what follows (figures) grows into the channels' pages
     return Analysis(fd, _json_safe(result))
 
 

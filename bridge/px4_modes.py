@@ -4,8 +4,8 @@ PX4 packs its mode into HEARTBEAT's ``custom_mode`` as ``main << 16 | sub << 24`
 takes a new one from ``MAV_CMD_DO_SET_MODE`` (param1 ``MAV_MODE_FLAG_CUSTOM_MODE_ENABLED``,
 param2 the main mode, param3 the sub mode). The numbers are PX4's
 (``src/modules/commander/px4_custom_mode.h``), under the names pymavlink's ``px4_map``
-gives them (kept here so that reading a mode does not import ``mavutil``, whose default
-dialect is pymavlink's every dialect at once); the names shown to people are
+gives them (kept here so that reading a mode does not import ``mavutil``, whose import
+loads pymavlink's every-dialect module, 9 MB); the names shown to people are
 QGroundControl's (``LOITER`` is "HOLD").
 """
 

@@ -127,6 +127,7 @@ def test_lockstep_carries_the_udp_frames_and_signs_them(fast_plan, tmp_path):
     assert "signing-key" in refused.message or "answers no command" in refused.message
 
 
+@pytest.mark.slow   # a flight to its tracking abort (8 s): out of the quick loop
 def test_a_lockstep_flight_that_cannot_be_flown_ends_loudly(fast_plan, tmp_path):
     """A wind the vehicle cannot hold against (25 m/s from the north): the live tracking
     check ends the flight in HOLD with exit code 7, never 'flight complete'."""

@@ -580,6 +580,7 @@ def test_a_replanned_lockstep_flight_repeats_exactly_with_a_fixed_latency(fast, 
         InFlightReplanner(traj, 10.0, synchronous=False, fixed_latency_s=0.02)
 
 
+@pytest.mark.slow   # a replanned gnss flight in lockstep (11 s): out of the quick loop
 def test_a_replanned_flight_on_gnss_takes_its_dead_band_from_the_vehicle(fast, tmp_path):
     """``--profile gnss --replan 10`` as a user flies it (lockstep, 0.5 m/s gusts): the
     dead band is three of the sigmas the vehicle's ESTIMATOR_STATUS reports (a GNSS

@@ -114,7 +114,9 @@ class Flight:
         #: spliced into it (``planner.splice``); set when the plan starts
         self.reference: SplicedReference | None = None
         self.replanner: InFlightReplanner | None = None
-        self._pause_measure = False   # no live tracking check while paused
+        #: no live tracking check of an estimate stamped before this vehicle time: the
+        #: plan's start; in a pause, none until the rest replanned takes over
+        self._measure_from_s = -math.inf
         #: how the vehicle answers the stream, and the feed-forward that carries it
         self.response = drag_compensation(self.cfg.response.drag_ff)
         self.tracking = tracking_loop(self.cfg.response.track_gains)
@@ -295,6 +297,8 @@ class Flight:
         period = 1.0 / cfg.rate_hz
         t0 = link.clock.now()
         self._t0_vehicle = t0
+        self._measure_from_s = t0
+        self.monitor.tracking_resumed()   # after a mission switch: its hold is no tracking
         k = 0
         link.on_message = self._measure
         if link.log is not None:
@@ -354,13 +358,16 @@ class Flight:
     def _pause(self, reference: SplicedReference, rp: InFlightReplanner) -> None:
         """The vehicle was put in HOLD while the plan was flown (a pilot's pause): hold,
         then the rest replanned (``bridge.in_flight_switch.pause``), with no live
-        tracking check meanwhile."""
-        self._pause_measure = True
-        try:
-            pause(self.stream, reference, rp, self._t0_vehicle, self.cfg.replan.pause_timeout_s,
-                  self.event)
-        finally:
-            self._pause_measure = False
+        tracking check meanwhile: none of an estimate stamped before the replanned rest
+        takes over, though it arrives after (an estimate is stamped up to a few ms before
+        it is sent: against the first plan, which ran on through the pause, it would be
+        metres off), and the pause's time is not counted as time past a threshold. When
+        the pause raises, the flight ends with no further tracking check."""
+        self._measure_from_s = math.inf
+        pause(self.stream, reference, rp, self._t0_vehicle, self.cfg.replan.pause_timeout_s,
+              self.event)
+        self._measure_from_s = reference.current.from_s
+        self.monitor.tracking_resumed()
 
     def _switch_mission(self, reason: str) -> None:
         """The vehicle's mission changed while its plan was flown (``--vehicle-mission
@@ -441,10 +448,11 @@ class Flight:
     def _measure(self, msg, _wall) -> None:
         """The live tracking check: the vehicle's estimate (LOCAL_POSITION_NED) against
         the plan at the estimate's own stamp; the drag identification's samples."""
-        if not self.response.observe(msg, self.link.state) or self._t0_vehicle is None \
-                or self._pause_measure:
+        if not self.response.observe(msg, self.link.state) or self._t0_vehicle is None:
             return
         st = self.link.state
+        if st.pos_stamp_s < self._measure_from_s:
+            return
         t_plan = st.pos_stamp_s - self._t0_vehicle
         reference = self.reference
         if reference is not None and 0.0 <= t_plan and st.pos_stamp_s <= reference.end_s:

@@ -142,11 +142,18 @@ class _Figure:
         # Each sample stands for the wall time since the one before; the window keeps the
         # sum of those past abort as it goes (samples come at up to a few hundred a second).
         recent = self._recent
-        dt_over = wall_s - recent[-1][0] if recent and over else 0.0
+        dt_over = min(wall_s - recent[-1][0], DUTY_WINDOW_WALL_S) if recent and over else 0.0
         recent.append((wall_s, dt_over))
         self._over_wall += dt_over
         while recent[0][0] < wall_s - DUTY_WINDOW_WALL_S:
             self._over_wall -= recent.popleft()[1]
+
+    def restart(self) -> None:
+        """No samples for a while, on purpose: the next one does not stand for the time
+        since the last, nor continue its stretch past abort."""
+        self._recent.clear()
+        self._over_wall = 0.0
+        self.over_since_s = self.over_since_wall = None
 
     def duty(self) -> float:
         """The share of the last ``DUTY_WINDOW_WALL_S`` of wall time spent past abort; 0
@@ -155,7 +162,7 @@ class _Figure:
         if len(recent) < 2:
             return 0.0
         span = recent[-1][0] - recent[0][0]
-        return self._over_wall / span if span >= 0.9 * DUTY_WINDOW_WALL_S else 0.0
+        return min(1.0, self._over_wall / span) if span >= 0.9 * DUTY_WINDOW_WALL_S else 0.0
 
     def report(self, now_wall: float, every_s: float) -> str | None:
         """A warning line for the worst value past warn since the last one, if due."""
@@ -211,6 +218,10 @@ class FlightMonitor:
     def stream_paused(self) -> None:
         """The stream stops on purpose (a command wait): the next gap is not late."""
         self._last_setpoint_s = None
+
+    def tracking_resumed(self) -> None:
+        """The tracking check was off on purpose (a pause) and starts again."""
+        self.tracking.restart()
 
     def link_timing(self, t_vehicle_s: float, backlog_wall_s: float, clock_lead_s: float,
                     rate: float) -> None:

@@ -135,3 +135,47 @@ def test_a_single_hiccup_in_the_window_ends_nothing():
         t += 0.2
         wall.t += 0.02
         assert mon.abort_reason(t) is None
+
+
+def test_a_sample_after_a_long_gap_counts_no_more_than_the_window():
+    """A bridge stopped 6 s: the sample after it, past abort, stands for the whole window
+    at most, so once the window is full again the share says 100 %, not 300 %."""
+    mon, wall = _monitor()
+    t = 10.0
+    for _ in range(100):                   # 2 s of good tracking
+        mon.tracking_error(t, 0.1, t)
+        t += 0.02
+        wall.t += 0.02
+    t += 6.0
+    wall.t += 6.0
+    mon.tracking_error(t, 2.5, t)
+    for _ in range(95):                    # then 1.9 s within the threshold
+        t += 0.02
+        wall.t += 0.02
+        mon.tracking_error(t, 0.1, t)
+    assert mon.tracking.duty() == 1.0
+    assert "for 100 % of the last 2 s of wall time" in (mon.abort_reason(t) or "")
+
+
+def test_after_a_pause_the_first_sample_does_not_stand_for_the_pause():
+    """Tracking off on purpose (a pilot's pause) and on again (``tracking_resumed``): the
+    gap is no time past abort, and a stretch past it starts again."""
+    mon, wall = _monitor()
+    t = 10.0
+    for _ in range(100):
+        mon.tracking_error(t, 0.1, t)
+        t += 0.02
+        wall.t += 0.02
+    t += 6.0
+    wall.t += 6.0
+    mon.tracking_resumed()
+    for _ in range(10):                    # 200 ms past abort, then back within it
+        mon.tracking_error(t, 2.5, t)
+        t += 0.02
+        wall.t += 0.02
+    for _ in range(100):
+        mon.tracking_error(t, 0.1, t)
+        t += 0.02
+        wall.t += 0.02
+        assert mon.abort_reason(t) is None
+    assert mon.tracking.worst == 2.5

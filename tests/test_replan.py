@@ -268,12 +268,18 @@ def test_a_gusty_flight_replanned_at_10_hz_and_paused_by_the_pilot(fast, tmp_pat
     """Lockstep, 0.5 m/s gusts, --replan 10; a pilot switches the vehicle to HOLD 9 s
     into the plan and back to OFFBOARD 6 s later (as a ground station does): the flight
     goes on from where the vehicle stopped, replanned, and reaches every configuration
-    without landing in between; the setpoint stream is continuous across every splice."""
+    without landing in between; the setpoint stream is continuous across every splice.
+
+    Each replan is charged 38 ms, so that the flight repeats (a measured charge made it
+    depend on this machine's load). With it, the plan replanned after the pause takes over
+    between the stamp of an estimate and its sending (stamped up to 6 ms before): that
+    estimate must not be checked against the first plan, which ran on through the pause
+    13.8 m further (it once ended such a flight "degraded"; the premise is asserted)."""
     from bridge.fly_config import FlyConfig, ReplanConfig
     from sim.modes import FlightMode
     from tools.analysis.log_reader import read_log
     from tools.analysis.summary import analyze
-    from tools.lockstep import LockstepVehicle, fly_lockstep
+    from tools.lockstep import EPOCH_US, LockstepVehicle, fly_lockstep
 
     class PilotPauses(LockstepVehicle):
         def __init__(self, **kw):
@@ -298,12 +304,23 @@ def test_a_gusty_flight_replanned_at_10_hz_and_paused_by_the_pilot(fast, tmp_pat
     mission, traj = fast
     log = tmp_path / "flight.mcap"
     vehicle = PilotPauses(seed=3, gust_std_m_s=0.5)
-    result = fly_lockstep(traj, log, vehicle, FlyConfig(replan=ReplanConfig(rate_hz=10.0)),
+    result = fly_lockstep(traj, log, vehicle,
+                          FlyConfig(replan=ReplanConfig(rate_hz=10.0, latency_s=0.038)),
                           mission_name="fast_2d")
     assert vehicle.paused_at is not None and vehicle.resumed_at is not None
     assert result.message.startswith("flight complete"), result.message
     analysis = analyze(log)
     r = analysis.result
+    rec = read_log(log)
+    resumed = [d for d in rec.decoded("/plan/replans") if d.get("resume")]
+    assert len(resumed) == 1 and resumed[0]["accepted"]
+    takes_over, = [v["start_vehicle_s"] for v in rec.decoded("/plan/versions")
+                   if v["version"] == resumed[0]["version"]]
+    lpn = rec.topic("/mavlink/in/LOCAL_POSITION_NED")
+    stamped = np.array([d["time_boot_ms"] / 1000 for d in lpn.rows()])
+    received = (lpn.log_ns - EPOCH_US * 1000) / 1e9
+    assert np.any((stamped < takes_over) & (received >= takes_over)), \
+        "the premise: an estimate stamped before the resumed plan, received after it"
     modes = [(m["mode"], m["armed"]) for m in r["flight"]["modes"]]
     assert modes[1:5] == [("OFFBOARD", True), ("HOLD", True), ("OFFBOARD", True),
                           ("HOLD", True)], modes
@@ -320,7 +337,6 @@ def test_a_gusty_flight_replanned_at_10_hz_and_paused_by_the_pilot(fast, tmp_pat
     # apart) never step further than the speed bound allows. (Around the pause it moves
     # to where the vehicle holds once the bridge sees the mode, up to a heartbeat late;
     # the vehicle ignores setpoints in HOLD, and that step is not a splice.)
-    rec = read_log(log)
     sp = rec.decoded("/mavlink/out/SET_POSITION_TARGET_LOCAL_NED")
     t0 = rec.decoded("/plan/execution")[0]["t0_vehicle_s"]
     flown = [d for d in sp if d["time_boot_ms"] / 1000 >= t0]

@@ -7,7 +7,8 @@ realtime lane holds every test that runs against the wall clock (marked ``realti
 ``alone``, or using the demo's flight): one xdist group, so one worker runs them one at
 a time, at normal priority. The cpu lane holds the rest (planner, headless and lockstep
 flights, analysis of files, Dask campaigns of lockstep flights), deterministic whatever
-CPU they get: each goes to whichever worker is free, which then runs at nice 19
+CPU they get: each goes to whichever worker is free (those sharing a costly fixture,
+``SHARED_FIXTURES``, as one group, built once), which then runs at nice 19
 (inherited by the processes it starts). So cpu tests run beside the realtime lane's
 light tests (fake vehicles, protocol checks, the analysis of the demo's log), never
 beside a vehicle flying at a speed-up against the wall clock (those run ``alone()``,
@@ -39,6 +40,10 @@ from planner import load_mission, plan_mission
 
 #: fixtures whose use puts a test in the realtime lane (they fly over UDP)
 REALTIME_FIXTURES = frozenset({"demo_flight"})
+#: fixtures of the cpu lane that cost seconds to build (a lockstep flight, a campaign, a
+#: Monte-Carlo run) and that a test session or module builds once: the cpu tests using
+#: one are one xdist group, so that one worker builds it, not each worker a test lands on
+SHARED_FIXTURES = ("lockstep_log", "embedded", "monte_carlo")
 #: each test's lane, decided once at collection
 LANE = pytest.StashKey[str]()
 _niced = False
@@ -56,11 +61,19 @@ def pytest_collection_modifyitems(config, items) -> None:
     hands out groups in collection order, so the group goes first to a worker that has
     not been niced (with a cpu test first, one run of three files sent it to a niced
     worker)."""
+    grouped = set()
     for item in items:
         item.stash[LANE] = _lane(item)
         if item.stash[LANE] == "realtime":
             item.add_marker(pytest.mark.xdist_group("realtime"))
-    items.sort(key=lambda item: item.stash[LANE] != "realtime")   # stable: in order
+            continue
+        shared = next((f for f in SHARED_FIXTURES if f in item.fixturenames), None)
+        if shared is not None:
+            item.add_marker(pytest.mark.xdist_group(shared))
+            grouped.add(item.nodeid)
+    # stable: in order within each; the cpu groups before the other cpu tests, so that
+    # none is left to run last
+    items.sort(key=lambda item: (item.stash[LANE] != "realtime", item.nodeid not in grouped))
 
 
 @pytest.hookimpl(hookwrapper=True)

@@ -343,6 +343,7 @@ def test_mission_protocol_answers_match_px4s(ours):
 
 
 @pytest.mark.slow
+@pytest.mark.realtime   # its vehicle runs at 5x of the wall clock (tests/conftest.py)
 def test_instance_n_is_system_n_plus_1_on_px4s_ports_and_its_unix_time_is_the_walls():
     """Over UDP on PX4 SITL instance 37's ports, at 5x: HEARTBEAT from system 38,
     MAV_SYS_ID 38; SYSTEM_TIME.time_unix_usec on the wall clock while time_boot_ms runs

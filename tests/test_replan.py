@@ -481,7 +481,9 @@ def _mission_changer(new_file, after_offboard_s: float):
 def test_a_mission_changed_in_flight_is_flown_from_where_the_vehicle_is(tmp_path):
     """--vehicle-mission --replan: the ground station uploads another mission 10 s into
     the flight; the bridge holds, downloads and plans the new one from there, and flies
-    it to its end without landing in between."""
+    it to its end without landing in between. Each replan is charged a fixed 30 ms, so
+    that the flight repeats whatever this machine's load (the next test charges what
+    its solves take)."""
     from bridge.fly_config import FlyConfig, ReplanConfig
     from bridge.vehicle_mission import prepare_vehicle_plan
     from planner.limits import SMALL_QUADROTOR
@@ -497,7 +499,8 @@ def test_a_mission_changed_in_flight_is_flown_from_where_the_vehicle_is(tmp_path
     vehicle.gcs.wait_heartbeat(10.0)
     upload_file(vehicle.gcs, first, fence=False)
     log = tmp_path / "flight.mcap"
-    result = fly_lockstep(None, log, vehicle, FlyConfig(replan=ReplanConfig(rate_hz=5.0)),
+    result = fly_lockstep(None, log, vehicle,
+                          FlyConfig(replan=ReplanConfig(rate_hz=5.0, latency_s=0.03)),
                           prepare=lambda link: prepare_vehicle_plan(link, SMALL_QUADROTOR))
     assert vehicle.changed_at is not None
     assert result.message.startswith("flight complete"), result.message

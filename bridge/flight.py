@@ -114,9 +114,10 @@ class Flight:
         #: spliced into it (``planner.splice``); set when the plan starts
         self.reference: SplicedReference | None = None
         self.replanner: InFlightReplanner | None = None
-        #: no live tracking check of an estimate stamped before this vehicle time: the
-        #: plan's start; in a pause, none until the rest replanned takes over
-        self._measure_from_s = -math.inf
+        #: no live tracking check of an estimate stamped before this vehicle time: none
+        #: before the plan starts, then its start; in a pause, none until the rest
+        #: replanned takes over
+        self._measure_from_s = math.inf
         #: how the vehicle answers the stream, and the feed-forward that carries it
         self.response = drag_compensation(self.cfg.response.drag_ff)
         self.tracking = tracking_loop(self.cfg.response.track_gains)
@@ -448,14 +449,12 @@ class Flight:
     def _measure(self, msg, _wall) -> None:
         """The live tracking check: the vehicle's estimate (LOCAL_POSITION_NED) against
         the plan at the estimate's own stamp; the drag identification's samples."""
-        if not self.response.observe(msg, self.link.state) or self._t0_vehicle is None:
-            return
         st = self.link.state
-        if st.pos_stamp_s < self._measure_from_s:
+        if not self.response.observe(msg, st) or st.pos_stamp_s < self._measure_from_s:
             return
         t_plan = st.pos_stamp_s - self._t0_vehicle
         reference = self.reference
-        if reference is not None and 0.0 <= t_plan and st.pos_stamp_s <= reference.end_s:
+        if reference is not None and st.pos_stamp_s <= reference.end_s:
             ref = reference.sample_at(st.pos_stamp_s).pos_ned_m
             err = math.dist(st.pos_ned_m, (float(ref[0]) + self.offset_ne[0],
                                            float(ref[1]) + self.offset_ne[1],

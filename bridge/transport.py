@@ -19,7 +19,6 @@ The flight code is the same over both; it reads time only through the link
 
 from __future__ import annotations
 
-import os
 import select
 import socket
 import struct
@@ -27,11 +26,9 @@ import sys
 import time
 from typing import Protocol
 
-os.environ.setdefault("MAVLINK20", "1")  # before pymavlink picks its wire protocol
+from planner.mavlink_dialect import import_mavutil, plan_ids_dialect
 
-from pymavlink import mavutil  # noqa: E402
-
-from planner.mavlink_dialect import plan_ids_dialect  # noqa: E402
+mavutil = import_mavutil()   # MAVLink 2, without the dialects nothing here reads
 
 
 class Transport(Protocol):

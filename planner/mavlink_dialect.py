@@ -226,3 +226,36 @@ def plan_ids_dialect() -> ModuleType:
         del sys.modules[module_name]
         raise DialectError(f"cannot import {path}: {exc!r}") from exc
     return module
+
+
+#: what pymavlink's ``mavutil`` imports at its own import, in a ``try``, only so that
+#: PyInstaller bundles it: MAVLink 1's ``all`` dialect
+_BUNDLED_DIALECT = "pymavlink.dialects.v10.all"
+
+
+def import_mavutil() -> ModuleType:
+    """pymavlink's ``mavutil``, imported for MAVLink 2 with ``common`` as its default
+    dialect, the base of ``plan_ids_dialect`` (every link here parses with that one).
+
+    Imported plainly, ``mavutil`` loads MAVLink 1's and MAVLink 2's ``all`` dialects,
+    about 8 MB of a process that never reads them (the bridge, ``mintime analyze`` of a
+    tlog). ``MAVLINK20`` is set (as pymavlink's own tools do, before the import: it is
+    how ``mavutil`` picks the wire protocol of its connections); ``MAVLINK_DIALECT`` is
+    ``common`` for the import only, and either is kept where the environment already
+    sets it. A process that imported ``mavutil`` before gets it as it is."""
+    if "pymavlink.mavutil" in sys.modules:
+        return sys.modules["pymavlink.mavutil"]
+    os.environ.setdefault("MAVLINK20", "1")
+    dialect = os.environ.get("MAVLINK_DIALECT")
+    bundled = _BUNDLED_DIALECT not in sys.modules
+    if dialect is None:
+        os.environ["MAVLINK_DIALECT"] = "common"
+    if bundled:
+        sys.modules[_BUNDLED_DIALECT] = None   # its import then fails, which mavutil allows
+    try:
+        return importlib.import_module("pymavlink.mavutil")
+    finally:
+        if bundled and sys.modules.get(_BUNDLED_DIALECT, False) is None:
+            del sys.modules[_BUNDLED_DIALECT]
+        if dialect is None:
+            del os.environ["MAVLINK_DIALECT"]

@@ -51,47 +51,16 @@ def flown(folder: Path, name: str) -> Path:
 
 def flown_tlog(folder: Path) -> Path:
     """``folder/long_tlog/flight.tlog``: the Table III flight (lockstep) recorded as a tlog,
-    flown first (``record_tlog``, in a child: the children measured after it would count
-    this process's memory in their peak) if it is missing."""
+    flown first (``tools.lockstep_tlog.record_tlog``, in a child: the children measured
+    after it would count this process's memory in their peak) if it is missing."""
     path = folder / "long_tlog" / "flight.tlog"
     if not path.exists():
         print(f"flying {FLIGHTS['long']} for {path} ...", file=sys.stderr)
-        subprocess.run([sys.executable, "-c", "import sys; from benchmarks.bench_analyze_memory "
-                        "import record_tlog; record_tlog(sys.argv[1])", str(path)],
+        subprocess.run([sys.executable, "-c", "import sys; from tools.lockstep_tlog import "
+                        "record_tlog; record_tlog(sys.argv[1], sys.argv[2])",
+                        str(path), FLIGHTS["long"]],
                        cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
     return path
-
-
-def record_tlog(path: str) -> None:
-    """Fly the Table III mission in lockstep and write ``path`` as a ground station's tlog
-    of it: each frame, both ways, after its 8-byte big-endian µs stamp (the vehicle's
-    clock on the lockstep epoch); the flight's own MCAP beside it."""
-    import struct
-
-    from planner import load_mission, plan_mission
-    from planner.mavlink_dialect import plan_ids_dialect
-    from tools.lockstep import EPOCH_US, LockstepVehicle, fly_lockstep
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    vehicle = LockstepVehicle()
-    splitter = plan_ids_dialect().MAVLink(None)
-    splitter.robust_parsing = True
-    tmp = path.with_suffix(".part")
-    with open(tmp, "wb") as out:
-        def recorder(write):
-            def record(data: bytes) -> None:
-                stamp = struct.pack(">Q", EPOCH_US + vehicle.sim.time_us)
-                for msg in splitter.parse_buffer(data) or ():
-                    out.write(stamp + bytes(msg.get_msgbuf()))
-                write(data)
-            return record
-
-        vehicle.api._write = recorder(vehicle.api._write)
-        vehicle.api.deliver = recorder(vehicle.api.deliver)
-        traj = plan_mission(load_mission(FLIGHTS["long"])).trajectory
-        fly_lockstep(traj, path.parent / "flight.mcap", vehicle, mission_name=FLIGHTS["long"])
-    tmp.rename(path)
 
 
 def run_child(cwd: Path, args: list[str]) -> tuple[float, float, bytes]:

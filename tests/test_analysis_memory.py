@@ -5,6 +5,9 @@ computed unless every channel is exported (``RecoveredLog.release``)."""
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -82,3 +85,138 @@ def test_what_was_let_go_goes_back_to_the_system():
     assert heap.give_back()
     assert _rss_kb() < freed - 30_000, (freed, _rss_kb())
     assert len(alive) > 900
+
+
+# --- a tlog's channels as typed columns (field_columns), its stamps packed (delta_column)
+
+
+def _odometry(**changes):
+    """An ODOMETRY as pymavlink decodes it off the wire (its fields' own types)."""
+    from pymavlink.dialects.v20 import common as m
+
+    values = dict(time_usec=123_456_789, frame_id=1, child_frame_id=8, x=1.5, y=-2.25,
+                  z=0.1, q=[1.0, 0.0, 0.0, 0.0], vx=0.5, vy=0.25, vz=-0.125, rollspeed=0.0,
+                  pitchspeed=0.0, yawspeed=0.0, pose_covariance=[0.01 * k for k in range(21)],
+                  velocity_covariance=[0.02 * k for k in range(21)])
+    values.update(changes)
+    mav = m.MAVLink(None, srcSystem=1, srcComponent=1)
+    frame = m.MAVLink_odometry_message(**values).pack(mav)
+    return m.MAVLink(None).decode(bytearray(frame))
+
+
+def test_typed_columns_give_what_the_json_gives_to_the_bit():
+    """The same messages kept as the bridge's JSON and as typed columns: every column and
+    value alike, NaN and ±inf as JSON's null, a field the message has not as missing,
+    and a column that was not kept refused by name."""
+    from bridge.schemas import mavlink_json
+    from tools.analysis.topic import Topic
+
+    msgs = [_odometry(), _odometry(x=math.inf, y=math.nan, time_usec=2**63 + 12345),
+            _odometry(pose_covariance=[-math.inf] + [1e-30] * 20, vz=3.4028234663852886e38)]
+    spec = ("time_usec", "x", "y", "vz", "frame_id", "no_such_field",
+            ("pose_covariance", 21, (0, 6, 20)), ("q", 4), ("q", 3))
+    as_json = Topic("/mavlink/in/ODOMETRY", "", "json")
+    as_columns = Topic("/mavlink/in/ODOMETRY", "", "json", fields=spec)
+    for k, msg in enumerate(msgs):
+        for t in (as_json, as_columns):
+            t.append(k, k, k, mavlink_json(msg), (1, (1, 1), msg.get_seq()), msg)
+    for t in (as_json, as_columns):
+        t.finish()
+    a, b = as_json.columns(*spec), as_columns.columns(*spec)
+    assert a.shape == b.shape == (3, 16)
+    assert np.array_equal(a, b, equal_nan=True)
+    assert np.isnan(b[1, 1:3]).all() and np.isnan(b[:, 5]).all() and np.isnan(b[:, 13:]).all()
+    assert b[1, 0] == float(2**63 + 12345) and np.isnan(b[2, 6])
+    for name in ("x", "y", "time_usec", "frame_id", "no_such_field"):
+        assert as_columns.values(name) == as_json.values(name), name
+    assert as_columns.values("x")[1] is None
+    assert as_columns.fields.nbytes < as_json.payloads.nbytes
+    with pytest.raises(PayloadsNotKept, match="'z'"):
+        as_columns.columns("x", "z")
+    with pytest.raises(PayloadsNotKept, match="'vx'"):
+        as_columns.values("vx")
+    with pytest.raises(PayloadsNotKept, match="ODOMETRY"):
+        next(as_columns.rows())
+
+
+@pytest.mark.parametrize("values", [
+    [], [7], [1_700_000_000_000_000_000 + 20_000_000 * k for k in range(1000)],
+    [5, 3, 2**31 + 9, -4, 0],                     # steps past int16, back and forth
+    [0, 2**62, -(2**62), 2**63 - 1, -(2**63)],    # steps past int32: kept as they are
+    [2**63 - 1, -(2**63)]])                       # a step that wraps
+def test_a_packed_column_comes_back_exactly(values):
+    from tools.analysis.delta_column import DeltaColumn
+
+    a = np.array(values, np.int64)
+    packed = DeltaColumn(a)
+    assert len(packed) == len(a) and np.array_equal(packed.array(), a)
+    assert packed.array().dtype == np.int64
+    if len(values) == 1000:   # a 50 Hz channel's stamps: their steps in int32
+        assert packed.nbytes == 999 * 4
+
+
+@pytest.mark.slow
+def test_a_tlog_keeps_only_the_fields_its_figures_read_and_gives_the_same_figures(
+        tmp_path):
+    """A lockstep flight recorded as a ground station's tlog: analysed keeping only the
+    fields the figures read, as typed columns, it gives the figures of the analysis that
+    keeps every channel's JSON, to the last digit, in a fraction of the memory."""
+    from tools.analysis.flight_data import CHANNELS, FIELDS
+    from tools.analysis.summary import _json_safe
+    from tools.analysis.tlog_reader import read_tlog
+    from tools.lockstep_tlog import record_tlog
+
+    tlog = tmp_path / "flight.tlog"
+    assert record_tlog(tlog, "fast_2d").message == "flight complete"
+    lean, full = analyze(tlog), analyze(tlog, every_channel=True)
+    assert lean.result["format"] == "tlog"
+    assert _json_safe(lean.result) == _json_safe(full.result)
+    assert lean.result["estimation_rms_m"] is not None and lean.result["tracking_rms_m"]
+    typed = read_tlog(tlog, CHANNELS.__contains__, FIELDS)
+    as_json = read_tlog(tlog, CHANNELS.__contains__)
+    for name in FIELDS:
+        if name in typed.topics:
+            t, j = typed.topics[name], as_json.topics[name]
+            assert t.payloads is None and len(t) == len(j) > 100, name
+            assert t.fields.nbytes < j.payloads.nbytes / 2, name
+    assert set(FIELDS) & set(typed.topics) >= {"/mavlink/in/SIM_STATE",
+                                               "/mavlink/in/ODOMETRY",
+                                               "/mavlink/out/SET_POSITION_TARGET_LOCAL_NED"}
+
+
+def test_mavutil_is_imported_without_the_dialects_nothing_reads():
+    """``import_mavutil`` (the bridge's, a tlog's reader's): MAVLink 2, no ``all``
+    dialect loaded, the environment as it was; a dialect the environment names is kept."""
+    code = ("import os, sys; from planner.mavlink_dialect import import_mavutil; "
+            "u = import_mavutil(); "
+            "print(u.current_dialect, u.mavlink20(), os.environ.get('MAVLINK_DIALECT'), "
+            "sorted(m for m in sys.modules if m.endswith('.all'))); "
+            "import pymavlink.dialects.v10.all")
+    env = {k: v for k, v in os.environ.items() if k not in ("MAVLINK_DIALECT", "MAVLINK20")}
+    plain = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           env=env, timeout=60, check=True)
+    assert plain.stdout.split() == ["common", "True", "None", "[]"]
+    asked = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           env={**env, "MAVLINK_DIALECT": "minimal"}, timeout=60, check=True)
+    assert asked.stdout.split()[:3] == ["minimal", "True", "minimal"]
+
+
+@pytest.mark.skipif(not heap._malloc_trim(), reason="the C library is not glibc")
+def test_large_blocks_freed_leave_no_holes():
+    """After a large block is freed, glibc would put the next ones on its heap, where
+    freeing them leaves their pages in the process; with ``map_large_blocks`` each is
+    mapped on its own and its pages go back when it goes (a child process: the setting
+    is the whole process's)."""
+    code = ("import sys; from tools.analysis import heap; "
+            "heap.map_large_blocks() if sys.argv[1] == 'mapped' else None; "
+            "rss = lambda: next(int(l.split()[1]) for l in open('/proc/self/status') "
+            "if l.startswith('VmRSS:')); "
+            "big = bytearray(8 << 20); del big; "         # raises glibc's threshold to 8 MB
+            "blocks = [bytearray(200_000) for _ in range(200)]; "   # 40 MB
+            "keep = bytearray(1000); before = rss(); del blocks; "
+            "print(before - rss())")
+    freed = {how: int(subprocess.run([sys.executable, "-c", code, how], capture_output=True,
+                                     text=True, timeout=60, check=True).stdout)
+             for how in ("mapped", "heap")}
+    assert freed["mapped"] > 35_000, freed      # KB: the 40 MB went back
+    assert freed["heap"] < 5_000, freed         # without it they stayed

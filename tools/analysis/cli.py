@@ -58,8 +58,11 @@ def out_names(paths: list[Path]) -> list[str]:
 
 
 def run(args) -> int:
+    from tools.analysis.heap import map_large_blocks
     from tools.analysis.log_reader import LogFileError
     from tools.analysis.summary import analyze, text_summary
+
+    map_large_blocks()
 
     if not args.window > 0 or not args.tolerance >= 0:
         print("mintime analyze: error: --window must be > 0 and --tolerance >= 0",

@@ -223,14 +223,49 @@ CHANNELS = frozenset({
     "/mavlink/in/ATTITUDE_TARGET", "/mavlink/in/AUTOPILOT_VERSION"})
 
 
+#: the fields read of the channels read as columns (``Topic.columns``, ``Topic.values``):
+#: a reader that decodes each message itself (``tlog_reader``) keeps these as typed
+#: columns instead of the channel's payloads
+_TRUTH = ("lat_int", "lon_int", "lat", "lon", "alt", "vn", "ve", "vd", "roll", "pitch",
+          "yaw", "xacc", "yacc", "zacc")
+_LOCAL_POSITION = ("time_boot_ms", "x", "y", "z", "vx", "vy", "vz")
+_ATTITUDE = ("time_boot_ms", "roll", "pitch", "yaw")
+_DIAG = (0, 6, 11, 15, 18, 20)  # the diagonal of a row-major upper triangle of 6x6
+_ODOMETRY = ("time_usec", ("pose_covariance", 21, _DIAG),
+             ("velocity_covariance", 21, _DIAG[:3]))
+_SETPOINT = ("time_boot_ms", "x", "y", "z")
+_TARGET = (*_SETPOINT, "yaw")
+_ATTITUDE_TARGET = ("time_boot_ms", ("q", 4))
+FIELDS = {
+    "/mavlink/in/SIM_STATE": _TRUTH,
+    "/mavlink/in/LOCAL_POSITION_NED": _LOCAL_POSITION,
+    "/mavlink/in/ATTITUDE": _ATTITUDE,
+    "/mavlink/in/ODOMETRY": _ODOMETRY,
+    "/mavlink/out/SET_POSITION_TARGET_LOCAL_NED": (*_TARGET, "type_mask", "target_system"),
+    "/mavlink/in/POSITION_TARGET_LOCAL_NED": (*_TARGET, "type_mask"),
+    "/mavlink/in/ATTITUDE_TARGET": (*_ATTITUDE_TARGET, "type_mask"),
+}
+
+
+def _rows(a: np.ndarray, block: int = 4096):
+    """The rows of ``a`` [N, k] as lists of floats, converted ``block`` rows at a time
+    (not the whole array's Python floats at once)."""
+    for at in range(0, len(a), block):
+        yield from a[at:at + block].tolist()
+
+
 def _columns(topic, *fields) -> np.ndarray:
     """``topic.columns``: [N, k] float, NaN where a value is not a number."""
     return topic.columns(*fields)
 
 
-def load_flight(log: RecoveredLog) -> FlightData:
-    """Assemble the series of ``log``; what cannot be built is named in ``missing``."""
+def load_flight(log: RecoveredLog, release: bool = False) -> FlightData:
+    """Assemble the series of ``log``; what cannot be built is named in ``missing``.
+    ``release``: let go of each channel of :data:`FIELDS` (the big ones) once its series
+    is built (``RecoveredLog.release_payloads``), so that they are not all held at once
+    with the series; its times and sources stay."""
     fd = FlightData(log)
+    done = log.release_payloads if release else (lambda names: None)
     if log.format == "mcap":
         _vehicle(fd)
     _trajectory(fd)
@@ -238,9 +273,12 @@ def load_flight(log: RecoveredLog) -> FlightData:
     _events(fd)
     _home(fd)
     _truth(fd)
+    done(["/mavlink/in/SIM_STATE"])
     _estimate(fd)
+    done(["/mavlink/in/LOCAL_POSITION_NED", "/mavlink/in/ATTITUDE", "/mavlink/in/ODOMETRY"])
     _setpoints(fd)
     _targets(fd)
+    done(FIELDS)
     _info(fd)
     _mission(fd)
     fd.replans = [d for d in fd.log.decoded("/plan/replans") if isinstance(d, dict)]
@@ -550,20 +588,19 @@ def _truth(fd: FlightData) -> None:
     if fd.home is None:
         fd.missing["truth"] = "SIM_STATE without a HOME_POSITION to put it in local NED"
         return
-    cols = _columns(topic, "lat_int", "lon_int", "lat", "lon", "alt", "vn", "ve", "vd",
-                    "roll", "pitch", "yaw", "xacc", "yacc", "zacc")
+    cols = _columns(topic, *_TRUTH)
     t = np.array(topic.publish_ns, dtype=float) * _NS
     # Two truths with one inferred stamp: the later one's own stamped messages were lost;
     # keep the first, whose stamp is its own.
     keep = np.concatenate([[True], np.diff(t) > 0]) if len(t) else np.zeros(0, bool)
     cols = cols[keep]
-    pos = []
-    for lat_i, lon_i, lat, lon, alt in cols[:, :5].tolist():
+    pos = np.empty((len(cols), 3))
+    for k, (lat_i, lon_i, lat, lon, alt) in enumerate(_rows(cols[:, :5])):
         lat = lat_i * 1e-7 if math.isfinite(lat_i) and lat_i else lat
         lon = lon_i * 1e-7 if math.isfinite(lon_i) and lon_i else lon
-        pos.append(global_to_ned(lat, lon, alt, *fd.home))
+        pos[k] = global_to_ned(lat, lon, alt, *fd.home)
     fd.sources["truth"] = "SIM_STATE (the simulator's truth) around HOME_POSITION"
-    fd.truth = Series.clean(t[keep], {"pos": np.array(pos, float).reshape(-1, 3),
+    fd.truth = Series.clean(t[keep], {"pos": pos,
                                 "vel": cols[:, 5:8], "att": cols[:, 8:11],
                                 "specific_force": cols[:, 11:14]})
 
@@ -573,22 +610,20 @@ def _estimate(fd: FlightData) -> None:
     if lp is None:
         fd.missing["estimate"] = "no LOCAL_POSITION_NED in the log"
     else:
-        cols = _columns(lp, "time_boot_ms", "x", "y", "z", "vx", "vy", "vz")
+        cols = _columns(lp, *_LOCAL_POSITION)
         fd.estimate = Series.clean(cols[:, 0] / 1000.0, {"pos": cols[:, 1:4],
                                                           "vel": cols[:, 4:7]})
         fd.sources["estimate"] = "LOCAL_POSITION_NED"
     at = fd.log.topic("/mavlink/in/ATTITUDE")
     if at is not None:
-        cols = _columns(at, "time_boot_ms", "roll", "pitch", "yaw")
+        cols = _columns(at, *_ATTITUDE)
         fd.attitude = Series.clean(cols[:, 0] / 1000.0, {"att": cols[:, 1:4]})
         fd.sources["attitude"] = "ATTITUDE"
     od = fd.log.topic("/mavlink/in/ODOMETRY")
     if od is None:
         fd.missing["sigma"] = "no ODOMETRY in the log: the EKF's own uncertainty is unknown"
         return
-    diag = (0, 6, 11, 15, 18, 20)  # the diagonal of a row-major upper triangle of 6x6
-    cols = _columns(od, "time_usec", ("pose_covariance", 21, diag),
-                    ("velocity_covariance", 21, diag[:3]))
+    cols = _columns(od, *_ODOMETRY)
     t = cols[:, 0] / 1e6
     with np.errstate(invalid="ignore"):
         fd.sigma = Series.clean(t, {"pos": np.sqrt(cols[:, 1:4]), "att": np.sqrt(cols[:, 4:7]),
@@ -600,7 +635,7 @@ def _setpoints(fd: FlightData) -> None:
     if sp is None:
         fd.missing["setpoints"] = "no setpoints sent in the log"
         return
-    cols = _columns(sp, "time_boot_ms", "x", "y", "z")
+    cols = _columns(sp, *_SETPOINT)
     fd.setpoints = Series.clean(cols[:, 0] / 1000.0,
                           {"wall_s": np.array(sp.log_ns, float) * _NS,
                            "pos": cols[:, 1:4]})
@@ -615,7 +650,7 @@ _IGNORE_ATTITUDE = 128
 def _masked_positions(topic) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(time s [N], position [N, 3], yaw [N]) of position targets, NaN where the type mask
     ignores them."""
-    cols = _columns(topic, "time_boot_ms", "x", "y", "z", "yaw")
+    cols = _columns(topic, *_TARGET)
     pos, yaw = cols[:, 1:4].copy(), cols[:, 4].copy()
     mask = np.array([_i(v, 0) for v in topic.values("type_mask")], dtype=np.int64)
     for axis, bit in enumerate((_IGNORE_X, _IGNORE_Y, _IGNORE_Z)):
@@ -643,16 +678,11 @@ def _targets(fd: FlightData) -> None:
         break
     at = fd.log.topic("/mavlink/in/ATTITUDE_TARGET")
     if at is not None:
-        qs, masks, t_ms = [], [], []
-        for r in at.rows():
-            q = r.get("q")
-            qs.append(q if isinstance(q, list) and len(q) == 4 else [math.nan] * 4)
-            masks.append(_i(r.get("type_mask"), 0))
-            t_ms.append(_f(r.get("time_boot_ms")))
-        q = np.array(qs, float).reshape(-1, 4)
-        mask = np.array(masks, dtype=np.int64)
+        cols = _columns(at, *_ATTITUDE_TARGET)
+        q = cols[:, 1:5].copy()
+        mask = np.array([_i(v, 0) for v in at.values("type_mask")], dtype=np.int64)
         q[(mask & _IGNORE_ATTITUDE) != 0] = math.nan
-        fd.attitude_targets = Series.clean(np.array(t_ms, float) / 1000.0,
+        fd.attitude_targets = Series.clean(cols[:, 0] / 1000.0,
                                            {"att": euler_from_quaternion(q)})
         fd.sources["attitude_setpoints"] = "ATTITUDE_TARGET"
 

@@ -84,6 +84,14 @@ class RecoveredLog:
             t.release()
         self.native = None
 
+    def release_payloads(self, names) -> None:
+        """Let go of the payloads of the channels ``names`` (``Topic.release_payloads``):
+        once their series are built (``flight_data.FIELDS``) nothing reads them again."""
+        for name in names:
+            t = self.topics.get(name)
+            if t is not None:
+                t.release_payloads()
+
 
 class _CountingFile:
     """A read-only file wrapper that knows how many bytes were consumed."""

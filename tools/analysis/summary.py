@@ -49,7 +49,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from tools.analysis import metrics
-from tools.analysis.flight_data import CHANNELS, FlightData, load_flight
+from tools.analysis.flight_data import CHANNELS, FIELDS, FlightData, load_flight
 from tools.analysis.flight_summary import flight_summary
 from tools.analysis.flight_summary import text_lines as flight_text_lines
 from tools.analysis.heap import give_back
@@ -72,6 +72,8 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01, *,
     # read_flight(path) unless asked: the one-argument call is what a test's stand-in takes
     fd = read_flight(path, every_channel=True) if every_channel else read_flight(path)
     log = fd.log
+    if not every_channel:
+        give_back(collect=False)   # the big channels' pages, let go once read (load_flight)
     failed: dict[str, str] = {}
 
     def guarded(name: str, fn, *args, default=None):
@@ -252,7 +254,9 @@ def lend_plan_window(analyses: list[Analysis], labels: list[str]) -> None:
 def read_flight(path: str | Path, every_channel: bool = False) -> FlightData:
     """The series of one log of any kind (``log_format.detect``); LogFileError if it is
     none, or cannot be read at all. The payloads kept: those the figures read
-    (``flight_data.CHANNELS``), or with ``every_channel`` all of them."""
+    (``flight_data.CHANNELS``; the big ones let go once their series are built, and of
+    a tlog only the fields read, ``flight_data.FIELDS``), or with ``every_channel`` all
+    of them."""
     keep = None if every_channel else CHANNELS.__contains__
     kind = detect(path)
     if kind == "ulog":
@@ -263,10 +267,13 @@ def read_flight(path: str | Path, every_channel: bool = False) -> FlightData:
     if kind == "tlog":
         from tools.analysis.tlog_reader import read_tlog
 
-        return load_flight(read_tlog(path, keep))
-    from tools.analysis.log_reader import read_log
+        log = read_tlog(path, keep, None if every_channel else FIELDS)
+    else:
+        from tools.analysis.log_reader import read_log
 
-    return load_flight(read_log(path, keep))
+        log = read_log(path, keep)
+    give_back(collect=False)   # what reading left free: the series grow into it
+    return load_flight(log, release=not every_channel)
 
 
 def _json_safe(v):

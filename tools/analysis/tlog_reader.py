@@ -14,8 +14,10 @@ Channels, as the bridge writes them (``bridge.flight_log``):
   ``/mavlink/in/<MSG>``, everyone else's (a ground station's, a companion's, forwarded
   by MAVProxy) to ``/mavlink/out/<MSG>``: what was sent *to* the vehicle;
 - payloads are the bridge's JSON (``bridge.schemas.mavlink_json``: fields, ``_src``,
-  ``_seq``); ``log_time`` is the record's stamp; ``publish_time`` the message's own
-  vehicle-clock stamp where PX4 means one (``bridge.stamps``) or, for a message without
+  ``_seq``), or for a channel ``fields`` names only those fields, as typed columns
+  (``field_columns``: what that JSON would give, a few bytes a value);
+- ``log_time`` is the record's stamp; ``publish_time`` the message's own vehicle-clock
+  stamp where PX4 means one (``bridge.stamps``) or, for a message without
   one, the last "now" stamp the vehicle sent before it, as the bridge does;
 - the record sequence is the record's index: receipt order, for the loss count.
 
@@ -38,7 +40,7 @@ from pymavlink.dialects.v20 import common as m
 
 from bridge.schemas import mavlink_json
 from bridge.stamps import clock_stamp_s, sample_stamp_s
-from planner.mavlink_dialect import plan_ids_dialect
+from planner.mavlink_dialect import import_mavutil, plan_ids_dialect
 from tools.analysis.log_format import LogFileError
 from tools.analysis.log_reader import RecoveredLog, Topic
 
@@ -47,7 +49,7 @@ def _messages(path: Path, counts: dict):
     """(record stamp s, message) of every message pymavlink reads from ``path``, in
     order; ``counts`` gathers ``bad_bytes``, ``unknown`` (type -> count) and ``read_to``
     (the end of the last record read, whole or corrupt)."""
-    from pymavlink import mavutil  # here: its import loads every dialect pymavlink has
+    mavutil = import_mavutil()   # here: only a tlog needs it
 
     conn = mavutil.mavlogfile(str(path), robust_parsing=True)
     # Parse with the one dialect; no switching of pymavlink's global dialect on the
@@ -92,9 +94,12 @@ def _first_things(path: Path) -> tuple[tuple[int, int] | None, float | None, boo
     return vehicle, now, any_message
 
 
-def read_tlog(path: str | Path, keep: Callable[[str], bool] | None = None) -> RecoveredLog:
+def read_tlog(path: str | Path, keep: Callable[[str], bool] | None = None,
+              fields: dict | None = None) -> RecoveredLog:
     """Read ``path`` (LogFileError if no MAVLink message in it can be read); ``keep``
-    as ``log_reader.read_log``'s: the channels whose payloads are kept (None: all).
+    as ``log_reader.read_log``'s: the channels whose payloads are kept (None: all);
+    ``fields``: channel -> the column specs kept of it (``Topic``'s ``fields``: typed
+    columns in place of its JSON) for the kept channels it names.
 
     Two passes: the first, as far as the vehicle and its first clock stamp are known
     (the vehicle's first HEARTBEAT, a second or so into a log); the second builds the
@@ -127,11 +132,12 @@ def read_tlog(path: str | Path, keep: Callable[[str], bool] | None = None) -> Re
         topic = topics.get(name)
         if topic is None:
             topic = topics[name] = Topic(name, f"mavlink.{msg.get_type()}", "json",
-                                         keep is None or keep(name))
+                                         keep is None or keep(name),
+                                         fields=(fields or {}).get(name))
         stamp = own if own is not None else last_now
         topic.append(int(wall_s * 1e9), int(stamp * 1e9) if stamp is not None else 0, k,
                      mavlink_json(msg) if topic.payloads is not None else None,
-                     (src[0], src, msg.get_seq()))
+                     (src[0], src, msg.get_seq()), msg)
         n = k + 1
     for topic in topics.values():
         topic.finish()

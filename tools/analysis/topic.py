@@ -25,6 +25,8 @@ from itertools import compress
 import numpy as np
 import orjson
 
+from tools.analysis.delta_column import DeltaColumn
+from tools.analysis.field_columns import FieldColumns, NotDeclared
 from tools.analysis.payload_store import PayloadStore
 
 #: the MAVLink channels whose messages carry a source (the vehicle's side of the link)
@@ -77,6 +79,19 @@ def _small(v) -> int | None:
     return int(v) if -_SMALL <= v <= _SMALL else None
 
 
+def narrow(a: np.ndarray) -> np.ndarray:
+    """``a`` (integers) as int16 or int32 where its values fit (a MAVLink system id, a
+    record index), else as it is: what a column costs when its numbers are small."""
+    if not len(a) or a.dtype.itemsize <= 2:
+        return a
+    lo, hi = int(a.min()), int(a.max())
+    for dtype in (np.int16, np.int32):
+        info = np.iinfo(dtype)
+        if a.dtype.itemsize > info.bits // 8 and info.min <= lo and hi <= info.max:
+            return a.astype(dtype)
+    return a
+
+
 class Sources:
     """Per message of a ``/mavlink/in/*`` channel, where it came from.
 
@@ -124,8 +139,8 @@ class Sources:
 
     def finish(self) -> None:
         for name in ("named", "system", "component", "seq"):
-            setattr(self, name, np.frombuffer(getattr(self, name),
-                                              np.int32 if name != "seq" else np.int16))
+            setattr(self, name, narrow(np.frombuffer(getattr(self, name),
+                                                     np.int32 if name != "seq" else np.int16)))
 
     def select(self, keep: np.ndarray) -> None:
         """Keep the messages where ``keep`` [N] (bool) is set."""
@@ -158,6 +173,24 @@ class Sources:
         return out
 
 
+class _Packed:
+    """A ``Topic``'s int64 column (``log_ns``, ``publish_ns``, ``sequence``), kept as a
+    :class:`~tools.analysis.delta_column.DeltaColumn`: reading it gives the array (a new
+    one on each read), setting it packs it again; None stays None."""
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.slot = f"_packed_{name}"
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        packed = getattr(obj, self.slot)
+        return None if packed is None else packed.array()
+
+    def __set__(self, obj, value) -> None:
+        setattr(obj, self.slot, None if value is None else DeltaColumn(value))
+
+
 class Topic:
     """One channel's messages in file order.
 
@@ -166,29 +199,44 @@ class Topic:
     :class:`Sources` for a ``/mavlink/in/*`` channel, else None. Payloads are read with
     :meth:`rows`, :meth:`columns`, :meth:`values`; a channel read without its payloads
     kept raises :class:`PayloadsNotKept`.
+
+    ``fields``: keep, in place of the payloads, only these fields of each message as
+    typed columns (:class:`~tools.analysis.field_columns.FieldColumns`; the messages are
+    appended as pymavlink's, ``message=``): :meth:`columns` and :meth:`values` then read
+    them, and anything else raises PayloadsNotKept.
     """
 
+    log_ns = _Packed()
+    publish_ns = _Packed()
+    sequence = _Packed()
+
     def __init__(self, topic: str, schema: str, encoding: str, keep_payloads: bool = True,
-                 compressor=None) -> None:
+                 compressor=None, fields=None) -> None:
         self.topic, self.schema, self.encoding = topic, schema, encoding
         self._log, self._pub, self._seq = array("q"), array("q"), array("q")
         self.log_ns = self.publish_ns = self.sequence = np.zeros(0, np.int64)
-        self.payloads: PayloadStore | None = PayloadStore(compressor) if keep_payloads \
-            else None
+        self.fields: FieldColumns | None = FieldColumns(fields) \
+            if keep_payloads and fields is not None else None
+        self.payloads: PayloadStore | None = PayloadStore(compressor) \
+            if keep_payloads and self.fields is None else None
         self.sources: Sources | None = Sources() if topic.startswith(MAVLINK_IN) else None
         self._visible: np.ndarray | None = None   # over the stored payloads; None: all
         self._finished = False
+        self._released_payloads = False
 
     def append(self, log_ns: int, publish_ns: int, sequence: int, data: bytes | None,
-               source: tuple | None = None) -> None:
+               source: tuple | None = None, message=None) -> None:
         """One message; ``data`` its payload (may be None when payloads are not kept and
         ``source`` is given); ``source``: (named, (system, component), seq) as
-        :meth:`Sources.append` takes it, else read from ``data``."""
+        :meth:`Sources.append` takes it, else read from ``data``; ``message``: the
+        pymavlink message, for a channel that keeps ``fields``."""
         self._log.append(log_ns)
         self._pub.append(publish_ns)
         self._seq.append(sequence)
         if self.payloads is not None:
             self.payloads.append(data)
+        elif self.fields is not None:
+            self.fields.append(message)
         if self.sources is not None:
             if source is None:
                 self.sources.append_payload(data)
@@ -201,26 +249,38 @@ class Topic:
             self.log_ns = np.frombuffer(self._log, np.int64)
             self.publish_ns = np.frombuffer(self._pub, np.int64)
             self.sequence = np.frombuffer(self._seq, np.int64)
+            self._log = self._pub = self._seq = None   # packed: the appended arrays go
             if self.payloads is not None:
                 self.payloads.finish()
+            if self.fields is not None:
+                self.fields.finish()
             if self.sources is not None:
                 self.sources.finish()
             self._finished = True
         return self
 
     def __len__(self) -> int:
-        if self.log_ns is None:
+        if not self._finished:
+            return len(self._log)
+        if self._packed_log_ns is None:
             raise PayloadsNotKept(f"{self.topic}: released once the figures were computed "
                                   "(RecoveredLog.release)")
-        return len(self.log_ns) if self._finished else len(self._log)
+        return len(self._packed_log_ns)
 
     def release(self) -> None:
         """Let go of the payloads, the times and the sources: the channel is done with
         (``RecoveredLog.release``). Its payloads then raise PayloadsNotKept, its times
         are None."""
-        self.payloads = self.sources = self._visible = None
+        self.payloads = self.fields = self.sources = self._visible = None
         self.log_ns = self.publish_ns = self.sequence = None
         self._log = self._pub = self._seq = None
+
+    def release_payloads(self) -> None:
+        """Let go of the payloads (or kept fields) only: the times and sources stay. A
+        read of the payloads afterwards raises PayloadsNotKept."""
+        if self.payloads is not None or self.fields is not None:
+            self.payloads = self.fields = None
+            self._released_payloads = True
 
     def select(self, keep: np.ndarray) -> None:
         """Keep only the messages where ``keep`` [N] (bool) is set."""
@@ -239,6 +299,13 @@ class Topic:
     def raw(self) -> Iterator[bytes]:
         """The payloads as stored (bytes), one per message."""
         if self.payloads is None:
+            if self._released_payloads:
+                raise PayloadsNotKept(f"{self.topic}: its payloads were let go once its "
+                                      "series were built (RecoveredLog.release_payloads)")
+            if self.fields is not None:
+                raise PayloadsNotKept(f"{self.topic}: only the columns of the fields the "
+                                      "figures read were kept when the log was read "
+                                      "(flight_data.FIELDS), not its payloads")
             raise PayloadsNotKept(f"{self.topic}: its payloads were not kept when the log "
                                   "was read (read_log's keep)")
         if self._visible is None:
@@ -255,12 +322,27 @@ class Topic:
 
     def values(self, name: str) -> list:
         """Field ``name`` of every message as decoded (None where absent)."""
+        if self.fields is not None:
+            try:
+                return self.fields.values(name, self._visible)
+            except NotDeclared:
+                raise self._not_declared(name) from None
         return [d.get(name) for d in self.rows()]
+
+    def _not_declared(self, column) -> PayloadsNotKept:
+        return PayloadsNotKept(f"{self.topic}: {column!r} was not kept when the log was "
+                               "read: only the fields the figures read were "
+                               "(flight_data.FIELDS)")
 
     def columns(self, *fields) -> np.ndarray:
         """[N, k] float: a field name gives one column (``number``: NaN unless an int or
         float), a pair (name, n) gives n: a list of exactly n values, each a ``number``,
         else n NaN; a triple (name, n, picks) only the elements ``picks`` of such a list."""
+        if self.fields is not None:
+            try:
+                return self.fields.columns(fields, self._visible)
+            except NotDeclared as exc:
+                raise self._not_declared(exc.args[0]) from None
         spec = [(f, 0, ()) if isinstance(f, str) else
                 (f[0], int(f[1]), tuple(f[2]) if len(f) > 2 else tuple(range(int(f[1]))))
                 for f in fields]

@@ -202,10 +202,12 @@ def _fly_at_a_holdable_speedup(args, traj, name, source, text, limits, progress,
 def _analyse(log_path: Path, plots: Path, progress):
     """``tools.analysis.summary.analyze`` on the flight's log, and its plots; None when
     the log cannot be read (the reason is printed)."""
+    from tools.analysis.heap import map_large_blocks
     from tools.analysis.log_reader import LogFileError
     from tools.analysis.plots import write_flight_plots
     from tools.analysis.summary import analyze
 
+    map_large_blocks()   # the flight is over: what the analysis frees goes back at once
     try:
         analysis = analyze(log_path)
     except LogFileError as exc:

@@ -1,5 +1,6 @@
-"""One channel of a flight log as columns: times as int64 arrays, payloads compressed,
-decoded only into the columns a consumer asks for.
+"""One channel of a flight log as columns: times as int64 arrays (kept as their steps,
+``delta_column``), payloads compressed (or, from a tlog, only the fields read, as typed
+columns: ``field_columns``), decoded only into the columns a consumer asks for.
 
 The readers (``log_reader`` for our MCAP, ``tlog_reader``) append one message at a time
 and :meth:`Topic.finish` turns what was gathered into numpy arrays. A channel whose
@@ -195,7 +196,8 @@ class Topic:
     """One channel's messages in file order.
 
     ``log_ns``, ``publish_ns``, ``sequence`` (the MCAP record sequence: the bridge
-    numbers every message it writes, receipt order): int64 arrays [N]; ``sources``:
+    numbers every message it writes, receipt order): int64 arrays [N], kept packed (each
+    read unpacks a new one: read once per use, not per element); ``sources``:
     :class:`Sources` for a ``/mavlink/in/*`` channel, else None. Payloads are read with
     :meth:`rows`, :meth:`columns`, :meth:`values`; a channel read without its payloads
     kept raises :class:`PayloadsNotKept`.

@@ -4,6 +4,7 @@ computed unless every channel is exported (``RecoveredLog.release``)."""
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import subprocess
@@ -155,19 +156,27 @@ def test_a_packed_column_comes_back_exactly(values):
         assert packed.nbytes == 999 * 4
 
 
+@pytest.fixture(scope="module")
+def lockstep_tlog(tmp_path_factory):
+    """fast_2d flown in lockstep, recorded as a ground station's tlog."""
+    from tools.lockstep_tlog import record_tlog
+
+    tlog = tmp_path_factory.mktemp("tlog") / "flight.tlog"
+    assert record_tlog(tlog, "fast_2d").message == "flight complete"
+    return tlog
+
+
 @pytest.mark.slow
 def test_a_tlog_keeps_only_the_fields_its_figures_read_and_gives_the_same_figures(
-        tmp_path):
+        lockstep_tlog):
     """A lockstep flight recorded as a ground station's tlog: analysed keeping only the
     fields the figures read, as typed columns, it gives the figures of the analysis that
     keeps every channel's JSON, to the last digit, in a fraction of the memory."""
     from tools.analysis.flight_data import CHANNELS, FIELDS
     from tools.analysis.summary import _json_safe
     from tools.analysis.tlog_reader import read_tlog
-    from tools.lockstep_tlog import record_tlog
 
-    tlog = tmp_path / "flight.tlog"
-    assert record_tlog(tlog, "fast_2d").message == "flight complete"
+    tlog = lockstep_tlog
     lean, full = analyze(tlog), analyze(tlog, every_channel=True)
     assert lean.result["format"] == "tlog"
     assert _json_safe(lean.result) == _json_safe(full.result)
@@ -182,6 +191,60 @@ def test_a_tlog_keeps_only_the_fields_its_figures_read_and_gives_the_same_figure
     assert set(FIELDS) & set(typed.topics) >= {"/mavlink/in/SIM_STATE",
                                                "/mavlink/in/ODOMETRY",
                                                "/mavlink/out/SET_POSITION_TARGET_LOCAL_NED"}
+
+
+@pytest.mark.slow
+def test_a_tlog_s_csv_is_written_as_it_is_read_and_is_the_csv_of_every_channel_kept(
+        lockstep_tlog, tmp_path):
+    """``mintime analyze --csv`` of a tlog writes each channel's CSV as the file is read,
+    keeping none of them: the same files, byte for byte, as ``write_csv`` of the analysis
+    that keeps every channel, and the same figures."""
+    from tools.analysis.csv_export import write_csv
+
+    kept = analyze(lockstep_tlog, every_channel=True)
+    expected = write_csv(kept.data, tmp_path / "kept")
+    proc = subprocess.run([sys.executable, "-m", "tools.cli", "analyze", str(lockstep_tlog),
+                           "--json", "--csv", str(tmp_path / "streamed")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    streamed = sorted((tmp_path / "streamed").iterdir())
+    assert [p.name for p in streamed] == sorted(p.name for p in expected)
+    assert len(streamed) > 20 and (tmp_path / "streamed" / "mavlink_in_SIM_STATE.csv").exists()
+    for path in streamed:
+        assert path.read_bytes() == (tmp_path / "kept" / path.name).read_bytes(), path.name
+    assert json.loads(proc.stdout)["tracking_rms_m"] == kept.result["tracking_rms_m"]
+
+
+def test_a_streamed_channel_whose_rows_change_shape_is_written_again_in_two_passes(
+        tmp_path):
+    """A row with a column the first had not: the streamed file is dropped and the
+    channel written from a read that keeps it, as ``write_csv`` writes such a channel."""
+    from tools.analysis.csv_export import StreamedCsv, _channel_csv, write_reshaped
+    from tools.analysis.log_reader import RecoveredLog
+    from tools.analysis.topic import Topic
+
+    rows = [{"a": 1, "b": [1.5, None]}, {"a": 2}, {"a": 3, "c": "x"}, {"a": 4, "b": [2, 3]}]
+    sink = StreamedCsv(tmp_path / "streamed")
+    topic = Topic("/bridge/odd", "", "json")
+    steady = Topic("/mavlink/in/HEARTBEAT", "", "json")
+    for k, row in enumerate(rows):
+        sink("/bridge/odd", 10 * k, 5 * k, row)
+        sink("/mavlink/in/HEARTBEAT", 10 * k, 5 * k, {"type": k, "_src": [1, 1]})
+        topic.append(10 * k, 5 * k, k, json.dumps(row).encode())
+        steady.append(10 * k, 5 * k, k, json.dumps({"type": k, "_src": [1, 1]}).encode())
+    topic.finish()
+    steady.finish()
+    assert sink.reshaped == {"/bridge/odd"}
+    assert [p.name for p in sink.close()] == ["mavlink_in_HEARTBEAT.csv"]
+    log = RecoveredLog(tmp_path, {"/bridge/odd": topic}, {}, True, None, 0, 0, 4)
+    assert [p.name for p in write_reshaped(log, sink)] == ["bridge_odd.csv"]
+    _channel_csv(topic, tmp_path / "odd.csv", one_pass=False)
+    _channel_csv(steady, tmp_path / "hb.csv", one_pass=True)
+    assert (tmp_path / "streamed" / "bridge_odd.csv").read_text() == \
+        (tmp_path / "odd.csv").read_text()
+    assert "c" in (tmp_path / "odd.csv").read_text().splitlines()[0]
+    assert (tmp_path / "streamed" / "mavlink_in_HEARTBEAT.csv").read_text() == \
+        (tmp_path / "hb.csv").read_text()
 
 
 def test_mavutil_is_imported_without_the_dialects_nothing_reads():

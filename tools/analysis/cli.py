@@ -69,15 +69,16 @@ def run(args) -> int:
               file=sys.stderr)
         return 2
     analyses = []
-    for path in args.logs:
+    multi = len(args.logs) > 1
+    csv_dirs = [(args.csv / name if multi else args.csv) if args.csv else None
+                for name in out_names(args.logs)]
+    for path, csv_dir in zip(args.logs, csv_dirs, strict=True):
         try:
-            analyses.append(analyze(path, args.window, args.tolerance,
-                                    every_channel=bool(args.csv)))
+            analyses.append(analyze(path, args.window, args.tolerance, csv_dir=csv_dir))
         except LogFileError as exc:
             print(f"mintime analyze: error: {exc}", file=sys.stderr)
             return 2
     labels = _labels(args.logs)
-    multi = len(analyses) > 1
     if multi:
         from tools.analysis.summary import lend_plan_window
 
@@ -87,8 +88,9 @@ def run(args) -> int:
         from tools.analysis.csv_export import write_csv
         from tools.analysis.heap import give_back
 
-        for a, name in zip(analyses, out_names(args.logs), strict=True):
-            written += write_csv(a.data, args.csv / name if multi else args.csv)
+        for a, csv_dir in zip(analyses, csv_dirs, strict=True):
+            written += a.csv_streamed + write_csv(a.data, csv_dir,
+                                                  channels=not a.csv_streamed)
             a.data.log.release()
         give_back()
     if args.plots:

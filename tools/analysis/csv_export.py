@@ -46,13 +46,15 @@ def file_name(topic: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", topic.strip("/")) + ".csv"
 
 
-def write_csv(fd: FlightData, out_dir) -> list[Path]:
+def write_csv(fd: FlightData, out_dir, channels: bool = True) -> list[Path]:
+    """Every channel's CSV (``channels``: False where they were streamed as the log was
+    read, ``StreamedCsv``) and ``tracking.csv``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
     if fd.log.format == "ulog" and fd.log.native is not None:
         return _ulog_csv(fd.log.native, out)
-    for name, topic in sorted(fd.log.topics.items()):
+    for name, topic in sorted(fd.log.topics.items()) if channels else ():
         path = out / file_name(name)
         if not _channel_csv(topic, path, one_pass=True):
             _channel_csv(topic, path, one_pass=False)
@@ -60,6 +62,60 @@ def write_csv(fd: FlightData, out_dir) -> list[Path]:
     tracking = _tracking_csv(fd, out / "tracking.csv")
     if tracking is not None:
         written.append(tracking)
+    return written
+
+
+class StreamedCsv:
+    """Each channel's CSV written as a reader reads its messages (``tlog_reader``'s
+    ``sink``), nothing of it kept: the files ``write_csv`` writes from kept channels, row
+    for row. A channel's columns are its first row's (a MAVLink message type's fields);
+    a channel with a row of another shape stops there and is named in ``reshaped``, to be
+    written again from a read that keeps it (``_channel_csv``'s two passes)."""
+
+    def __init__(self, out_dir) -> None:
+        self.out = Path(out_dir)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self._open: dict[str, tuple] = {}   # topic -> (file, writer, columns)
+        self.reshaped: set[str] = set()
+
+    def __call__(self, topic: str, log_ns: int, publish_ns: int, row: dict) -> None:
+        if topic in self.reshaped:
+            return
+        flat: dict = {}
+        _flatten(row, "", flat)
+        entry = self._open.get(topic)
+        if entry is None:
+            f = open(self.out / file_name(topic), "w", newline="", encoding="utf-8")  # noqa: SIM115
+            w = csv.writer(f)
+            columns = dict.fromkeys(flat)
+            w.writerow(["log_time_ns", "publish_time_ns", *columns])
+            entry = self._open[topic] = (f, w, columns)
+        f, w, columns = entry
+        if any(c not in columns for c in flat):
+            self.reshaped.add(topic)
+            f.close()
+            del self._open[topic]
+            return
+        w.writerow([log_ns, publish_ns, *("" if flat.get(c) is None else flat[c]
+                                          for c in columns)])
+
+    def close(self) -> list[Path]:
+        """Close every file; the channels written whole, in topic order."""
+        for f, _, _ in self._open.values():
+            f.close()
+        return [self.out / file_name(t) for t in sorted(self._open)]
+
+
+def write_reshaped(log, sink: StreamedCsv) -> list[Path]:
+    """The channels ``sink`` could not write in one pass, from ``log`` (a read that kept
+    their payloads), in two."""
+    written = []
+    for name in sorted(sink.reshaped):
+        topic = log.topics.get(name)
+        if topic is not None:
+            path = sink.out / file_name(name)
+            _channel_csv(topic, path, one_pass=False)
+            written.append(path)
     return written
 
 

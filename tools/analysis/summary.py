@@ -45,7 +45,7 @@ ground truth) or the estimate.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from tools.analysis import metrics
@@ -61,16 +61,27 @@ from tools.analysis.setpoint_tracking import setpoint_tracking
 class Analysis:
     data: FlightData
     result: dict
+    #: channel CSVs written as the log was read (``csv_dir`` of a tlog), else []
+    csv_streamed: list = field(default_factory=list)
 
 
 def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01, *,
-            every_channel: bool = False) -> Analysis:
+            every_channel: bool = False, csv_dir: Path | None = None) -> Analysis:
     """Read and analyse one log (LogFileError if it cannot be read at all);
     ``every_channel``: keep every channel's payloads (for ``csv_export``); without it the
     channels are let go once the figures are computed (``RecoveredLog.release``): the
-    series in ``data`` are what plots and reports draw."""
-    # read_flight(path) unless asked: the one-argument call is what a test's stand-in takes
-    fd = read_flight(path, every_channel=True) if every_channel else read_flight(path)
+    series in ``data`` are what plots and reports draw. ``csv_dir``: a tlog's channels
+    are written there as CSV while it is read (``csv_export.StreamedCsv``: nothing kept
+    for them; ``csv_streamed``); any other log keeps every channel for ``write_csv``."""
+    streamed: list = []
+    if csv_dir is not None and detect(path) == "tlog":
+        fd = read_flight(path, csv_to=(csv_dir, streamed))
+    elif every_channel or csv_dir is not None:
+        every_channel = True
+        fd = read_flight(path, every_channel=True)
+    else:
+        # the one-argument call is what a test's stand-in takes
+        fd = read_flight(path)
     log = fd.log
     if not every_channel:
         give_back(collect=False)   # the big channels' pages, let go once read (load_flight)
@@ -187,7 +198,7 @@ def analyze(path: str | Path, window_s: float = 1.0, tolerance: float = 0.01, *,
     if not every_channel:
         log.release()
         give_back(collect=False)   # what follows (figures) grows into the channels' pages
-    return Analysis(fd, _json_safe(result))
+    return Analysis(fd, _json_safe(result), streamed)
 
 
 def setpoint_headline(sp_track: dict) -> dict:
@@ -251,12 +262,14 @@ def lend_plan_window(analyses: list[Analysis], labels: list[str]) -> None:
             break
 
 
-def read_flight(path: str | Path, every_channel: bool = False) -> FlightData:
+def read_flight(path: str | Path, every_channel: bool = False,
+                csv_to: tuple | None = None) -> FlightData:
     """The series of one log of any kind (``log_format.detect``); LogFileError if it is
     none, or cannot be read at all. The payloads kept: those the figures read
     (``flight_data.CHANNELS``; the big ones let go once their series are built, and of
     a tlog only the fields read, ``flight_data.FIELDS``), or with ``every_channel`` all
-    of them."""
+    of them. ``csv_to``: (folder, list) for a tlog: every channel's CSV written into the
+    folder as it is read, the files appended to the list."""
     keep = None if every_channel else CHANNELS.__contains__
     kind = detect(path)
     if kind == "ulog":
@@ -267,7 +280,19 @@ def read_flight(path: str | Path, every_channel: bool = False) -> FlightData:
     if kind == "tlog":
         from tools.analysis.tlog_reader import read_tlog
 
-        log = read_tlog(path, keep, None if every_channel else FIELDS)
+        if csv_to is None:
+            log = read_tlog(path, keep, None if every_channel else FIELDS)
+        else:
+            from tools.analysis.csv_export import StreamedCsv, write_reshaped
+
+            sink = StreamedCsv(csv_to[0])
+            try:
+                log = read_tlog(path, keep, FIELDS, sink)
+            finally:
+                csv_to[1].extend(sink.close())
+            if sink.reshaped:   # a channel of rows of two shapes: its CSV from a second read
+                csv_to[1].extend(write_reshaped(read_tlog(path, sink.reshaped.__contains__),
+                                                sink))
     else:
         from tools.analysis.log_reader import read_log
 

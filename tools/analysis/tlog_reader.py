@@ -43,6 +43,7 @@ from bridge.stamps import clock_stamp_s, sample_stamp_s
 from planner.mavlink_dialect import import_mavutil, plan_ids_dialect
 from tools.analysis.log_format import LogFileError
 from tools.analysis.log_reader import RecoveredLog, Topic
+from tools.analysis.topic import decode
 
 
 def _messages(path: Path, counts: dict):
@@ -95,11 +96,13 @@ def _first_things(path: Path) -> tuple[tuple[int, int] | None, float | None, boo
 
 
 def read_tlog(path: str | Path, keep: Callable[[str], bool] | None = None,
-              fields: dict | None = None) -> RecoveredLog:
+              fields: dict | None = None, sink=None) -> RecoveredLog:
     """Read ``path`` (LogFileError if no MAVLink message in it can be read); ``keep``
     as ``log_reader.read_log``'s: the channels whose payloads are kept (None: all);
     ``fields``: channel -> the column specs kept of it (``Topic``'s ``fields``: typed
-    columns in place of its JSON) for the kept channels it names.
+    columns in place of its JSON) for the kept channels it names; ``sink(channel, log_ns,
+    publish_ns, payload)``: called with every message of every channel as it is read, its
+    payload decoded as a kept channel's rows are (``csv_export.StreamedCsv``).
 
     Two passes: the first, as far as the vehicle and its first clock stamp are known
     (the vehicle's first HEARTBEAT, a second or so into a log); the second builds the
@@ -135,9 +138,12 @@ def read_tlog(path: str | Path, keep: Callable[[str], bool] | None = None,
                                          keep is None or keep(name),
                                          fields=(fields or {}).get(name))
         stamp = own if own is not None else last_now
-        topic.append(int(wall_s * 1e9), int(stamp * 1e9) if stamp is not None else 0, k,
-                     mavlink_json(msg) if topic.payloads is not None else None,
+        log_ns, publish_ns = int(wall_s * 1e9), int(stamp * 1e9) if stamp is not None else 0
+        data = mavlink_json(msg) if topic.payloads is not None or sink is not None else None
+        topic.append(log_ns, publish_ns, k, data if topic.payloads is not None else None,
                      (src[0], src, msg.get_seq()), msg)
+        if sink is not None:
+            sink(name, log_ns, publish_ns, decode(data))
         n = k + 1
     for topic in topics.values():
         topic.finish()

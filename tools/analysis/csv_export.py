@@ -91,7 +91,7 @@ class StreamedCsv:
             w.writerow(["log_time_ns", "publish_time_ns", *columns])
             entry = self._open[topic] = (f, w, columns)
         f, w, columns = entry
-        if any(c not in columns for c in flat):
+        if not flat.keys() <= columns.keys():   # a column the first row had not
             self.reshaped.add(topic)
             f.close()
             del self._open[topic]

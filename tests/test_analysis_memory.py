@@ -283,3 +283,38 @@ def test_large_blocks_freed_leave_no_holes():
              for how in ("mapped", "heap")}
     assert freed["mapped"] > 35_000, freed      # KB: the 40 MB went back
     assert freed["heap"] < 5_000, freed         # without it they stayed
+
+
+def test_a_channel_whose_file_cannot_be_opened_while_streaming_is_written_after(
+        tmp_path, monkeypatch):
+    """Too many files open at once (a tlog of hundreds of message types, a low limit): the
+    channel is not lost, it is written from the second read with the reshaped ones."""
+    import errno
+
+    from tools.analysis import csv_export
+    from tools.analysis.log_reader import RecoveredLog
+    from tools.analysis.topic import Topic
+
+    real_open = open
+    limited = True
+
+    def one_file_at_a_time(path, *args, **kwargs):
+        if limited and "HEARTBEAT" in str(path):
+            raise OSError(errno.EMFILE, "Too many open files")
+        return real_open(path, *args, **kwargs)
+
+    monkeypatch.setattr(csv_export, "open", one_file_at_a_time, raising=False)
+    sink = csv_export.StreamedCsv(tmp_path)
+    heartbeat = Topic("/mavlink/in/HEARTBEAT", "", "json")
+    for k in range(3):
+        sink("/mavlink/in/ATTITUDE", k, k, {"roll": 0.5 * k})
+        sink("/mavlink/in/HEARTBEAT", k, k, {"type": k})
+        heartbeat.append(k, k, k, json.dumps({"type": k}).encode())
+    heartbeat.finish()
+    assert [p.name for p in sink.close()] == ["mavlink_in_ATTITUDE.csv"]
+    assert sink.reshaped == {"/mavlink/in/HEARTBEAT"}
+    limited = False
+    log = RecoveredLog(tmp_path, {"/mavlink/in/HEARTBEAT": heartbeat}, {}, True, None, 0, 0, 3)
+    assert [p.name for p in csv_export.write_reshaped(log, sink)] == ["mavlink_in_HEARTBEAT.csv"]
+    assert (tmp_path / "mavlink_in_HEARTBEAT.csv").read_text().splitlines() == [
+        "log_time_ns,publish_time_ns,type", "0,0,0", "1,1,1", "2,2,2"]

@@ -70,7 +70,9 @@ class StreamedCsv:
     ``sink``), nothing of it kept: the files ``write_csv`` writes from kept channels, row
     for row. A channel's columns are its first row's (a MAVLink message type's fields);
     a channel with a row of another shape stops there and is named in ``reshaped``, to be
-    written again from a read that keeps it (``_channel_csv``'s two passes)."""
+    written again from a read that keeps it (``_channel_csv``'s two passes), as is one
+    whose file could not be opened (too many open at once: then its error, if any, comes
+    from that second write)."""
 
     def __init__(self, out_dir) -> None:
         self.out = Path(out_dir)
@@ -85,7 +87,11 @@ class StreamedCsv:
         _flatten(row, "", flat)
         entry = self._open.get(topic)
         if entry is None:
-            f = open(self.out / file_name(topic), "w", newline="", encoding="utf-8")  # noqa: SIM115
+            try:
+                f = open(self.out / file_name(topic), "w", newline="", encoding="utf-8")  # noqa: SIM115
+            except OSError:   # e.g. no more files open at once: written after, as reshaped
+                self.reshaped.add(topic)
+                return
             w = csv.writer(f)
             columns = dict.fromkeys(flat)
             w.writerow(["log_time_ns", "publish_time_ns", *columns])

@@ -28,17 +28,21 @@ TYPECODES = {"float": "f", "double": "d", "int8_t": "b", "uint8_t": "B", "int16_
              "uint64_t": "Q"}
 
 
+def specs(fields: Iterable) -> list[tuple[str, int, tuple]]:
+    """Column specs as ``Topic.columns`` takes them, each as (name, n, picks): a name is
+    (name, 0, ()); ``(name, n)`` is (name, n, 0..n-1); ``(name, n, picks)`` itself."""
+    return [(f, 0, ()) if isinstance(f, str) else
+            (f[0], int(f[1]), tuple(int(k) for k in f[2]) if len(f) > 2
+             else tuple(range(int(f[1]))))
+            for f in fields]
+
+
 def keys(fields: Iterable) -> list:
-    """The stored columns of column specs as ``Topic.columns`` takes them: a name is
-    itself; ``(name, n)`` is ``(name, n, k)`` for k < n; ``(name, n, picks)`` is
-    ``(name, n, k)`` for k in picks."""
-    out = []
-    for f in fields:
-        if isinstance(f, str):
-            out.append(f)
-        else:
-            name, n = f[0], int(f[1])
-            out += [(name, n, int(k)) for k in (f[2] if len(f) > 2 else range(n))]
+    """The stored columns of column specs (``specs``): a name is itself, an array's
+    element k is ``(name, n, k)``."""
+    out: list = []
+    for name, n, picks in specs(fields):
+        out += [(name, n, k) for k in picks] if n else [name]
     return out
 
 
@@ -103,11 +107,14 @@ class FieldColumns:
     def nbytes(self) -> int:
         return sum(a.itemsize * len(a) for a in self._arrays.values())
 
+    def _len(self, rows) -> int:
+        """How many messages ``rows`` (a bool mask, or None: all) selects."""
+        return self.count if rows is None else int(np.count_nonzero(rows))
+
     def _column(self, key, rows) -> np.ndarray:
         """[N'] float: one declared column at ``rows`` (a bool mask or None: all)."""
         if key in self._missing:
-            return np.full(self.count if rows is None else int(np.count_nonzero(rows)),
-                           math.nan)
+            return np.full(self._len(rows), math.nan)
         if key not in self._arrays:
             raise NotDeclared(key)
         a = self._arrays[key]
@@ -120,8 +127,7 @@ class FieldColumns:
         """[N, k] float as ``Topic.columns(*fields)``; ``rows``: the messages kept (a bool
         mask), None for all. NotDeclared for a column not kept."""
         ks = keys(fields)
-        n = self.count if rows is None else int(np.count_nonzero(rows))
-        out = np.empty((n, len(ks)))
+        out = np.empty((self._len(rows), len(ks)))
         for j, key in enumerate(ks):
             out[:, j] = self._column(key, rows)
         return out
@@ -130,7 +136,7 @@ class FieldColumns:
         """Field ``name`` of every message as the JSON decodes it (None where absent, or
         not finite); NotDeclared if not kept."""
         if name in self._missing:
-            return [None] * (self.count if rows is None else int(np.count_nonzero(rows)))
+            return [None] * self._len(rows)
         if name not in self._arrays:
             raise NotDeclared(name)
         a = self._arrays[name]

@@ -27,7 +27,7 @@ import numpy as np
 import orjson
 
 from tools.analysis.delta_column import DeltaColumn
-from tools.analysis.field_columns import FieldColumns, NotDeclared
+from tools.analysis.field_columns import FieldColumns, NotDeclared, specs
 from tools.analysis.payload_store import PayloadStore
 
 #: the MAVLink channels whose messages carry a source (the vehicle's side of the link)
@@ -345,9 +345,7 @@ class Topic:
                 return self.fields.columns(fields, self._visible)
             except NotDeclared as exc:
                 raise self._not_declared(exc.args[0]) from None
-        spec = [(f, 0, ()) if isinstance(f, str) else
-                (f[0], int(f[1]), tuple(f[2]) if len(f) > 2 else tuple(range(int(f[1]))))
-                for f in fields]
+        spec = specs(fields)
         width = sum(len(picks) if n else 1 for _, n, picks in spec)
         out = np.empty((len(self), width))
         nan = math.nan

@@ -254,7 +254,7 @@ class Flight:
         link, cfg = self.link, self.cfg
         start = self._start_sample()
         self.phase = "pre-stream"
-        self.pace.begin()
+        self.pace.begin(self.monitor)
         aborted = None
         try:
             # in lockstep there is no pace to measure: the stream lasts its vehicle time

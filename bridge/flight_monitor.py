@@ -121,6 +121,9 @@ class _Figure:
     warnings: int = 0
     over_since_s: float | None = None
     over_since_wall: float | None = None
+    #: wall seconds spent past ``warn`` in all (each sample standing for the wall time
+    #: since the one before): what the start-up check judges a window by
+    past_warn_wall_s: float = 0.0
     #: (wall s, wall s past abort since the sample before) over ``DUTY_WINDOW_WALL_S``
     _recent: deque = field(default_factory=deque)
     _over_wall: float = 0.0
@@ -142,6 +145,8 @@ class _Figure:
         # Each sample stands for the wall time since the one before; the window keeps the
         # sum of those past abort as it goes (samples come at up to a few hundred a second).
         recent = self._recent
+        if recent and value > self.warn:
+            self.past_warn_wall_s += min(wall_s - recent[-1][0], DUTY_WINDOW_WALL_S)
         dt_over = min(wall_s - recent[-1][0], DUTY_WINDOW_WALL_S) if recent and over else 0.0
         recent.append((wall_s, dt_over))
         self._over_wall += dt_over

@@ -9,6 +9,13 @@ CPU share (of one core), the vehicle's clock rate against the speed-up it announ
 (SYS_STATUS). A shortfall refuses the flight (exit 7) naming what is short and a
 speed-up that would hold (``StartupCheck.holdable_speedup``). In lockstep the vehicle
 moves only while the bridge waits: there is no pace to measure.
+
+A shortfall is what lasts: the bridge's load and the vehicle's clock rate are averages
+over the window, and the timing and the backlog refuse when past their abort threshold
+at all, or past their warning threshold for ``WARN_SHARE_MAX`` of the window's wall time.
+A lone hiccup past the warning threshold (a shared machine's 40 ms pause of the vehicle
+is 0.2 s of its clock at 5x) is said in the start-up line and warned of in flight, as
+the monitor does (``bridge.flight_monitor``), but is not a pace this machine cannot hold.
 """
 
 from __future__ import annotations
@@ -22,6 +29,10 @@ from bridge.flight_errors import FlightError
 #: PX4's defaults of the link-loss timeouts its SITL start-up script multiplies by
 #: ``PX4_SIM_SPEED_FACTOR`` (``etc/init.d-posix/rcS``): COM_DL_LOSS_T, COM_OBC_LOSS_T (s)
 _LOSS_T_DEFAULTS = (10.0, 5.0)
+#: the share of the start-up window's wall time the timing or the backlog may spend past
+#: its warning threshold (module docstring): a bridge descheduled 300 ms in every 400 ms
+#: spends 75 %, one 40 ms pause of the vehicle in a 1 s window 2-6 %
+WARN_SHARE_MAX = 0.2
 
 
 def sitl_speed_factor(dl_loss_t: float | None, obc_loss_t: float | None) -> float | None:
@@ -57,10 +68,13 @@ class StartupCheck:
         #: timing and backlog, the holdable speed-up), or ``{"lockstep": True}``
         self.figures: dict = {}
         self._wall0 = self._cpu0 = 0.0
+        self._past_warn0: tuple[float, float] = (0.0, 0.0)
 
-    def begin(self) -> None:
-        """The window starts (the pre-arm stream)."""
+    def begin(self, monitor) -> None:
+        """The window starts (the pre-arm stream); ``monitor``: the flight's
+        ``FlightMonitor``, whose timing and backlog the window is judged by."""
         self._wall0, self._cpu0 = time.monotonic(), time.process_time()
+        self._past_warn0 = (monitor.timing.past_warn_wall_s, monitor.backlog.past_warn_wall_s)
 
     def judge(self, link, monitor, aborted: str | None, say) -> None:
         """The window is over: say the pace, or raise FlightError(DEGRADED) naming what
@@ -71,7 +85,8 @@ class StartupCheck:
                 raise FlightError(aborted, ExitCode.DEGRADED)
             self.figures = {"lockstep": True}
             return
-        bridge_load = (time.process_time() - self._cpu0) / (time.monotonic() - self._wall0)
+        window = max(time.monotonic() - self._wall0, 1e-6)
+        bridge_load = (time.process_time() - self._cpu0) / window
         announced = monitor.announced_speedup
         rate = link.clock.rate if link.clock.rate_fitted else None
         vehicle_load = link.state.load
@@ -79,6 +94,11 @@ class StartupCheck:
                         "clock_rate": rate, "announced_speedup": announced,
                         "timing_worst_s": monitor.timing.worst,
                         "backlog_worst_s": monitor.backlog.worst}
+        shares = {}
+        for fig, before, key in ((monitor.timing, self._past_warn0[0], "timing"),
+                                 (monitor.backlog, self._past_warn0[1], "backlog")):
+            shares[key] = min(1.0, (fig.past_warn_wall_s - before) / window)
+            self.figures[f"{key}_past_warn_share"] = shares[key]
         short = [aborted] if aborted else []
         limit = self.load_max
         if bridge_load > limit:
@@ -92,18 +112,25 @@ class StartupCheck:
             short.append(f"the vehicle's clock runs at {rate:.1f}x of {announced:g}x"
                          + (f" (it reports {100 * vehicle_load:.0f} % load)"
                             if vehicle_load is not None else ""))
-        for fig in (monitor.timing, monitor.backlog):
-            if fig.worst > fig.warn:
-                short.append(f"{fig.name} {fig.worst:.3f} s (vehicle) already"
-                             + (f": {fig.worst_detail}" if fig.worst_detail else ""))
+        hiccups = []
+        for fig, share in ((monitor.timing, shares["timing"]),
+                           (monitor.backlog, shares["backlog"])):
+            if fig.worst <= fig.warn:
+                continue
+            line = (f"{fig.name} past {fig.warn:.3g} s for {100 * share:.0f} % of the "
+                    f"window, worst {fig.worst:.3f} s (vehicle)"
+                    + (f": {fig.worst_detail}" if fig.worst_detail else ""))
+            lasting = fig.worst > fig.abort or share >= WARN_SHARE_MAX
+            (short if lasting else hiccups).append(line)
         pace = (f"bridge {100 * bridge_load:.0f} % of a core"
                 + (f", vehicle {100 * vehicle_load:.0f} % busy" if vehicle_load is not None
-                   else "") + (f", vehicle clock {rate:.1f}x" if rate is not None else ""))
+                   else "") + (f", vehicle clock {rate:.1f}x" if rate is not None else "")
+                + "".join(f"; {h}" for h in hiccups))
         self.figures["holdable_speedup"] = holdable = self.holdable_speedup()
         if not short or (not self.enforce and not aborted):
             say(f"start-up check: {pace}" + (f" (would refuse: {'; '.join(short)})"
                                              if short else ""),
-                "warning" if short else "info")
+                "warning" if short or hiccups else "info")
             return
         hint = (f"; about {holdable:g}x would hold here" if holdable is not None else "")
         raise FlightError(f"start-up check: this machine cannot hold the pace of this flight "

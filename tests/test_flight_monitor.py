@@ -179,3 +179,70 @@ def test_after_a_pause_the_first_sample_does_not_stand_for_the_pause():
         wall.t += 0.02
         assert mon.abort_reason(t) is None
     assert mon.tracking.worst == 2.5
+
+
+class _PacedLink:
+    """What ``StartupCheck.judge`` reads of a link over UDP: a PX4 SITL at 5x holding it."""
+
+    class transport:   # noqa: N801 - attribute namespaces
+        paced = True
+
+    class clock:   # noqa: N801
+        rate, rate_fitted = 5.0, True
+
+    class state:   # noqa: N801
+        load = 0.4
+
+
+def _judge_window(monkeypatch, leads_s: list[float], period_wall_s: float = 0.02):
+    """The start-up check over a window of 20 ms samples of the clock lead (vehicle s) at
+    a 3 m/s plan (warn 0.167 s, abort 0.667 s) on a 5x SITL: (error or None, figures,
+    the lines said)."""
+    import bridge.startup_pace as startup_pace
+    from bridge.flight_errors import FlightError
+    from bridge.startup_pace import StartupCheck
+
+    mon, wall = _monitor(3.0)
+    mon.announced_speedup = 5.0
+    monkeypatch.setattr(startup_pace.time, "monotonic", wall)
+    monkeypatch.setattr(startup_pace.time, "process_time", lambda: 0.0)
+    check, said = StartupCheck(load_max=0.75), []
+    mon.link_timing(0.0, 0.0, 0.0, 5.0)
+    check.begin(mon)
+    for i, lead in enumerate(leads_s):
+        wall.t += period_wall_s
+        mon.link_timing(0.1 * (i + 1), 0.0, lead, 5.0)
+    try:
+        check.judge(_PacedLink, mon, None, lambda text, level: said.append((level, text)))
+    except FlightError as exc:
+        return str(exc), check.figures, said
+    return None, check.figures, said
+
+
+def test_the_start_up_check_rides_out_one_hiccup_past_warn_and_says_it(monkeypatch):
+    """CI's refusal: one 40 ms pause of PX4 at 5x (0.203 s of its clock) in a 1 s window."""
+    leads = [0.01] * 50
+    leads[20] = leads[21] = 0.203
+    error, figures, said = _judge_window(monkeypatch, leads)
+    assert error is None
+    assert figures["timing_past_warn_share"] == pytest.approx(0.04)
+    assert said == [("warning", "start-up check: bridge 0 % of a core, vehicle 40 % busy, "
+                     "vehicle clock 5.0x; timing error past 0.167 s for 4 % of the window, "
+                     "worst 0.203 s (vehicle): the clock estimate ran ahead of the vehicle's "
+                     "stamps")]
+
+
+def test_the_start_up_check_refuses_a_lasting_lag_or_one_past_abort(monkeypatch):
+    # past warn for 30 % of the window: a pace this machine does not hold
+    error, figures, _ = _judge_window(monkeypatch, [0.01] * 35 + [0.25] * 15)
+    assert figures["timing_past_warn_share"] == pytest.approx(0.3)
+    assert error is not None and error.startswith(
+        "start-up check: this machine cannot hold the pace of this flight (timing error "
+        "past 0.167 s for 30 % of the window, worst 0.250 s (vehicle)")
+    # a single sample past abort (0.667 s): refused however short
+    leads = [0.01] * 50
+    leads[10] = 0.8
+    error, figures, _ = _judge_window(monkeypatch, leads)
+    assert figures["timing_past_warn_share"] == pytest.approx(0.02)
+    assert error is not None and "timing error past 0.167 s for 2 % of the window, worst " \
+        "0.800 s" in error

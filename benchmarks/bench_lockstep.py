@@ -24,6 +24,13 @@ It prints one JSON line per run and a summary with the medians, their ratio, and
 lockstep flight's cost split per simulated second (the simulation, the vehicle's
 MAVLink side, the companion), from one extra profiled flight.
 
+It prints the ``in_situ`` split of one more flight, unprofiled, each part timed where it
+runs (``perf_counter`` around every call): the vehicle's simulation (``Simulation.step``)
+and the libraries' calls in the loop (pymavlink's ``parse_buffer`` at both ends, the log's
+JSON, mcap's ``add_message``, the vehicle's framing), the rest being our own code; and
+the ``ceiling``, the ratio a flight would reach were all of our own code free (headless
+over the flight's simulation plus those libraries).
+
 It also prints the ``floor``: what the libraries alone cost per simulated second on that
 flight's own bytes, unprofiled: pymavlink's ``decode`` of every frame the vehicle sent
 (without the stream parser around it), the vehicle's framing of the same messages
@@ -95,6 +102,63 @@ def cost_split(stats: pstats.Stats, vehicle_s: float) -> dict:
         ("total_profiled", total), ("simulation", sim),
         ("vehicle_mavlink", server_step - sim + server_poll),
         ("companion", total - advance))}
+
+
+class _Timed:
+    """Wall time spent in the calls of one function, installed as ``owner.name``."""
+
+    def __init__(self, owner, name: str) -> None:
+        self.owner, self.name, self.seconds, self.calls = owner, name, 0.0, 0
+        self.original = getattr(owner, name)
+        clock, original = time.perf_counter, self.original
+
+        def timed(*args, **kwargs):
+            t0 = clock()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                self.seconds += clock() - t0
+                self.calls += 1
+
+        setattr(owner, name, timed)
+
+    def remove(self) -> None:
+        setattr(self.owner, self.name, self.original)
+
+
+def in_situ(traj, profile: str, log: Path) -> dict:
+    """One flight with the simulation and the libraries' calls timed where they run (ms
+    per simulated second; module docstring)."""
+    import mcap.writer
+    from pymavlink.dialects.v20 import common
+
+    import bridge.flight_log
+    import sim.mavlink.link
+    import sim.simulation
+    from planner.mavlink_dialect import plan_ids_dialect
+
+    parts = {"simulation": [(sim.simulation.Simulation, "step")],
+             "pymavlink_parse": [(common.MAVLink, "parse_buffer"),
+                                 (plan_ids_dialect().MAVLink, "parse_buffer")],
+             "json": [(bridge.flight_log, "mavlink_json")],
+             "mcap_add_message": [(mcap.writer.Writer, "add_message")],
+             "vehicle_frame": [(sim.mavlink.link, "frame_v2")]}
+    timers = {k: [_Timed(owner, name) for owner, name in places]
+              for k, places in parts.items()}
+    try:
+        t0 = time.perf_counter()
+        flight = lockstep_flight(traj, profile, 0, log)
+        wall = time.perf_counter() - t0
+    finally:
+        for ts in timers.values():
+            for t in ts:
+                t.remove()
+    per = 1000.0 / flight["vehicle_s"]
+    out = {k: round(per * sum(t.seconds for t in ts), 2) for k, ts in timers.items()}
+    out["libraries"] = round(sum(v for k, v in out.items() if k != "simulation"), 2)
+    out["our_code"] = round(per * wall - out["simulation"] - out["libraries"], 2)
+    out["total"] = round(per * wall, 2)
+    return out
 
 
 def _frames(datagrams: list[bytes]) -> list[bytearray]:
@@ -186,6 +250,7 @@ def main(argv: list[str] | None = None) -> int:
                                    datagrams=datagrams)
         split = cost_split(pstats.Stats(prof), profiled["vehicle_s"])
         lib_floor = floor(datagrams, profiled["vehicle_s"])
+        situ = in_situ(traj, args.profile, Path(d) / "in_situ.mcap")
     h, ls = statistics.median(heads), statistics.median(locks)
     with_rates = {}
     if rated:
@@ -202,6 +267,11 @@ def main(argv: list[str] | None = None) -> int:
                       "budget_ms_per_sim_s": round(1000 / h * (1 / 0.5 - 1), 2),
                       "floor_ms_per_sim_s": lib_floor,
                       "lockstep_overhead_ms_per_sim_s": round(1000 / ls - 1000 / h, 2),
+                      "in_situ_ms_per_sim_s": situ,
+                      # the ratio with all of our own code free: what the flight's own
+                      # simulation and the libraries leave
+                      "ceiling_over_headless": round(
+                          1000 / h / (situ["simulation"] + situ["libraries"]), 3),
                       "profiled_ms_per_sim_s": split}))
     return 0
 

@@ -18,13 +18,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from lanes import alone
 from pymavlink.dialects.v20 import common as m
 from sitl import start_vehicle, stop_client
 
 from bridge.sitl_process import free_udp_port
 from tools.analysis.summary import analyze
 
-pytestmark = pytest.mark.alone  # flies a vehicle against the wall clock (tests/lanes.py)
+#: the tests of the flight MAVProxy recorded (``recorded``, module-scoped): in the realtime
+#: lane, the flight itself ``alone()`` (tests/lanes.py), its analysis beside the cpu lane
+realtime = pytest.mark.realtime
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,7 +49,12 @@ def recorded(tmp_path_factory):
     speed-up, and the bridge's start-up check refuses a link that late.)"""
     import MAVProxy  # noqa: F401 - a test dependency: missing, the test fails, not skips
     out = tmp_path_factory.mktemp("tlog")
-    tlog, mcap = out / "flight.tlog", out / "flight.mcap"
+    with alone():
+        return _record(out / "flight.tlog", out / "flight.mcap")
+
+
+def _record(tlog: Path, mcap: Path) -> tuple[Path, Path]:
+    out = tlog.parent
     vehicle = start_vehicle(speedup=2.0, gcs=False)
     bridge_port = free_udp_port()
     proxy = subprocess.Popen(
@@ -94,6 +102,7 @@ def _close(a, b, rel):
 
 
 @pytest.mark.slow
+@realtime
 def test_a_mavproxy_tlog_gives_the_figures_of_our_mcap(recorded):
     tlog, mcap = recorded
     proc = _cli(str(tlog), str(mcap), "--json")
@@ -142,6 +151,7 @@ def _record_after(data: bytes, pos: int) -> int:
 
 
 @pytest.mark.slow
+@realtime
 def test_a_damaged_or_cut_tlog_is_read_as_far_as_it_goes(recorded, tmp_path):
     tlog, _ = recorded
     data = bytearray(tlog.read_bytes())

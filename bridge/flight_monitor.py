@@ -145,9 +145,10 @@ class _Figure:
         # Each sample stands for the wall time since the one before; the window keeps the
         # sum of those past abort as it goes (samples come at up to a few hundred a second).
         recent = self._recent
-        if recent and value > self.warn:
-            self.past_warn_wall_s += min(wall_s - recent[-1][0], DUTY_WINDOW_WALL_S)
-        dt_over = min(wall_s - recent[-1][0], DUTY_WINDOW_WALL_S) if recent and over else 0.0
+        dt = min(wall_s - recent[-1][0], DUTY_WINDOW_WALL_S) if recent else 0.0
+        if value > self.warn:
+            self.past_warn_wall_s += dt
+        dt_over = dt if over else 0.0
         recent.append((wall_s, dt_over))
         self._over_wall += dt_over
         while recent[0][0] < wall_s - DUTY_WINDOW_WALL_S:

@@ -94,11 +94,6 @@ class StartupCheck:
                         "clock_rate": rate, "announced_speedup": announced,
                         "timing_worst_s": monitor.timing.worst,
                         "backlog_worst_s": monitor.backlog.worst}
-        shares = {}
-        for fig, before, key in ((monitor.timing, self._past_warn0[0], "timing"),
-                                 (monitor.backlog, self._past_warn0[1], "backlog")):
-            shares[key] = min(1.0, (fig.past_warn_wall_s - before) / window)
-            self.figures[f"{key}_past_warn_share"] = shares[key]
         short = [aborted] if aborted else []
         limit = self.load_max
         if bridge_load > limit:
@@ -113,8 +108,10 @@ class StartupCheck:
                          + (f" (it reports {100 * vehicle_load:.0f} % load)"
                             if vehicle_load is not None else ""))
         hiccups = []
-        for fig, share in ((monitor.timing, shares["timing"]),
-                           (monitor.backlog, shares["backlog"])):
+        for key, fig, before in (("timing", monitor.timing, self._past_warn0[0]),
+                                 ("backlog", monitor.backlog, self._past_warn0[1])):
+            share = min(1.0, (fig.past_warn_wall_s - before) / window)
+            self.figures[f"{key}_past_warn_share"] = share
             if fig.worst <= fig.warn:
                 continue
             line = (f"{fig.name} past {fig.warn:.3g} s for {100 * share:.0f} % of the "

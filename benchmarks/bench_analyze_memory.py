@@ -2,7 +2,8 @@
 file size, each run in a child process of its own.
 
 Logs (default): a short and a long flight of our vehicle, made by flying if missing
-(``mintime demo --lockstep``: fast_2d, and paper_3d_v02, Table III, a few minutes),
+(``mintime demo --lockstep``: fast_2d, and paper_3d_v02, Table III, 17 minutes; with
+``--hour`` also an hour: ``hour_mission``, Table III's loop flown on and on),
 PX4's ULogs in the test data, a long tlog (``--long-tlog``: the Table III flight again,
 every frame each way recorded as a ground station's tlog would have it, stamped with the
 vehicle's clock) and any tlog given with ``--tlog``. Each log is analysed as
@@ -16,7 +17,7 @@ beside it its peak, the speed ratio (baseline time / this time: > 1 is faster) a
 whether ``--json`` is identical.
 
     python benchmarks/bench_analyze_memory.py [--runs 3] [--baseline REV] [--long-tlog]
-        [--tlog F] [--variants json,plots,csv,report,all] [LOG...]
+        [--hour] [--tlog F] [--variants json,plots,csv,report,all] [LOG...]
 """
 
 from __future__ import annotations
@@ -37,14 +38,48 @@ ULOGS = sorted((ROOT / "tests" / "data" / "ulog").glob("*.ulg")) + [
     ROOT / "tests" / "data" / "px4_sitl" / "px4.ulg"]
 
 
+def hour_mission(path: Path, plan_s: float = 3600.0) -> Path:
+    """Write ``path``: Table III (``paper_3d_v02``) with its loop of q1..q11 flown again
+    and again, the heading going on turning, for at least ``plan_s`` of plan (Table III
+    itself plans 1,044 s; four laps plan 4,264 s), then its final configuration: more than
+    an hour of our vehicle's telemetry from a real flight, for the bound of 1 GB."""
+    import math
+    import tomllib
+
+    base = tomllib.loads((ROOT / "planner" / "missions" / "paper_3d_v02.toml").read_text())
+    configs = base["configurations"]
+    first, loop, final = configs[0], configs[1:-1], configs[-1]
+    laps = max(1, math.ceil(plan_s / 1044.0 * len(configs[1:]) / len(loop)))
+    out = [first]
+    turn = loop[-1]["heading_deg"] - loop[0]["heading_deg"] + 90.0
+    for lap in range(laps):
+        out += [{**c, "name": f"{c['name']}_{lap}",
+                 "heading_deg": c["heading_deg"] + lap * turn} for c in loop]
+    out.append({**final, "heading_deg": out[-1]["heading_deg"] + 90.0})
+    lines = ["[mission]", 'name = "paper_3d_v02_hour"',
+             'description = "Table III\'s loop flown for more than an hour"',
+             'model = "3d"', f"nodes_per_segment = {base['mission']['nodes_per_segment']}",
+             "", "[limits]", *(f"{k} = {v!r}" for k, v in base["limits"].items())]
+    for c in out:
+        lines += ["", "[[configurations]]",
+                  *(f"{k} = {v!r}" if not isinstance(v, str) else f'{k} = "{v}"'
+                    for k, v in c.items())]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
 def flown(folder: Path, name: str) -> Path:
     """``folder/name/flight.mcap``, flying its mission first (``mintime demo
     --lockstep``) if it is missing."""
     path = folder / name / "flight.mcap"
     if not path.exists():
-        print(f"flying {FLIGHTS[name]} for {path} ...", file=sys.stderr)
+        mission = FLIGHTS.get(name)
+        if mission is None:   # the hour
+            path.parent.mkdir(parents=True, exist_ok=True)
+            mission = str(hour_mission(path.parent / "mission.toml"))
+        print(f"flying {mission} for {path} ...", file=sys.stderr)
         subprocess.run([sys.executable, "-m", "tools.cli", "demo", "--lockstep", "--mission",
-                        FLIGHTS[name], "--out", str(path.parent)], cwd=ROOT, check=True,
+                        mission, "--out", str(path.parent)], cwd=ROOT, check=True,
                        stdout=subprocess.DEVNULL)
     return path
 
@@ -110,6 +145,8 @@ def main(argv=None) -> int:
                     help="a MAVLink tlog to measure as well")
     ap.add_argument("--long-tlog", action="store_true",
                     help="also the Table III flight as a tlog (flown if missing)")
+    ap.add_argument("--hour", action="store_true",
+                    help="also an hour's flight of our vehicle (hour_mission, flown if missing)")
     ap.add_argument("--flights", type=Path,
                     default=Path(tempfile.gettempdir()) / "mintime-bench-flights",
                     help="where the default flights are (flown there if missing)")
@@ -122,6 +159,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     logs = args.logs or [*(flown(args.flights, name) for name in FLIGHTS),
                          *(p for p in ULOGS if p.exists())]
+    if args.hour:
+        logs.append(flown(args.flights, "hour"))
     logs += args.tlog
     if args.long_tlog:
         logs.append(flown_tlog(args.flights))

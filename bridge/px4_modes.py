@@ -6,12 +6,12 @@ param2 the main mode, param3 the sub mode). The numbers are PX4's
 (``src/modules/commander/px4_custom_mode.h``), under the names pymavlink's ``px4_map``
 gives them (kept here so that reading a mode does not import ``mavutil``, whose import
 loads pymavlink's every-dialect module, 9 MB); the names shown to people are
-QGroundControl's (``LOITER`` is "HOLD").
+QGroundControl's (``LOITER`` is "HOLD"). Reading a mode imports nothing of pymavlink:
+the analysis of a PX4 ULog names modes with this module and never loads pymavlink's
+``common`` (about 10 MB resident).
 """
 
 from __future__ import annotations
-
-from pymavlink.dialects.v20 import common as m
 
 _MAIN_AUTO = 4   # PX4_CUSTOM_MAIN_MODE_AUTO
 #: PX4's modes: name -> (main mode, sub mode)
@@ -34,6 +34,8 @@ def custom_mode(name: str) -> int:
 
 def set_mode_params(name: str) -> tuple[float, float, float]:
     """MAV_CMD_DO_SET_MODE's param1..3 that switch a PX4 vehicle to ``name``."""
+    from pymavlink.dialects.v20 import common as m  # here: only commanding needs it
+
     main, sub = PX4_MODES[name]
     return m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub
 

@@ -138,6 +138,21 @@ def test_the_duration_is_the_logs_as_flight_review_shows_it(tmp_path):
     assert r["data_span_s"] == pytest.approx(span, abs=1e-9) and span < 41.0
 
 
+def test_a_ulogs_analysis_never_loads_pymavlink(tmp_path):
+    """A ULog is not MAVLink: its analysis, figures and plots included, leaves pymavlink
+    out of the process (its ``common`` dialect alone is about 10 MB resident, a third of
+    a 30 MB log's 3x budget)."""
+    code = ("import sys\nfrom tools.cli import main\n"
+            f"assert main(['analyze', {str(EVENTS)!r}, '--json', '--plots', "
+            f"{str(tmp_path / 'plots')!r}]) == 0\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'pymavlink'))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip().splitlines()[-1] == "[]"
+    assert sorted(p.suffix for p in (tmp_path / "plots").iterdir())[0] == ".png"
+
+
 def test_a_ulog_with_no_data_messages_is_one_line_and_exit_2(tmp_path):
     """The 16-byte header only; the header and the definitions (formats, info); those and
     the subscriptions, without a data message: nothing was logged, and the analysis says

@@ -39,7 +39,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bridge.command_results import RESULT_NAMES
 from bridge.px4_modes import LAND, MISSION, RTL, TAKEOFF, mode_name
 from planner.geodetic import global_to_ned
 from planner.trajectory import Trajectory, TrajectoryFileError
@@ -473,6 +472,9 @@ def _events(fd: FlightData) -> None:
                 f"{timed} of {len(fd.landed)} changes)")
     ack = fd.log.topic("/mavlink/in/COMMAND_ACK")
     if ack is not None:
+        # here: a ULog has no such topic, and its analysis then never loads pymavlink
+        from bridge.command_results import RESULT_NAMES
+
         for pub, d in zip(ack.publish_ns.tolist(), ack.rows(), strict=True):
             result = _i(d.get("result"))
             fd.events.append((pub * _NS, "command", f"vehicle: command {d.get('command')} "

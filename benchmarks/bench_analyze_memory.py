@@ -3,10 +3,12 @@ file size, each run in a child process of its own.
 
 Logs (default): a short and a long flight of our vehicle, made by flying if missing
 (``mintime demo --lockstep``: fast_2d, and paper_3d_v02, Table III, 17 minutes; with
-``--hour`` also an hour: ``hour_mission``, Table III's loop flown on and on),
-PX4's ULogs in the test data, a long tlog (``--long-tlog``: the Table III flight again,
+``--hour`` also an hour: ``hour_mission``, Table III's loop flown on and on), and PX4's
+ULogs in the test data. Made by flying on request: a long PX4 ULog (``--px4-ulog``: PX4
+SITL's own log of Table II, ``paper_2d``, flown on it at 5x, at SITL's full logging
+rates; needs PX4 SITL) and a long tlog (``--long-tlog``: the Table III flight again,
 every frame each way recorded as a ground station's tlog would have it, stamped with the
-vehicle's clock) and any tlog given with ``--tlog``. Each log is analysed as
+vehicle's clock); and any tlog given with ``--tlog``. Each log is analysed as
 ``--json``, and as ``--json --plots --csv --report``. Prints per run: the file size,
 the peak RSS of the child (``os.wait4``'s ``ru_maxrss``), their ratio and the wall
 time (medians of ``--runs``).
@@ -17,13 +19,14 @@ beside it its peak, the speed ratio (baseline time / this time: > 1 is faster) a
 whether ``--json`` is identical.
 
     python benchmarks/bench_analyze_memory.py [--runs 3] [--baseline REV] [--long-tlog]
-        [--hour] [--tlog F] [--variants json,plots,csv,report,all] [LOG...]
+        [--hour] [--px4-ulog] [--tlog F] [--variants json,plots,csv,report,all] [LOG...]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -98,6 +101,31 @@ def flown_tlog(folder: Path) -> Path:
     return path
 
 
+def flown_px4_ulog(folder: Path, instance: int = 7, mission: str = "paper_2d") -> Path:
+    """``folder/px4_ulog/px4.ulg``: the ULog PX4 SITL wrote of ``mintime fly MISSION
+    --drag-ff auto`` flown on it at speed factor 5 (instance ``instance``; Table II plans
+    351 s), flown first if it is missing (tools.px4_sitl; PX4 is stopped with SIGTERM,
+    which closes its log). A refusal of the bridge's start-up check (exit 7: PX4 just
+    booted from a cold disk can lag its clock for a while) ends the benchmark: run it
+    again."""
+    path = folder / "px4_ulog" / "px4.ulg"
+    if path.exists():
+        return path
+    from tools.px4_sitl import start_px4
+
+    print(f"flying {mission} on PX4 SITL for {path} ...", file=sys.stderr)
+    with start_px4(instance, 5.0, workdir=path.parent / "px4") as px4:
+        subprocess.run([sys.executable, "-m", "tools.cli", "fly", mission, "--instance",
+                        str(instance), "--drag-ff", "auto", "--log",
+                        str(path.parent / "flight.mcap")], cwd=ROOT, check=True,
+                       stdout=subprocess.DEVNULL, timeout=600)
+    ulogs = px4.ulogs()
+    if not ulogs:
+        raise SystemExit(f"PX4 wrote no ULog (console {px4.console})")
+    shutil.copyfile(max(ulogs, key=lambda u: u.stat().st_size), path)
+    return path
+
+
 def run_child(cwd: Path, args: list[str]) -> tuple[float, float, bytes]:
     """(wall s, peak RSS MB, stdout) of ``mintime analyze ARGS`` run from ``cwd``."""
     t = time.perf_counter()
@@ -145,6 +173,8 @@ def main(argv=None) -> int:
                     help="a MAVLink tlog to measure as well")
     ap.add_argument("--long-tlog", action="store_true",
                     help="also the Table III flight as a tlog (flown if missing)")
+    ap.add_argument("--px4-ulog", action="store_true",
+                    help="also PX4 SITL's ULog of Table II flown on it (flown if missing)")
     ap.add_argument("--hour", action="store_true",
                     help="also an hour's flight of our vehicle (hour_mission, flown if missing)")
     ap.add_argument("--flights", type=Path,
@@ -159,6 +189,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     logs = args.logs or [*(flown(args.flights, name) for name in FLIGHTS),
                          *(p for p in ULOGS if p.exists())]
+    if args.px4_ulog:
+        logs.append(flown_px4_ulog(args.flights))
     if args.hour:
         logs.append(flown(args.flights, "hour"))
     logs += args.tlog

@@ -115,10 +115,14 @@ def flown_px4_ulog(folder: Path, instance: int = 7, mission: str = "paper_2d") -
 
     print(f"flying {mission} on PX4 SITL for {path} ...", file=sys.stderr)
     with start_px4(instance, 5.0, workdir=path.parent / "px4") as px4:
-        subprocess.run([sys.executable, "-m", "tools.cli", "fly", mission, "--instance",
-                        str(instance), "--drag-ff", "auto", "--log",
-                        str(path.parent / "flight.mcap")], cwd=ROOT, check=True,
-                       stdout=subprocess.DEVNULL, timeout=600)
+        code = subprocess.run([sys.executable, "-m", "tools.cli", "fly", mission, "--instance",
+                               str(instance), "--drag-ff", "auto", "--log",
+                               str(path.parent / "flight.mcap")], cwd=ROOT,
+                              stdout=subprocess.DEVNULL, timeout=600).returncode
+    if code != 0:
+        raise SystemExit(f"mintime fly {mission} on PX4 SITL exited {code} (7: refused by "
+                         "the start-up check, PX4's clock lagging after a cold boot): run "
+                         "the benchmark again")
     ulogs = px4.ulogs()
     if not ulogs:
         raise SystemExit(f"PX4 wrote no ULog (console {px4.console})")

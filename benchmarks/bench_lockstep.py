@@ -26,8 +26,10 @@ MAVLink side, the companion), from one extra profiled flight.
 
 It prints the ``in_situ`` split of one more flight, unprofiled, each part timed where it
 runs (``perf_counter`` around every call): the vehicle's simulation (``Simulation.step``)
-and the libraries' calls in the loop (pymavlink's ``parse_buffer`` at both ends, the log's
-JSON, mcap's ``add_message``, the vehicle's framing), the rest being our own code; and
+and the libraries' calls in the loop (pymavlink's ``parse_buffer`` at both ends, its
+message constructors outside the parsers (the vehicle's telemetry, the companion's
+setpoints and commands), the log's JSON, mcap's ``add_message``, the vehicle's framing),
+the rest being our own code (with the timers' own overhead: a few tenths of a ms); and
 the ``ceiling``, the ratio a flight would reach were all of our own code free (headless
 over the flight's simulation plus those libraries).
 
@@ -105,25 +107,38 @@ def cost_split(stats: pstats.Stats, vehicle_s: float) -> dict:
 
 
 class _Timed:
-    """Wall time spent in the calls of one function, installed as ``owner.name``."""
+    """Wall time spent in the calls of one function, installed as ``owner.name``. Only
+    the outermost of nested timed calls counts (a message built inside pymavlink's
+    ``parse_buffer`` is the parser's time, not construction's)."""
+
+    #: timed calls under way (all instances): one inside another is not counted
+    depth = 0
 
     def __init__(self, owner, name: str) -> None:
         self.owner, self.name, self.seconds, self.calls = owner, name, 0.0, 0
-        self.original = getattr(owner, name)
-        clock, original = time.perf_counter, self.original
+        #: the owner's own attribute (restored by ``remove``), or None where it inherits it
+        self.original = vars(owner).get(name)
+        clock, original = time.perf_counter, getattr(owner, name)
 
         def timed(*args, **kwargs):
+            if _Timed.depth:
+                return original(*args, **kwargs)
+            _Timed.depth += 1
             t0 = clock()
             try:
                 return original(*args, **kwargs)
             finally:
                 self.seconds += clock() - t0
                 self.calls += 1
+                _Timed.depth -= 1
 
         setattr(owner, name, timed)
 
     def remove(self) -> None:
-        setattr(self.owner, self.name, self.original)
+        if self.original is None:
+            delattr(self.owner, self.name)
+        else:
+            setattr(self.owner, self.name, self.original)
 
 
 def in_situ(traj, profile: str, log: Path) -> dict:
@@ -137,9 +152,13 @@ def in_situ(traj, profile: str, log: Path) -> dict:
     import sim.simulation
     from planner.mavlink_dialect import plan_ids_dialect
 
+    dialect = plan_ids_dialect()
     parts = {"simulation": [(sim.simulation.Simulation, "step")],
              "pymavlink_parse": [(common.MAVLink, "parse_buffer"),
-                                 (plan_ids_dialect().MAVLink, "parse_buffer")],
+                                 (dialect.MAVLink, "parse_buffer")],
+             # every message object built outside the parsers: telemetry, setpoints
+             "pymavlink_construct": [(cls, "__init__") for cls in {
+                 *common.mavlink_map.values(), *dialect.mavlink_map.values()}],
              "json": [(bridge.flight_log, "mavlink_json")],
              "mcap_add_message": [(mcap.writer.Writer, "add_message")],
              "vehicle_frame": [(sim.mavlink.link, "frame_v2")]}

@@ -150,7 +150,10 @@ def test_a_ulogs_analysis_never_loads_pymavlink(tmp_path):
                           timeout=120, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.strip().splitlines()[-1] == "[]"
-    assert sorted(p.suffix for p in (tmp_path / "plots").iterdir())[0] == ".png"
+    pngs = sorted((tmp_path / "plots").glob("*.png"))
+    assert pngs, "no figure written"
+    for png in pngs:
+        png_ok(png)
 
 
 def test_a_ulog_with_no_data_messages_is_one_line_and_exit_2(tmp_path):

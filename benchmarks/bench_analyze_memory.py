@@ -105,9 +105,9 @@ def flown_px4_ulog(folder: Path, instance: int = 7, mission: str = "paper_2d") -
     """``folder/px4_ulog/px4.ulg``: the ULog PX4 SITL wrote of ``mintime fly MISSION
     --drag-ff auto`` flown on it at speed factor 5 (instance ``instance``; Table II plans
     351 s), flown first if it is missing (tools.px4_sitl; PX4 is stopped with SIGTERM,
-    which closes its log). A refusal of the bridge's start-up check (exit 7: PX4 just
-    booted from a cold disk can lag its clock for a while) ends the benchmark: run it
-    again."""
+    which closes its log). A refusal of the bridge's start-up check (exit 7: PX4's clock
+    lagged in the check's window, as it did in one flight of nine right after a boot
+    here) ends the benchmark: run it again."""
     path = folder / "px4_ulog" / "px4.ulg"
     if path.exists():
         return path
@@ -121,8 +121,7 @@ def flown_px4_ulog(folder: Path, instance: int = 7, mission: str = "paper_2d") -
                               stdout=subprocess.DEVNULL, timeout=600).returncode
     if code != 0:
         raise SystemExit(f"mintime fly {mission} on PX4 SITL exited {code} (7: refused by "
-                         "the start-up check, PX4's clock lagging after a cold boot): run "
-                         "the benchmark again")
+                         "the start-up check, PX4's clock lagging): run the benchmark again")
     ulogs = px4.ulogs()
     if not ulogs:
         raise SystemExit(f"PX4 wrote no ULog (console {px4.console})")

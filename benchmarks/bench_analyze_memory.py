@@ -6,9 +6,10 @@ Logs (default): a short and a long flight of our vehicle, made by flying if miss
 ``--hour`` also an hour: ``hour_mission``, Table III's loop flown on and on), and PX4's
 ULogs in the test data. Made by flying on request: a long PX4 ULog (``--px4-ulog``: PX4
 SITL's own log of Table II, ``paper_2d``, flown on it at 5x, at SITL's full logging
-rates; needs PX4 SITL) and a long tlog (``--long-tlog``: the Table III flight again,
+rates; needs PX4 SITL) and long tlogs (``--long-tlog``: the Table III flight again,
 every frame each way recorded as a ground station's tlog would have it, stamped with the
-vehicle's clock); and any tlog given with ``--tlog``. Each log is analysed as
+vehicle's clock; ``--hour-tlog``: the hour, so); and any tlog given with ``--tlog``.
+Each log is analysed as
 ``--json``, and as ``--json --plots --csv --report``. Prints per run: the file size,
 the peak RSS of the child (``os.wait4``'s ``ru_maxrss``), their ratio and the wall
 time (medians of ``--runs``).
@@ -19,7 +20,8 @@ beside it its peak, the speed ratio (baseline time / this time: > 1 is faster) a
 whether ``--json`` is identical.
 
     python benchmarks/bench_analyze_memory.py [--runs 3] [--baseline REV] [--long-tlog]
-        [--hour] [--px4-ulog] [--tlog F] [--variants json,plots,csv,report,all] [LOG...]
+        [--hour] [--hour-tlog] [--px4-ulog] [--tlog F]
+        [--variants json,plots,csv,report,all] [LOG...]
 """
 
 from __future__ import annotations
@@ -87,16 +89,21 @@ def flown(folder: Path, name: str) -> Path:
     return path
 
 
-def flown_tlog(folder: Path) -> Path:
-    """``folder/long_tlog/flight.tlog``: the Table III flight (lockstep) recorded as a tlog,
-    flown first (``tools.lockstep_tlog.record_tlog``, in a child: the children measured
-    after it would count this process's memory in their peak) if it is missing."""
-    path = folder / "long_tlog" / "flight.tlog"
+def flown_tlog(folder: Path, name: str = "long") -> Path:
+    """``folder/NAME_tlog/flight.tlog``: the Table III flight (``long``) or the hour
+    (``hour``, ``hour_mission``) flown in lockstep and recorded as a tlog, flown first
+    (``tools.lockstep_tlog.record_tlog``, in a child: the children measured after it would
+    count this process's memory in their peak) if it is missing."""
+    path = folder / f"{name}_tlog" / "flight.tlog"
     if not path.exists():
-        print(f"flying {FLIGHTS['long']} for {path} ...", file=sys.stderr)
+        mission = FLIGHTS.get(name)
+        if mission is None:   # the hour
+            path.parent.mkdir(parents=True, exist_ok=True)
+            mission = str(hour_mission(path.parent / "mission.toml"))
+        print(f"flying {mission} for {path} ...", file=sys.stderr)
         subprocess.run([sys.executable, "-c", "import sys; from tools.lockstep_tlog import "
                         "record_tlog; record_tlog(sys.argv[1], sys.argv[2])",
-                        str(path), FLIGHTS["long"]],
+                        str(path), mission],
                        cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
     return path
 
@@ -180,6 +187,8 @@ def main(argv=None) -> int:
                     help="also PX4 SITL's ULog of Table II flown on it (flown if missing)")
     ap.add_argument("--hour", action="store_true",
                     help="also an hour's flight of our vehicle (hour_mission, flown if missing)")
+    ap.add_argument("--hour-tlog", action="store_true",
+                    help="also the hour's flight as a tlog (flown if missing)")
     ap.add_argument("--flights", type=Path,
                     default=Path(tempfile.gettempdir()) / "mintime-bench-flights",
                     help="where the default flights are (flown there if missing)")
@@ -199,6 +208,8 @@ def main(argv=None) -> int:
     logs += args.tlog
     if args.long_tlog:
         logs.append(flown_tlog(args.flights))
+    if args.hour_tlog:
+        logs.append(flown_tlog(args.flights, "hour"))
     with tempfile.TemporaryDirectory(prefix="mintime-bench-memory-") as tmp_name:
         tmp = Path(tmp_name)
         base = None

@@ -73,15 +73,21 @@ def hour_mission(path: Path, plan_s: float = 3600.0) -> Path:
     return path
 
 
+def _mission(name: str, folder: Path) -> str:
+    """The mission flight ``name`` flies: a shipped one (``FLIGHTS``), or for ``hour`` the
+    ``hour_mission`` file, written into ``folder``."""
+    if name in FLIGHTS:
+        return FLIGHTS[name]
+    folder.mkdir(parents=True, exist_ok=True)
+    return str(hour_mission(folder / "mission.toml"))
+
+
 def flown(folder: Path, name: str) -> Path:
     """``folder/name/flight.mcap``, flying its mission first (``mintime demo
     --lockstep``) if it is missing."""
     path = folder / name / "flight.mcap"
     if not path.exists():
-        mission = FLIGHTS.get(name)
-        if mission is None:   # the hour
-            path.parent.mkdir(parents=True, exist_ok=True)
-            mission = str(hour_mission(path.parent / "mission.toml"))
+        mission = _mission(name, path.parent)
         print(f"flying {mission} for {path} ...", file=sys.stderr)
         subprocess.run([sys.executable, "-m", "tools.cli", "demo", "--lockstep", "--mission",
                         mission, "--out", str(path.parent)], cwd=ROOT, check=True,
@@ -96,10 +102,7 @@ def flown_tlog(folder: Path, name: str = "long") -> Path:
     count this process's memory in their peak) if it is missing."""
     path = folder / f"{name}_tlog" / "flight.tlog"
     if not path.exists():
-        mission = FLIGHTS.get(name)
-        if mission is None:   # the hour
-            path.parent.mkdir(parents=True, exist_ok=True)
-            mission = str(hour_mission(path.parent / "mission.toml"))
+        mission = _mission(name, path.parent)
         print(f"flying {mission} for {path} ...", file=sys.stderr)
         subprocess.run([sys.executable, "-c", "import sys; from tools.lockstep_tlog import "
                         "record_tlog; record_tlog(sys.argv[1], sys.argv[2])",

@@ -64,10 +64,10 @@ PX4_TRACKING_RMS_M = 0.45
 #: the median waypoint miss (of PX4's estimate): measured 0.10-0.23 m on a development
 #: machine (0.11-0.23 m in five flights in a row), 0.32 m in one CI run (misses 0.19,
 #: 0.32, 0.06, 0.45, 0.32 m); the flight tracks 111 cm RMS off its plan without the drag
-#: compensation. Not the worst: PX4's estimate is itself 38 cm
-#: RMS off SIH's truth (its ULog), and in one flight of five its position ran 0.9 m/s
-#: ahead of its own velocity for 3 s in a turn; the vehicle, following it, missed that
-#: waypoint by 0.90 m (the others by 0.15 m at most)
+#: compensation. Not the worst: PX4's estimate is itself 38 cm RMS off SIH's truth (its
+#: ULog), and in one flight of five its position ran 0.9 m/s ahead of its own velocity
+#: for 3 s in a turn; the vehicle, following it, missed that waypoint by 0.90 m (the
+#: others by 0.15 m at most)
 PX4_WAYPOINT_MISS_M = 0.4
 
 
